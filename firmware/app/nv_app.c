@@ -207,11 +207,11 @@ static nv_link_err_t cb_verify(void *ctx, const nv_slots_t *slots, uint32_t len,
     return nv_app_stage_image(a, len, text);
 }
 
-static nv_link_err_t cb_activate(void *ctx, uint8_t slot, const char **text)
+/* Load and verify the slot into staging. */
+static nv_link_err_t stage_slot(nv_app_t *a, uint8_t slot, const char **text)
 {
-    nv_app_t *a = ctx;
     if (nv_app_moving(a)) {
-        *text = "robot is running: STOP it before ACTIVATE (the new slot boots next time)";
+        *text = "robot is running: STOP it before ACTIVATE";
         return NV_LINK_E_BUSY;
     }
     uint32_t len = a->slots.hdr[slot].len;
@@ -223,8 +223,23 @@ static nv_link_err_t cb_activate(void *ctx, uint8_t slot, const char **text)
         *text = "could not read the slot from storage";
         return NV_LINK_E_STORAGE;
     }
-    nv_link_err_t e = nv_app_stage_image(a, len, text);
-    if (e != NV_LINK_OK) return e;
+    return nv_app_stage_image(a, len, text);
+}
+
+/* The server calls this after nv_slots_activate has made the slot the boot slot. A slot can
+ * be valid in storage yet fail nv_gait_load (written by another firmware version, or sealed
+ * over a bad image): then the refusal must not leave it the boot slot. If it stayed, boot
+ * would fall back to the other slot, which the next UPLOAD_BEGIN, aiming at the slot that is
+ * not the newest, would then overwrite: a cut in that upload would leave no bootable gait.
+ * So a refused ACTIVATE undoes the boot-slot change (docs/storage.md "Activating"). */
+static nv_link_err_t cb_activate(void *ctx, uint8_t slot, const char **text)
+{
+    nv_app_t *a = ctx;
+    nv_link_err_t e = stage_slot(a, slot, text);
+    if (e != NV_LINK_OK) {
+        (void)nv_slots_activate_undo(&a->slots);
+        return e;
+    }
     nv_app_take_staged(a, slot);
     return NV_LINK_OK;
 }

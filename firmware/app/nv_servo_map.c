@@ -10,15 +10,16 @@
  *    (2 B), Present Velocity 128 (4 B, 0.229 rpm), Present Position 132 (4 B, 4096 per turn).
  *    One read of 126..135 gets all three.
  *  AX-12A, Protocol 1.0: Torque Enable 24, Goal Position 30 (2 B), Present Position 36 (2 B,
- *    1024 over 300 degrees), Present Speed 38 (2 B, 0.111 rpm, bit 10 = CW), Present Load 40.
+ *    1024 over 300 degrees), Present Speed 38 (2 B, 0.111 rpm, bit 10 = CW), Present Load 40
+ *    (2 B, 0..2047: bits 0-9 the magnitude in 0.1 % of the stall torque, bit 10 = CW).
  * Constants: 2 pi / 4096 * 2^32 = 6588397.3; 4096 / (2 pi) * 2^16 = 42722829.7;
  *            0.229 rpm = 0.0239808 rad/s, * 2^32 = 102996854.5;
  *            (300 deg / 1024) * 2^32 = 21961324.4 rad; 1024 / 300 deg * 2^16 = 12816848.9;
  *            0.111 rpm = 0.0116239 rad/s, * 2^32 = 49924239.5. */
 #define X_SERIES(num, nm)                                                                 \
-    {num, 2, nm, 64, 116, 4, 126, 10, 0, 2, 6, 4, 4, false, 6588397, 42722830, 102996854}
+    {num, 2, nm, 64, 116, 4, 126, 10, 0, 2, 6, 4, 4, false, false, 6588397, 42722830, 102996854}
 #define AX_SERIES(num, nm)                                                                \
-    {num, 1, nm, 24, 30, 2, 36, 6, 4, 2, 0, 2, 2, true, 21961324, 12816849, 49924240}
+    {num, 1, nm, 24, 30, 2, 36, 6, 4, 2, 0, 2, 2, true, true, 21961324, 12816849, 49924240}
 
 static const nv_servo_model_t MODELS[] = {
     X_SERIES(1020, "XM430-W350"),
@@ -196,6 +197,14 @@ q16_t nv_servo_velocity_to_rad_s(const nv_servo_joint_t *j, int32_t raw)
     return mul_q32_to_q16((int64_t)j->direction * raw, md->rad_s_per_unit_q32);
 }
 
+/* AX-12A sign-magnitude (e-manual, Present Speed and Present Load): bits 0-9 the magnitude,
+ * bit 10 the direction, 1 = clockwise, here negative. Bits 11-15 are unused and ignored. */
+static int32_t from_sign_bit10(uint16_t v)
+{
+    int32_t mag = (int32_t)(v & 0x3FFu);
+    return (v & 0x400u) ? -mag : mag;
+}
+
 void nv_servo_decode_present(const nv_servo_joint_t *j, const uint8_t *b, int32_t *ticks,
                              int32_t *velocity_raw, int16_t *load_raw)
 {
@@ -212,11 +221,10 @@ void nv_servo_decode_present(const nv_servo_joint_t *j, const uint8_t *b, int32_
         *velocity_raw = (int32_t)nv_rd32(b + md->off_velocity);
     } else {
         uint16_t v = nv_rd16(b + md->off_velocity);
-        *velocity_raw = md->velocity_sign_bit10 ? ((v & 0x400u) ? -(int32_t)(v & 0x3FFu)
-                                                                : (int32_t)(v & 0x3FFu))
-                                                : (int32_t)(int16_t)v;
+        *velocity_raw = md->velocity_sign_bit10 ? from_sign_bit10(v) : (int32_t)(int16_t)v;
     }
-    *load_raw = (int16_t)nv_rd16(b + md->off_load);
+    uint16_t ld = nv_rd16(b + md->off_load);
+    *load_raw = md->load_sign_bit10 ? (int16_t)from_sign_bit10(ld) : (int16_t)ld;
 }
 
 void nv_servo_encode_goal(const nv_servo_joint_t *j, int32_t ticks, uint8_t *out)

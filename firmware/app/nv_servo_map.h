@@ -45,6 +45,8 @@ typedef struct nv_servo_model {
     uint8_t off_load, off_velocity, off_position;   /* offsets inside the block */
     uint8_t velocity_bytes, position_bytes;
     bool velocity_sign_bit10;     /* AX: bits 0-9 magnitude, bit 10 = clockwise (negative) */
+    bool load_sign_bit10;         /* AX Present Load, 0..2047: bits 0-9 magnitude, bit 10 =
+                                     clockwise (negative); X series: two's complement */
     int64_t rad_per_tick_q32;     /* radians per position tick, * 2^32 */
     int64_t ticks_per_rad_q16;    /* position ticks per radian, * 2^16 */
     int64_t rad_s_per_unit_q32;   /* rad/s per velocity unit, * 2^32 */
@@ -89,7 +91,9 @@ q16_t nv_servo_ticks_to_rad(const nv_servo_joint_t *j, int32_t ticks);
 int32_t nv_servo_rad_to_ticks(const nv_servo_joint_t *j, q16_t angle_rad);
 q16_t nv_servo_velocity_to_rad_s(const nv_servo_joint_t *j, int32_t raw);
 /* Position, velocity and load of one servo from its present block (little-endian, signed as
- * the control table says). */
+ * the control table says). Velocity and load come out signed either way: an AX's sign-magnitude
+ * values (bit 10 = clockwise) become negative for clockwise, as an X series servo's two's
+ * complement ones are, so load_raw -100 is 10 % of the stall torque clockwise on an AX. */
 void nv_servo_decode_present(const nv_servo_joint_t *j, const uint8_t *block, int32_t *ticks,
                              int32_t *velocity_raw, int16_t *load_raw);
 /* Goal ticks into goal_bytes little-endian bytes. */

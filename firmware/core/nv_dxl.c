@@ -485,6 +485,14 @@ uint32_t nv_dxl_timeout_us(const nv_dxl_timing_t *t, uint32_t reply_bytes, uint3
     return us > 0x7FFFFFFFu ? 0x7FFFFFFFu : (uint32_t)us;
 }
 
+uint32_t nv_dxl_txn_timeout_us(const nv_dxl_timing_t *t, uint32_t request_bytes,
+                               uint32_t reply_bytes, uint32_t n_replies)
+{
+    uint64_t us = (uint64_t)nv_dxl_bytes_us(t->baud, request_bytes) +
+                  nv_dxl_timeout_us(t, reply_bytes, n_replies);
+    return us > 0x7FFFFFFFu ? 0x7FFFFFFFu : (uint32_t)us;
+}
+
 /* ======================================================================================
  * Transactions
  * ====================================================================================== */
@@ -528,10 +536,35 @@ static void account(nv_dxl_bus_t *bus, uint8_t id, nv_dxl_result_t r, const nv_d
     }
 }
 
-static void send(nv_dxl_bus_t *bus, size_t len)
+/* Put tx[0..len) on the line and return the time its first byte starts on the wire: now, or
+ * when the bytes written before it have left if the port has not sent them yet (its write
+ * returned early; nv_dxl_bus_t.tx_end_us). A board whose write blocks until the last stop bit
+ * (hal.h) finds the line free at every call, so the start is simply now. */
+static uint32_t send(nv_dxl_bus_t *bus, size_t len)
 {
     nv_dxl_rx_clear(&bus->rx);  /* whatever came before our request is stale */
+    uint32_t now = bus->port.time_us(bus->port.ctx);
+    uint32_t start = now;
+    if (bus->tx_queued) {
+        /* A lead longer than the bytes one call can queue is a stale tx_end_us from a write
+         * long ago whose difference has wrapped, not a queue. */
+        uint32_t lead = bus->tx_end_us - now;
+        if ((int32_t)lead > 0 && lead <= nv_dxl_bytes_us(bus->timing.baud, 4u * NV_DXL_TX_CAP))
+            start = bus->tx_end_us;
+    }
     bus->port.write(bus->port.ctx, bus->tx, len);
+    uint32_t wire_us = nv_dxl_bytes_us(bus->timing.baud, (uint32_t)len);
+    bus->tx_end_us = start + (wire_us > 0x7FFFFFFFu ? 0x7FFFFFFFu : wire_us);
+    bus->tx_queued = true;
+    return start;
+}
+
+/* The deadline of a transaction whose request of request_bytes started at start_us. */
+static uint32_t deadline(const nv_dxl_bus_t *bus, uint32_t start_us, size_t request_bytes,
+                         uint32_t reply_bytes, uint32_t n_replies)
+{
+    return start_us +
+           nv_dxl_txn_timeout_us(&bus->timing, (uint32_t)request_bytes, reply_bytes, n_replies);
 }
 
 static uint32_t rx_errors(const nv_dxl_rx_t *rx)
@@ -539,10 +572,10 @@ static uint32_t rx_errors(const nv_dxl_rx_t *rx)
     return rx->count.bad_crc + rx->count.bad_len + rx->count.bad_id;
 }
 
-/* Wait for the next good frame until start_us + timeout_us. One byte per read call: the
- * bytes after a frame belong to the next servo's reply and must stay in the port. */
-static nv_dxl_result_t next_frame(nv_dxl_bus_t *bus, uint32_t start_us, uint32_t timeout_us,
-                                  uint32_t errors_before)
+/* Wait for the next good frame until deadline_us (wrap-safe: deadlines are less than 2^31 us
+ * ahead). One byte per read call: the bytes after a frame belong to the next servo's reply and
+ * must stay in the port. */
+static nv_dxl_result_t next_frame(nv_dxl_bus_t *bus, uint32_t deadline_us, uint32_t errors_before)
 {
     for (;;) {
         uint8_t b;
@@ -551,7 +584,7 @@ static nv_dxl_result_t next_frame(nv_dxl_bus_t *bus, uint32_t start_us, uint32_t
             continue;
         }
         uint32_t now = bus->port.time_us(bus->port.ctx);
-        if ((uint32_t)(now - start_us) >= timeout_us)
+        if ((int32_t)(now - deadline_us) >= 0)
             /* bytes held beyond the last good packet are a reply cut short */
             return (rx_errors(&bus->rx) != errors_before || bus->rx.n > bus->rx.done)
                        ? NV_DXL_CORRUPT
@@ -563,12 +596,10 @@ static nv_dxl_result_t next_frame(nv_dxl_bus_t *bus, uint32_t start_us, uint32_t
 static nv_dxl_result_t txrx_one(nv_dxl_bus_t *bus, size_t len, uint8_t id, uint32_t reply_bytes,
                                 nv_dxl_status_t *st)
 {
-    send(bus, len);
-    uint32_t t0 = bus->port.time_us(bus->port.ctx);
-    uint32_t tmo = nv_dxl_timeout_us(&bus->timing, reply_bytes, 1);
+    uint32_t end = deadline(bus, send(bus, len), len, reply_bytes, 1);
     uint32_t e0 = rx_errors(&bus->rx);
     for (;;) {
-        nv_dxl_result_t r = next_frame(bus, t0, tmo, e0);
+        nv_dxl_result_t r = next_frame(bus, end, e0);
         if (r != NV_DXL_OK) {
             account(bus, id, r, NULL);
             return r;
@@ -678,14 +709,12 @@ static nv_dxl_result_t sync_read_at(nv_dxl_bus_t *bus, uint16_t addr, uint16_t l
     size_t m = nv_dxl2_sync_read(bus->tx, sizeof bus->tx, addr, len, ids, n, false);
     if (m == 0) return NV_DXL_BAD_ARG;
     bool answered[NV_DXL_MAX_SERVOS] = {false};
-    send(bus, m);
-    uint32_t t0 = bus->port.time_us(bus->port.ctx);
-    uint32_t tmo = nv_dxl_timeout_us(&bus->timing, (uint32_t)n * reply2_bytes(len), (uint32_t)n);
+    uint32_t end = deadline(bus, send(bus, m), m, (uint32_t)n * reply2_bytes(len), (uint32_t)n);
     uint32_t e0 = rx_errors(&bus->rx);
     size_t left = n;
     nv_dxl_result_t first_bad = NV_DXL_OK, miss = NV_DXL_TIMEOUT;
     while (left > 0) {
-        nv_dxl_result_t r = next_frame(bus, t0, tmo, e0);
+        nv_dxl_result_t r = next_frame(bus, end, e0);
         if (r != NV_DXL_OK) {
             miss = r;
             break;
@@ -764,16 +793,15 @@ nv_dxl_result_t nv_dxl_fast_sync_read(nv_dxl_bus_t *bus, uint16_t addr, uint16_t
     if (n_fast > 0) {
         size_t m = nv_dxl2_sync_read(bus->tx, sizeof bus->tx, addr, len, fast_ids, n_fast, true);
         if (m == 0) return NV_DXL_BAD_ARG;
-        send(bus, m);
-        uint32_t t0 = bus->port.time_us(bus->port.ctx);
+        uint32_t t0 = send(bus, m);
         uint32_t reply = 8u + (uint32_t)n_fast * (len + 4u);
         /* the chained servos answer one after the other: one return delay each, as Sync Read */
-        uint32_t tmo = nv_dxl_timeout_us(&bus->timing, reply, (uint32_t)n_fast);
+        uint32_t end = deadline(bus, t0, m, reply, (uint32_t)n_fast);
         uint32_t e0 = rx_errors(&bus->rx);
         bool ok = false;
         nv_dxl_status_t st[NV_DXL_MAX_SERVOS];
         for (;;) {
-            if (next_frame(bus, t0, tmo, e0) != NV_DXL_OK) break;
+            if (next_frame(bus, end, e0) != NV_DXL_OK) break;
             const nv_dxl_frame_t *f = &bus->rx.frame;
             if (f->id != NV_DXL_BROADCAST_ID || f->inst != NV_DXL_INST_STATUS) continue;
             ok = nv_dxl2_fast_reply_split(f, fast_ids, n_fast, len, st);
@@ -808,13 +836,12 @@ bool nv_dxl_probe_fast(nv_dxl_bus_t *bus, uint8_t id, uint16_t addr, uint16_t le
         return false;
     size_t m = nv_dxl2_sync_read(bus->tx, sizeof bus->tx, addr, len, &id, 1, true);
     if (m == 0) return false;
-    send(bus, m);
-    uint32_t t0 = bus->port.time_us(bus->port.ctx);
-    uint32_t tmo = nv_dxl_timeout_us(&bus->timing, 12u + len, 1);
+    /* the reply of one servo: header 8 + error, ID, data, CRC */
+    uint32_t end = deadline(bus, send(bus, m), m, 12u + len, 1);
     uint32_t e0 = rx_errors(&bus->rx);
     bool ok = false;
     for (;;) {
-        if (next_frame(bus, t0, tmo, e0) != NV_DXL_OK) break;
+        if (next_frame(bus, end, e0) != NV_DXL_OK) break;
         nv_dxl_status_t st;
         const nv_dxl_frame_t *f = &bus->rx.frame;
         if (f->id != NV_DXL_BROADCAST_ID || f->inst != NV_DXL_INST_STATUS) continue;
@@ -838,13 +865,11 @@ size_t nv_dxl_scan(nv_dxl_bus_t *bus, uint8_t *ids, size_t cap)
 {
     if (bus->proto != NV_DXL_PROTO_2) return 0;
     size_t n = nv_dxl2_ping(bus->tx, sizeof bus->tx, NV_DXL_BROADCAST_ID);
-    send(bus, n);
-    uint32_t t0 = bus->port.time_us(bus->port.ctx);
     uint32_t all = NV_DXL2_MAX_ID + 1u;
-    uint32_t tmo = nv_dxl_timeout_us(&bus->timing, all * reply2_bytes(3), all);
+    uint32_t end = deadline(bus, send(bus, n), n, all * reply2_bytes(3), all);
     uint32_t e0 = rx_errors(&bus->rx);
     size_t found = 0;
-    while (next_frame(bus, t0, tmo, e0) == NV_DXL_OK) {
+    while (next_frame(bus, end, e0) == NV_DXL_OK) {
         nv_dxl_status_t st;
         if (!nv_dxl_status_parse(&bus->rx.frame, &st) || st.id > NV_DXL2_MAX_ID) continue;
         bool seen = false;

@@ -209,8 +209,17 @@ uint32_t nv_dxl_bytes_us(uint32_t baud, uint32_t n_bytes);
 
 /* How long to wait, after our request's last byte, for n_replies status packets that total
  * reply_bytes bytes: n_replies * return_delay_us + nv_dxl_bytes_us(reply_bytes) + margin_us.
- * (Each servo of a Sync Read waits its return delay after the one before it.) */
+ * (Each servo of a Sync Read waits its return delay after the one before it.) Saturates at
+ * 2^31 - 1 so a deadline compares wrap-safe. */
 uint32_t nv_dxl_timeout_us(const nv_dxl_timing_t *t, uint32_t reply_bytes, uint32_t n_replies);
+
+/* How long a whole transaction may take, counted from the instant its request's first byte
+ * starts on the wire: nv_dxl_bytes_us(request_bytes) + nv_dxl_timeout_us(reply_bytes,
+ * n_replies). Every transaction below waits this long. The request's own time matters at a low
+ * baud: a 15-byte Fast Sync Read probe takes 2.6 ms to send at 57600 bit/s, more than the slack
+ * of a typical margin (docs/dynamixel.md "Timeouts"). */
+uint32_t nv_dxl_txn_timeout_us(const nv_dxl_timing_t *t, uint32_t request_bytes,
+                               uint32_t reply_bytes, uint32_t n_replies);
 
 /* ---------------------------------------------------------------------------------------
  * Transactions over a port. The port is three callbacks so the same code runs over hal.h on
@@ -259,6 +268,13 @@ typedef struct nv_dxl_bus {
     nv_dxl_timing_t timing;
     uint8_t proto;
     uint8_t n_servos;
+    /* When the last byte we wrote leaves the wire, by port.time_us, as computed from the baud
+     * at each write; tx_queued says the value is set. A port whose write returns before the
+     * bytes are out (a pty or socket on the posix port, a UART with a FIFO or DMA) would
+     * otherwise start a reply's timeout while earlier packets, such as the Sync Writes of the
+     * goals and of Torque Enable, are still going out ahead of the request. */
+    bool tx_queued;
+    uint32_t tx_end_us;
     nv_dxl_servo_counters_t servo[NV_DXL_MAX_SERVOS];
     nv_dxl_rx_t rx;
     uint8_t tx[NV_DXL_TX_CAP];

@@ -65,6 +65,7 @@ nv_slots_err_t nv_slots_init(nv_slots_t *s, const nv_storage_t *st, uint32_t era
     memset(s, 0, sizeof *s);
     s->st = *st;
     s->writing = NV_SLOTS_NONE;
+    s->undo_slot = NV_SLOTS_NONE;
     if (erase_block == 0) erase_block = 1;
     s->data_off = erase_block > 32u ? erase_block : 32u;
     /* round the data offset and the slot size to whole erase blocks */
@@ -102,6 +103,7 @@ nv_slots_err_t nv_slots_begin(nv_slots_t *s, uint32_t len, uint32_t crc, uint8_t
     /* step 1: the idle slot is invalid from now on, whatever its old header said */
     uint8_t zero[NV_SLOTS_HEADER_BYTES] = {0};
     s->writing = NV_SLOTS_NONE;
+    s->undo_slot = NV_SLOTS_NONE;   /* the boot order an undo would restore is gone */
     s->hdr[idle].valid = false;
     if (!s->st.write(s->st.ctx, slot_base(s, idle), zero, sizeof zero)) return NV_SLOTS_ERR_IO;
     s->writing = idle;
@@ -182,9 +184,18 @@ nv_slots_err_t nv_slots_read_pending(const nv_slots_t *s, uint32_t offset, uint8
 
 nv_slots_err_t nv_slots_activate(nv_slots_t *s, uint8_t slot)
 {
-    if (slot >= NV_SLOTS_N || !s->hdr[slot].valid || s->writing != NV_SLOTS_NONE)
-        return NV_SLOTS_ERR_STATE;
-    if (nv_slots_pick(s, NV_SLOTS_NONE) == slot) return NV_SLOTS_OK;
+    s->undo_slot = NV_SLOTS_NONE;
+    if (slot >= NV_SLOTS_N || !s->hdr[slot].valid) return NV_SLOTS_ERR_STATE;
+    uint8_t newest = nv_slots_pick(s, NV_SLOTS_NONE);
+    /* Already the boot slot: nothing to write. This comes before the upload check: an upload
+     * begun and never committed (the host gave up, the cable was pulled) used to leave
+     * `writing` set, and ACTIVATE of the very gait that was running and booting was then
+     * refused with a bare STATE error until the next UPLOAD_BEGIN or reset. */
+    if (newest == slot) return NV_SLOTS_OK;
+    /* With two slots the upload goes to the idle one, which begin made invalid, so this
+     * refuses nothing the check above lets through; it keeps a rollback from racing a commit
+     * if the store ever holds more slots. */
+    if (s->writing != NV_SLOTS_NONE) return NV_SLOTS_ERR_STATE;
     uint32_t next = newest_seq(s) + 1u;
     if (next == 0xFFFFFFFFu) next = 1u;
     const nv_slot_header_t h = s->hdr[slot];
@@ -193,7 +204,19 @@ nv_slots_err_t nv_slots_activate(nv_slots_t *s, uint8_t slot)
         return NV_SLOTS_ERR_IO;
     }
     read_header(s, slot);
-    return s->hdr[slot].valid ? NV_SLOTS_OK : NV_SLOTS_ERR_VERIFY;
+    if (!s->hdr[slot].valid) return NV_SLOTS_ERR_VERIFY;
+    s->undo_slot = newest;
+    return NV_SLOTS_OK;
+}
+
+nv_slots_err_t nv_slots_activate_undo(nv_slots_t *s)
+{
+    uint8_t prev = s->undo_slot;
+    s->undo_slot = NV_SLOTS_NONE;
+    if (prev == NV_SLOTS_NONE || prev >= NV_SLOTS_N || !s->hdr[prev].valid) return NV_SLOTS_OK;
+    nv_slots_err_t e = nv_slots_activate(s, prev);
+    s->undo_slot = NV_SLOTS_NONE;   /* an undo is not undone */
+    return e;
 }
 
 const char *nv_slots_strerror(nv_slots_err_t err)

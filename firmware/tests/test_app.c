@@ -517,6 +517,25 @@ static void test_conversions(void)
     nv_servo_decode_present(&ax, blk, &ticks, &vel, &load);
     NV_CHECK_EQ_INT(ticks, 512);
     NV_CHECK_EQ_INT(vel, -10);
+    NV_CHECK_EQ_INT(load, 0);
+    /* Present Load (e-manual): 0..1023 counter-clockwise, 1024..2047 clockwise, bits 0-9 the
+     * magnitude; clockwise comes out negative, as Present Speed does */
+    const struct { uint16_t wire; int16_t want; } loads[] = {
+        {100, 100}, {1023, 1023}, {0x400 | 100, -100}, {2047, -1023}, {0x400, 0}, {1, 1},
+    };
+    for (size_t k = 0; k < sizeof loads / sizeof loads[0]; k++) {
+        blk[4] = (uint8_t)(loads[k].wire & 0xFF);
+        blk[5] = (uint8_t)(loads[k].wire >> 8);
+        nv_servo_decode_present(&ax, blk, &ticks, &vel, &load);
+        NV_CHECK_EQ_INT(load, loads[k].want);
+        NV_CHECK_EQ_INT(ticks, 512);    /* the neighbours are untouched */
+        NV_CHECK_EQ_INT(vel, -10);
+    }
+    /* the X series' Present Current/Load is two's complement: -7 stays -7 */
+    uint8_t xblk[10] = {0xF9, 0xFF, 0, 0, 0, 0, 0x00, 0x08, 0, 0};
+    nv_servo_decode_present(&x, xblk, &ticks, &vel, &load);
+    NV_CHECK_EQ_INT(load, -7);
+    NV_CHECK_EQ_INT(ticks, 2048);
 }
 
 static void test_servo_map_codec(void)
@@ -987,6 +1006,96 @@ static void test_boot_fallback(void)
     NV_CHECK_EQ_INT(app.active_slot, slot);
 }
 
+/* Bug: ACTIVATE of the slot that is already the boot slot (and runs) was refused with a bare
+ * STATE error after an upload had been begun and never committed (a cable pulled, a host that
+ * gave up): nv_slots_activate refused every slot while an upload was open. */
+static void test_activate_the_boot_slot_after_an_abandoned_upload(void)
+{
+    reply_t r;
+    fresh_board();
+    uint8_t slot = 0xFF;
+    NV_CHECK_EQ_INT(upload(gait, gait_len, &slot), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);     /* again: idempotent */
+    NV_CHECK_EQ_INT(r.p[0], slot);
+    /* a second gait's upload stops after its first chunk */
+    static uint8_t other[1024];
+    size_t other_len = build_gait(other, "other7");
+    uint8_t p[NV_LINK_MAX_PAYLOAD];
+    put32(p, (uint32_t)other_len);
+    put32(p + 4, nv_crc32(0, other, other_len));
+    NV_CHECK_EQ_INT(request(NV_LINK_UPLOAD_BEGIN, p, 8, &r), 0);
+    NV_CHECK(r.p[2] != slot);
+    put32(p, 0);
+    memcpy(p + 4, other, 100);
+    NV_CHECK_EQ_INT(request(NV_LINK_UPLOAD_CHUNK, p, 104, &r), 0);
+    /* the running, booting gait can still be activated */
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+    NV_CHECK_EQ_INT(r.cmd, NV_LINK_ACTIVATE | NV_LINK_REPLY);
+    NV_CHECK_EQ_INT(app.active_slot, slot);
+    NV_CHECK_EQ_INT(nv_slots_pick(&app.slots, NV_SLOTS_NONE), slot);
+    /* the half-written slot is not a gait */
+    uint8_t half = slot == 0 ? 1u : 0u;
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &half, 1, &r), NV_LINK_E_STATE);
+    NV_CHECK(r.n > 2 && strstr((const char *)r.p + 2, "no valid gait") != NULL);
+    /* a fresh upload of the second gait goes through, then back to the first and again */
+    uint8_t s2 = 0xFF;
+    NV_CHECK_EQ_INT(upload(other, other_len, &s2), 0);
+    NV_CHECK_EQ_INT(s2, half);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &s2, 1, &r), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+    NV_CHECK_EQ_INT(app.active_slot, slot);
+    NV_CHECK_EQ_INT(app.body.name_hash, nv_crc32(0, (const uint8_t *)"biped2", 6));
+    boot();
+    NV_CHECK_EQ_INT(app.active_slot, slot);
+}
+
+/* Bug: the link server makes the slot the boot slot before the app verifies its gait, so a
+ * valid slot whose gait nv_gait_load refuses (sealed by another firmware version, here a bad
+ * image sealed directly) stayed the boot slot after ACTIVATE was refused. Boot fell back to the
+ * other slot, and the next upload, aimed at the slot that is not the newest, overwrote the
+ * running gait's slot: a cut in it left no gait to boot. */
+static void test_refused_activate_keeps_the_boot_slot(void)
+{
+    reply_t r;
+    fresh_board();
+    uint8_t good = 0xFF;
+    NV_CHECK_EQ_INT(upload(gait, gait_len, &good), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &good, 1, &r), 0);
+    uint8_t bad[1024];
+    memcpy(bad, gait, gait_len);
+    bad[gait_len - 1] ^= 1;                     /* the gait's own CRC */
+    uint8_t b;
+    uint32_t seq;
+    NV_CHECK_EQ_INT(nv_slots_begin(&app.slots, (uint32_t)gait_len, nv_crc32(0, bad, gait_len), &b), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_write(&app.slots, 0, bad, gait_len), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_commit(&app.slots, &b, &seq), NV_SLOTS_OK);
+    NV_CHECK(b != good);
+    /* roll back to the good gait: it is the boot slot again */
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &good, 1, &r), 0);
+    NV_CHECK_EQ_INT(nv_slots_pick(&app.slots, NV_SLOTS_NONE), good);
+    /* ACTIVATE of the bad slot: refused, and the boot slot is still the good one */
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &b, 1, &r), NV_LINK_E_IMAGE);
+    NV_CHECK(strstr((const char *)r.p + 2, "CRC") != NULL);
+    NV_CHECK_EQ_INT(app.active_slot, good);
+    NV_CHECK_EQ_INT(nv_slots_pick(&app.slots, NV_SLOTS_NONE), good);
+    boot();
+    NV_CHECK_EQ_INT(app.active_slot, good);
+    NV_CHECK_EQ_INT(app.load_err, NV_GAIT_OK);       /* the good slot booted first time */
+    /* the next upload goes over the refused slot, never over the running gait's */
+    static uint8_t other[1024];
+    size_t other_len = build_gait(other, "other7");
+    uint8_t s3 = 0xFF;
+    NV_CHECK_EQ_INT(upload(other, other_len, &s3), 0);
+    NV_CHECK_EQ_INT(s3, b);
+    NV_CHECK_EQ_INT(request(NV_LINK_INFO, NULL, 0, &r), 0);
+    nv_link_info_t info;
+    NV_CHECK(nv_link_info_unpack(r.p, r.n, &info));
+    NV_CHECK(info.slot[good].valid);
+    NV_CHECK_EQ_INT(info.slot[good].crc, rd32(gait + gait_len - 4));
+}
+
 static void test_protocol1_ax12(void)
 {
     /* two AX-12A on Protocol 1.0 at 1 Mbps: zero 512, ticks [200, 824], torque off on faults */
@@ -1058,6 +1167,8 @@ int main(void)
     test_refused_activate_while_running_keeps_the_boot_slot();
     test_status_gives_the_stop_text();
     test_boot_fallback();
+    test_activate_the_boot_slot_after_an_abandoned_upload();
+    test_refused_activate_keeps_the_boot_slot();
     test_protocol1_ax12();
     return nv_test_summary("test_app");
 }

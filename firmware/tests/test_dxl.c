@@ -307,6 +307,16 @@ static void test_timing(void)
     NV_CHECK_EQ_INT(nv_dxl_timeout_us(&t, 12 * 15, 12), 12 * 500 + 1800 + 300);
     t.baud = 0;
     NV_CHECK_EQ_INT(nv_dxl_timeout_us(&t, 1, 1), 0x7FFFFFFF);
+    NV_CHECK_EQ_INT(nv_dxl_txn_timeout_us(&t, 1, 1, 1), 0x7FFFFFFF);
+    /* the whole transaction, from the request's first byte: an 8-servo Fast Sync Read of the
+     * 10-byte present block at 57600 bit/s, return delay 0, margin 2000 us: 22 B request
+     * (3819.4 us) + 120 B reply (20833.3 us), each rounded up, + margin */
+    nv_dxl_timing_t low = {.baud = 57600, .return_delay_us = 0, .margin_us = 2000};
+    NV_CHECK_EQ_INT(nv_dxl_txn_timeout_us(&low, 22, 120, 8), 3820 + 20834 + 2000);
+    low.return_delay_us = 500;
+    NV_CHECK_EQ_INT(nv_dxl_txn_timeout_us(&low, 22, 120, 8), 3820 + 8 * 500 + 20834 + 2000);
+    /* request time alone is not enough at 57600: the reply is counted too */
+    NV_CHECK(nv_dxl_txn_timeout_us(&low, 15, 22, 1) > nv_dxl_bytes_us(57600, 15 + 22));
 }
 
 /* ---------------------------------------------------------------------------------------
@@ -333,6 +343,15 @@ typedef struct fake_bus {
     int corrupt_next;      /* flip a bit in the next reply byte k (1-based); 0 = off */
     int writes;
     uint8_t last_inst;
+    /* Wire mode (baud != 0): the line of the posix port in lockstep (sim/dxl_bus.py), whose
+     * write returns at once. The master's bytes go out one after another from when the line
+     * is free, the servos answer return_delay_us after the request's last byte, and a reply
+     * byte can be read only once its stop bit has arrived. An empty read waits one bus poll
+     * (NV_APP_BUS_POLL_US, 20 us), as the firmware's port does. */
+    uint32_t baud, return_delay_us;
+    uint32_t line_end_us;  /* the master's last byte leaves the wire */
+    uint32_t reply_us;     /* the first reply byte starts */
+    int fast_reads;        /* Fast Sync Read requests seen */
 } fake_bus_t;
 
 static fake_servo_t *fake_find(fake_bus_t *fb, uint8_t id)
@@ -363,6 +382,7 @@ static void fake_handle(fake_bus_t *fb, const nv_dxl_frame_t *f)
 {
     const uint8_t *p = f->params;
     fb->last_inst = f->inst;
+    if (f->inst == NV_DXL_INST_FAST_SYNC_READ) fb->fast_reads++;
     fake_servo_t *s = fake_find(fb, f->id);
     bool v2 = fb->proto == NV_DXL_PROTO_2;
     switch (f->inst) {
@@ -441,11 +461,19 @@ static void fake_handle(fake_bus_t *fb, const nv_dxl_frame_t *f)
     }
 }
 
+/* ns of one byte at the fake's baud, exact, so the wire arithmetic does not drift */
+static uint64_t fake_byte_ns(const fake_bus_t *fb) { return 10u * 1000000000ull / fb->baud; }
+
 static void fake_write(void *ctx, const uint8_t *d, size_t n)
 {
     fake_bus_t *fb = ctx;
     fb->writes++;
     fb->qn = fb->qi = 0;
+    if (fb->baud) {
+        uint32_t start = (int32_t)(fb->line_end_us - fb->now_us) > 0 ? fb->line_end_us : fb->now_us;
+        fb->line_end_us = start + (uint32_t)((n * fake_byte_ns(fb) + 999u) / 1000u);
+        fb->reply_us = fb->line_end_us + fb->return_delay_us;
+    }
     for (size_t i = 0; i < n; i++)
         if (nv_dxl_rx_feed(&fb->rx, d[i]) == NV_DXL_RX_FRAME) fake_handle(fb, &fb->rx.frame);
 }
@@ -454,6 +482,15 @@ static size_t fake_read(void *ctx, uint8_t *buf, size_t cap)
 {
     fake_bus_t *fb = ctx;
     size_t k = 0;
+    if (fb->baud) {
+        while (k < cap && fb->qi < fb->qn) {
+            uint32_t arrived = fb->reply_us + (uint32_t)(((fb->qi + 1u) * fake_byte_ns(fb) + 999u) / 1000u);
+            if ((int32_t)(fb->now_us - arrived) < 0) break;
+            buf[k++] = fb->q[fb->qi++];
+        }
+        if (k == 0) fb->now_us += 20u;
+        return k;
+    }
     while (k < cap && fb->qi < fb->qn) {
         buf[k++] = fb->q[fb->qi++];
         fb->now_us += 10;   /* one byte at 1 Mbps */
@@ -464,7 +501,7 @@ static size_t fake_read(void *ctx, uint8_t *buf, size_t cap)
 static uint32_t fake_time(void *ctx)
 {
     fake_bus_t *fb = ctx;
-    fb->now_us += 7;
+    fb->now_us += fb->baud ? 1u : 7u;
     return fb->now_us;
 }
 
@@ -579,6 +616,70 @@ static void test_transactions_2(void)
     NV_CHECK_EQ_INT(nv_dxl_ping(&bus, NV_DXL_BROADCAST_ID, &model, &fw), NV_DXL_BAD_ARG);
 }
 
+/* The wire at 57600 bit/s with the virtual robot's settings (return delay 0, margin 2000 us,
+ * main_posix.c): each transaction must wait for its request's own bytes, queued packets
+ * ahead of it, and the reply, at the baud. Before the timeout counted the request, the Fast
+ * Sync Read probe of one servo (15 B request, 2.6 ms, + 22 B reply, 3.8 ms) gave up after
+ * 5.8 ms, so START marked every servo no_fast; and a read after the Sync Writes of arming
+ * (goals, Torque Enable, goals: 24 ms at this baud) timed out while they were still going out. */
+static void test_low_baud(void)
+{
+    const uint32_t bauds[] = {57600, 115200, 1000000};
+    for (size_t b = 0; b < sizeof bauds / sizeof bauds[0]; b++) {
+        fake_init(&fb, NV_DXL_PROTO_2, &bus, 6, true);
+        fb.baud = bauds[b];
+        fb.line_end_us = fb.now_us;   /* the line is idle at the start */
+        bus.timing.baud = bauds[b];
+        bus.timing.margin_us = 2000;
+        const uint8_t ids[] = {1, 2, 3, 4, 5, 6};
+        uint8_t got[6 * 10];
+        nv_dxl_result_t res[6];
+        /* the 10-byte present block at 126 (load, velocity, position) the loop reads */
+        for (int k = 0; k < 6; k++)
+            for (int a = 126; a < 136; a++) fb.servo[k].table[a] = (uint8_t)(16 * k + a);
+
+        for (uint8_t id = 1; id <= 6; id++) NV_CHECK(nv_dxl_probe_fast(&bus, id, 126, 10));
+        for (int k = 0; k < 6; k++) NV_CHECK(!nv_dxl_servo(&bus, ids[k])->no_fast);
+
+        uint16_t model = 0;
+        NV_CHECK_EQ_INT(nv_dxl_ping(&bus, 4, &model, NULL), NV_DXL_OK);
+        NV_CHECK_EQ_INT(model, 1200);
+        NV_CHECK_EQ_INT(nv_dxl_read(&bus, 5, 126, 10, got), NV_DXL_OK);
+        NV_CHECK_EQ_INT(got[0], 16 * 4 + 126);
+        const uint8_t one = 1;
+        NV_CHECK_EQ_INT(nv_dxl_write(&bus, 2, 64, &one, 1), NV_DXL_OK);
+        NV_CHECK_EQ_INT(nv_dxl_sync_read(&bus, 126, 10, ids, 6, got, res), NV_DXL_OK);
+        NV_CHECK_EQ_INT(got[5 * 10 + 9], 16 * 5 + 135);
+
+        /* arming: three Sync Writes whose bytes are still queued when the read is sent; the
+         * Fast Sync Read must succeed as such (no fallback: one request, no Sync Read) */
+        uint8_t goal[6 * 4], torque[6] = {1, 1, 1, 1, 1, 1};
+        for (int i = 0; i < 24; i++) goal[i] = (uint8_t)(0x40 + i);
+        NV_CHECK_EQ_INT(nv_dxl_sync_write(&bus, 116, 4, ids, 6, goal), NV_DXL_OK);
+        NV_CHECK_EQ_INT(nv_dxl_sync_write(&bus, 64, 1, ids, 6, torque), NV_DXL_OK);
+        NV_CHECK_EQ_INT(nv_dxl_sync_write(&bus, 116, 4, ids, 6, goal), NV_DXL_OK);
+        int f0 = fb.fast_reads, w0 = fb.writes;
+        memset(got, 0, sizeof got);
+        NV_CHECK_EQ_INT(nv_dxl_fast_sync_read(&bus, 126, 10, ids, 6, got, res), NV_DXL_OK);
+        NV_CHECK_EQ_INT(fb.fast_reads - f0, 1);
+        NV_CHECK_EQ_INT(fb.writes - w0, 1);
+        NV_CHECK_EQ_INT(fb.last_inst, NV_DXL_INST_FAST_SYNC_READ);
+        NV_CHECK_EQ_INT(got[3 * 10 + 4], 16 * 3 + 130);
+        for (int k = 0; k < 6; k++) NV_CHECK_EQ_INT(nv_dxl_servo(&bus, ids[k])->timeouts, 0);
+
+        /* a silent servo still times out, and no later than the transaction's whole budget
+         * (request + reply + margin) after the line was free, plus one poll */
+        fb.servo[2].silent = true;
+        uint32_t t0 = fb.now_us;
+        NV_CHECK_EQ_INT(nv_dxl_read(&bus, 3, 126, 10, got), NV_DXL_TIMEOUT);
+        uint32_t waited = fb.now_us - t0;
+        uint32_t budget = nv_dxl_txn_timeout_us(&bus.timing, 14, 11 + 10 + 3, 1);
+        NV_CHECK(waited >= budget);
+        NV_CHECK(waited <= budget + 40u);
+        fb.servo[2].silent = false;
+    }
+}
+
 static void test_transactions_1(void)
 {
     fake_init(&fb, NV_DXL_PROTO_1, &bus, 3, false);
@@ -611,6 +712,7 @@ int main(void)
     test_protocol_1();
     test_timing();
     test_transactions_2();
+    test_low_baud();
     test_transactions_1();
     return nv_test_summary("test_dxl");
 }

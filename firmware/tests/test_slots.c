@@ -148,6 +148,99 @@ static void test_basics(void)
     NV_CHECK_EQ_INT(nv_slots_begin(&s, 1, 0, NULL), NV_SLOTS_ERR_GEOMETRY);
 }
 
+/* ACTIVATE of the slot that is already the boot slot. Bug: an upload begun and never
+ * committed (the host gave up mid-upload, the cable was pulled) left `writing` set, and
+ * nv_slots_activate refused any slot while it was, so re-activating the gait that was running
+ * and booting failed with NV_SLOTS_ERR_STATE ("no upload in progress, or no such valid slot",
+ * a bare STATE error on the link) until the next UPLOAD_BEGIN or reset. */
+static void test_activate_the_boot_slot_again(void)
+{
+    nv_slots_t s;
+    memset(fs.mem, 0xFF, sizeof fs.mem);
+    fs.budget = -1;
+    fs.dead = false;
+    NV_CHECK_EQ_INT(nv_slots_init(&s, &storage, 1), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(upload(&s, img1, sizeof img1), NV_SLOTS_OK);     /* slot 0, seq 1 */
+    /* activating the boot slot again and again: success, and nothing is written */
+    fs.written = 0;
+    NV_CHECK_EQ_INT(nv_slots_activate(&s, 0), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_activate(&s, 0), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(fs.written, 0);
+    NV_CHECK_EQ_INT(s.hdr[0].seq, 1);
+
+    /* an upload to slot 1 stops after one chunk and is never committed */
+    uint8_t k = 9;
+    NV_CHECK_EQ_INT(nv_slots_begin(&s, sizeof img2, nv_crc32(0, img2, sizeof img2), &k), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(k, 1);
+    NV_CHECK_EQ_INT(nv_slots_write(&s, 0, img2, 37), NV_SLOTS_OK);
+    fs.written = 0;
+    NV_CHECK_EQ_INT(nv_slots_activate(&s, 0), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(fs.written, 0);
+    NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 0);
+    /* the slot being written is not a gait to activate */
+    NV_CHECK_EQ_INT(nv_slots_activate(&s, 1), NV_SLOTS_ERR_STATE);
+    NV_CHECK_EQ_INT(nv_slots_activate(&s, 2), NV_SLOTS_ERR_STATE);
+    /* the upload can still be finished, and then it is the boot gait */
+    NV_CHECK_EQ_INT(nv_slots_write(&s, 37, img2 + 37, sizeof img2 - 37), NV_SLOTS_OK);
+    uint32_t seq = 0;
+    NV_CHECK_EQ_INT(nv_slots_commit(&s, &k, &seq), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(k, 1);
+    NV_CHECK_EQ_INT(seq, 2);
+    NV_CHECK_EQ_INT(boot(got, NULL), sizeof img2);
+
+    /* upload to the other slot, then activate back (a rollback), then the same slot again */
+    NV_CHECK_EQ_INT(nv_slots_activate(&s, 0), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(s.hdr[0].seq, 3);
+    fs.written = 0;
+    NV_CHECK_EQ_INT(nv_slots_activate(&s, 0), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(fs.written, 0);
+    NV_CHECK_EQ_INT(boot(got, &seq), sizeof img1);
+    NV_CHECK_EQ_INT(seq, 3);
+    /* and after a reboot on that storage, too */
+    NV_CHECK_EQ_INT(nv_slots_init(&s, &storage, 1), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_activate(&s, 0), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 0);
+}
+
+/* nv_slots_activate_undo: the app's verifier refused the gait after the store made its slot
+ * the boot slot; the previous boot slot becomes the newest again. */
+static void test_activate_undo(void)
+{
+    nv_slots_t s;
+    memset(fs.mem, 0xFF, sizeof fs.mem);
+    fs.budget = -1;
+    fs.dead = false;
+    NV_CHECK_EQ_INT(nv_slots_init(&s, &storage, 1), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_activate_undo(&s), NV_SLOTS_OK);     /* nothing to undo */
+    NV_CHECK_EQ_INT(upload(&s, img1, sizeof img1), NV_SLOTS_OK);  /* slot 0, seq 1 */
+    NV_CHECK_EQ_INT(upload(&s, img2, sizeof img2), NV_SLOTS_OK);  /* slot 1, seq 2 */
+    NV_CHECK_EQ_INT(nv_slots_activate(&s, 0), NV_SLOTS_OK);       /* rollback: slot 0, seq 3 */
+    NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 0);
+    NV_CHECK_EQ_INT(nv_slots_activate_undo(&s), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 1);
+    NV_CHECK_EQ_INT(s.hdr[1].seq, 4);
+    NV_CHECK_EQ_INT(boot(got, NULL), sizeof img2);
+    /* an undo is not undone, and a second undo does nothing */
+    fs.written = 0;
+    NV_CHECK_EQ_INT(nv_slots_activate_undo(&s), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(fs.written, 0);
+    NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 1);
+    /* activating the boot slot writes nothing, so undoing it must not move the boot slot */
+    NV_CHECK_EQ_INT(nv_slots_activate(&s, 1), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_activate_undo(&s), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(fs.written, 0);
+    NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 1);
+    /* an upload begun after an activate forgets the undo */
+    NV_CHECK_EQ_INT(nv_slots_activate(&s, 0), NV_SLOTS_OK);
+    uint8_t k;
+    NV_CHECK_EQ_INT(nv_slots_begin(&s, sizeof img3, nv_crc32(0, img3, sizeof img3), &k), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(k, 1);
+    fs.written = 0;
+    NV_CHECK_EQ_INT(nv_slots_activate_undo(&s), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(fs.written, 0);
+    NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 0);
+}
+
 static uint8_t snapshot[MEM_BYTES];
 
 /* From the storage in `snapshot`, run op with the power cut at every byte k; after each cut
@@ -231,6 +324,8 @@ int main(void)
     fill(img2, sizeof img2, 2);
     fill(img3, sizeof img3, 3);
     test_basics();
+    test_activate_the_boot_slot_again();
+    test_activate_undo();
     test_power_cut();
     return nv_test_summary("test_slots");
 }

@@ -180,6 +180,36 @@ def test_a_cut_upload_leaves_the_previous_gait_active_and_a_retry_succeeds(fw, g
     assert (rep["slot"], rep["sequence"], rep["active_slot"]) == (1, 2, 1)
 
 
+def test_activating_the_boot_slot_again_after_a_cut_upload_succeeds(fw, gaits, capsys):
+    # Bug: after an upload cut mid-way, ACTIVATE of the gait that runs and boots was refused
+    # with a bare STATE error (nv_slots_activate refused every slot while an upload was open)
+    a, b = gaits
+    f = fw()
+    assert main(["upload", str(a), "--port", f.path, "--json", *FAST]) == 0
+    capsys.readouterr()
+    robot = robot_port.connect(f.path, timeout_s=0.2, retries=1,
+                               opener=lambda p, baud: CutCable(link.open_serial(p, baud), 4))
+    with pytest.raises(CliError):
+        upload.upload(robot, b.read_bytes())
+    robot.close()
+    robot = robot_port.connect(f.path, timeout_s=0.5)
+    robot.client.activate(0)
+    robot.client.activate(0)                          # idempotent
+    info = robot.client.info()
+    assert info.active_slot == 0 and info.slots[0].valid and info.slots[0].seq == 1
+    assert not info.slots[1].valid                    # the cut upload's slot
+    robot.close()
+    # upload b to the other slot, then activate back, then the same slot again
+    assert main(["upload", str(b), "--port", f.path, "--json", *FAST]) == 0
+    assert json.loads(capsys.readouterr().out)["active_slot"] == 1
+    robot = robot_port.connect(f.path, timeout_s=0.5)
+    robot.client.activate(0)
+    robot.client.activate(0)
+    info = robot.client.info()
+    assert info.active_slot == 0 and [s.seq for s in info.slots] == [3, 2]
+    robot.close()
+
+
 def test_a_gait_for_another_body_is_refused_by_name(fw, gaits, tmp_path, capsys):
     a, _ = gaits
     f = fw()

@@ -80,3 +80,22 @@ def test_bench_bus_rejects_bad_options(capsys):
     assert "--servos" in capsys.readouterr().err
     assert main(["bench", "bus", "quadruped_xl330", "--servos", "20"]) == 2
     assert main(["bench", "bus", "quadruped_xl330", "--baud", "12345"]) == 2
+
+
+def test_bench_bus_at_57600_keeps_fast_sync_read(bench_result, capsys):
+    # At 57600 bit/s a byte takes 174 us, so a request's own time on the wire and the Sync
+    # Writes still queued ahead of it (arming writes goals, Torque Enable, goals: 24 ms) are
+    # longer than the bus margin. The firmware's timeouts used to leave both out: the START
+    # probe timed out, every servo fell back to Sync Read, and reads timed out at arming while
+    # the writes were still going out, so the loop re-armed over and over (nv_dxl.c send()).
+    assert main(["bench", "bus", "quadruped_xl330", "--servos", "8", "--baud", "57600",
+                 "--seconds", "0.4", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["baud"] == 57600
+    (c,) = res["cases"]
+    assert c["read"] == "fast_sync_read"          # the probe at START succeeded
+    assert c["firmware_state"] == 2               # running, not re-arming in soft start
+    assert c["wire_limit_hz"] == pytest.approx(bb.wire_limit_hz(8, 57600), abs=0.01)
+    assert c["bytes_per_cycle"] == pytest.approx(c["wire_bytes_per_cycle"], abs=0.5)
+    assert c["ticks"] >= 10
+    assert 0.9 <= c["ratio"] <= 1.0 + 1e-6
