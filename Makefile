@@ -120,21 +120,27 @@ pytest: ext
 
 test: ctest core-rules qemu-test firmware-builds arduino-pio-check pytest
 
-# The main job on the built-in simulated robots, in a few minutes (out/ is git-ignored).
-demo: ext
-	@mkdir -p out/demo
-	@echo "== 1/4 one Matsuoka oscillator unit through the fixed-point C core"
+# The main job on the built-in simulated robot, in two minutes or so (out/ is git-ignored):
+# evolve a gait for the virtual Dynamixel quadruped, compile it, upload it over the host link to
+# the real firmware driving the simulated servos, and compare its walk with the simulation's.
+DEMO := out/demo/quadruped_xl330
+demo: ext firmware-posix
+	@mkdir -p $(DEMO)
+	@echo "== 1/6 one Matsuoka oscillator unit through the fixed-point C core"
 	$(NERVO) cpg --tau 1 --T 12 --b 2.5 --u0 1 --w 2 --h 0.01 --seconds 400 --csv out/cpg.csv --plot out/cpg.png
-	@echo "== 2/4 evolve a gait for the thesis lamp (luxo2): GA + GP, MuJoCo, the C core"
-	$(NERVO) evolve luxo2 --quick --resume out/demo/luxo2
-	@echo "== 3/4 replay it on flat ground and on the 5-degree ramp, and draw it"
-	$(NERVO) replay out/demo/luxo2/best.gait --json
-	$(NERVO) replay out/demo/luxo2/best.gait --terrain ramp --json
-	$(NERVO) replay out/demo/luxo2/best.gait --render out/demo/luxo2/luxo2.gif --size 240x180 --fps 15
-	@echo "== 4/4 the firmware on the virtual Dynamixel quadruped: servo map and the shipped evolved"
-	@echo "   gait (docs/results/quadruped_xl330) sent over the host link, then 10 s of walking"
-	$(NERVO) virtual-robot quadruped_xl330 --gait docs/results/quadruped_xl330/best.gait --seconds 10 --speed 0 --json
-	@echo "wrote out/cpg.png, out/demo/luxo2/fitness.png, out/demo/luxo2/luxo2.gif, out/demo/luxo2/best.gait"
+	@echo "== 2/6 evolve a gait for the Dynamixel quadruped (8 x XL330): GA + GP over the firmware's"
+	@echo "   own controller in MuJoCo, 3 randomized 10 s trials per individual, 40 x 10 generations"
+	$(NERVO) evolve quadruped_xl330 --quick --steps 10000 --generations 10 --resume $(DEMO)
+	@echo "== 3/6 the gait image as the board runs it (the OpenRB-150 is a Cortex-M0+)"
+	$(NERVO) compile $(DEMO)/best.gait --target cortex-m0plus
+	@echo "== 4/6 start the virtual robot (posix firmware + simulated servos, lockstep), set the servo"
+	@echo "   map and upload the gait over the host link, START, walk 10 s; beside it, nervo replay"
+	$(NERVO) virtual-robot quadruped_xl330 --gait $(DEMO)/best.gait --seconds 10 --speed 0 --compare --plot $(DEMO)/firmware_vs_replay.png
+	@echo "== 5/6 draw the walk"
+	$(NERVO) replay $(DEMO)/best.gait --render $(DEMO)/quadruped_xl330.gif --size 320x240 --fps 15
+	@echo "== 6/6 the same path for the gait a 27-minute evolution found (docs/results/quadruped_xl330)"
+	$(NERVO) virtual-robot quadruped_xl330 --gait docs/results/quadruped_xl330/best.gait --seconds 10 --speed 0 --compare
+	@echo "wrote out/cpg.png and, in $(DEMO): best.gait, fitness.png, firmware_vs_replay.png, quadruped_xl330.gif"
 
 clean:
 	rm -rf $(BUILD) nervo/*.so

@@ -398,3 +398,62 @@ def test_cli_with_a_gait_is_the_host_too_and_reports_the_distance_since_start(fi
     assert g["ran_s"] >= 1.5 and g["run_state"] in (1, 2) and g["stop_reason"] == STOP_NONE
     assert g["ticks"] >= 145 and rep["error"] is None and rep["firmware_exit"] == 0
     assert rep["sim_seconds"] >= g["ran_s"] and isinstance(g["distance_since_start_m"], float)
+
+
+EVOLVED_GAIT = Path(__file__).resolve().parent.parent / "docs" / "results" / "quadruped_xl330" / \
+    "best.gait"
+
+
+def replay_json(capsys, *argv) -> dict:
+    capsys.readouterr()
+    assert main(["replay", str(EVOLVED_GAIT), "--json", *argv]) == 0
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def test_an_evolved_gait_walks_through_the_firmware_as_far_as_replay_says(firmware, capsys,
+                                                                           tmp_path):
+    """Issue 7: the shipped evolved quadruped gait, uploaded over the link to the posix firmware
+    on the virtual robot, walks within 5 % of `nervo replay` of the same image in 10 s of
+    simulated time. Both count from the first tick (the firmware arms the servos where the
+    held body stands, then soft-starts; replay models that: sim/servo_eval.py) and measure the
+    centre of mass. What remains (about 2 %, docs/try_without_hardware.md): replay reads the
+    servos one tick late (the manifest's bus_latency_ticks = 1) where the firmware at 1 Mbps
+    reads them 1.2 ms before it writes, and steps physics at 2 ms, not 1 ms."""
+    rep = replay_json(capsys)
+    assert rep["body"] == "quadruped_xl330" and not rep["fell"]
+    plot = tmp_path / "cmp.png"
+    assert main(["virtual-robot", "quadruped_xl330", "--gait", str(EVOLVED_GAIT), "--seconds",
+                 "10", "--speed", "0", "--firmware-binary", str(firmware), "--json",
+                 "--compare", "--plot", str(plot)]) == 0
+    vr = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    g, cmp = vr["gait"], vr["compare"]
+    assert vr["error"] is None and g["stop_reason"] == STOP_NONE and g["run_state"] == RUNNING
+    assert g["ran_s"] == 10.0 and 995 <= g["ticks"] <= 1010
+    sim_m, fw_m = rep["distance_m"], g["com_distance_m"]
+    # --compare is nervo replay of the same image for as long, beside the firmware's figure
+    assert cmp["replay_m"] == round(sim_m, 6) and cmp["firmware_m"] == fw_m
+    assert cmp["difference_pct"] == round(100 * (fw_m - sim_m) / sim_m, 2)
+    assert sim_m > 0.5, f"replay walked only {sim_m} m: not a gait to compare"
+    assert abs(fw_m - sim_m) <= 0.05 * sim_m, \
+        f"through the firmware {fw_m:.4f} m, replay {sim_m:.4f} m: {100 * (fw_m / sim_m - 1):+.1f} %"
+    assert plot.stat().st_size > 20_000 and plot.read_bytes()[:4] == b"\x89PNG"
+    # the held start makes the run repeatable: the same walk to the micrometre
+    runs = []
+    for _ in range(2):
+        assert main(["virtual-robot", "quadruped_xl330", "--gait", str(EVOLVED_GAIT),
+                     "--seconds", "2", "--speed", "0", "--firmware-binary", str(firmware),
+                     "--json"]) == 0
+        runs.append(json.loads(capsys.readouterr().out.strip().splitlines()[-1])["gait"])
+    assert runs[0]["com_distance_m"] == runs[1]["com_distance_m"] < fw_m
+
+
+def test_compare_needs_a_gait_and_a_servo_body(firmware, capsys):
+    for argv, text in (
+            (["quadruped_xl330", "--compare", "--seconds", "1"], "--gait G and --seconds S"),
+            (["luxo2", "--gait", str(EVOLVED_GAIT), "--seconds", "1", "--compare"],
+             "thesis body"),
+            (["quadruped_xl330", "--gait", str(EVOLVED_GAIT), "--seconds", "1", "--plot",
+              "x.txt"], ".png")):
+        capsys.readouterr()
+        assert main(["virtual-robot", *argv]) == 2
+        assert text in capsys.readouterr().err

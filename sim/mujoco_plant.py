@@ -22,6 +22,12 @@ horn's position, velocity and load. Here the horn is a joint of a body in MuJoCo
 Every servo of a body shares one ServoWorld (one MjModel, one MjData). The plants never step
 MuJoCo: the virtual robot (sim/virtual_robot.py) steps the world once per physics step and the
 bus in between, so the servos of one body see one consistent simulation.
+
+Held start (hold_until_armed=True, the virtual robot's default): the body stays at its start
+pose, physics not stepped, until every servo's torque is on, as a person holds a robot above
+the floor at power-on and lets go once the firmware has armed it. Without it the limp body
+sags for however long the host takes to upload a gait, which is wall-clock time on a
+simulation that runs as fast as it can, so no two runs would start from the same pose.
 """
 from __future__ import annotations
 
@@ -41,10 +47,15 @@ class ServoWorld:
       root_x_adr: qpos index of the root's x coordinate (the distance walked).
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, *, root_x_adr: int) -> None:
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, *, root_x_adr: int,
+                 hold_until_armed: bool = False) -> None:
         self.model = model
         self.data = data
         self.root_x_adr = int(root_x_adr)
+        self.held = bool(hold_until_armed)
+        self.release_ns: int | None = None if self.held else 0
+        cog = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "cog.pos")
+        self._cog_adr = int(model.sensor_adr[cog]) if cog >= 0 else None
         self.dt_ns = int(round(model.opt.timestep * 1e9))
         if self.dt_ns <= 0:
             raise ValueError(f"the model's timestep {model.opt.timestep} s must be > 0")
@@ -56,6 +67,14 @@ class ServoWorld:
     def root_x_m(self) -> float:
         return float(self.data.qpos[self.root_x_adr])
 
+    @property
+    def com_x_m(self) -> float:
+        """x of the body's centre of mass (the "cog.pos" sensor both loaders add, as the
+        evaluators measure the distance); the root's x on a model without it."""
+        if self._cog_adr is None:
+            return self.root_x_m
+        return float(self.data.sensordata[self._cog_adr])
+
     def plant(self, actuator: int | str, *, direction: int = 1,
               zero_offset_rad: float = 0.0) -> "MujocoPlant":
         """The plant of the servo driving `actuator` (index or name)."""
@@ -64,7 +83,14 @@ class ServoWorld:
         return p
 
     def step(self) -> None:
-        """One physics step (model.opt.timestep)."""
+        """One physics step (model.opt.timestep); while held (see the module doc), only the
+        clock moves."""
+        if self.held:
+            if not self.plants or not all(p.torque_on for p in self.plants):
+                self.time_ns += self.dt_ns
+                return
+            self.held = False
+            self.release_ns = self.time_ns
         for p in self.plants:
             p._before_step()
         mujoco.mj_step(self.model, self.data)

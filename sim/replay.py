@@ -4,11 +4,24 @@
     nervo replay runs/luxo2/best.gait --terrain ramp --json
     nervo replay runs/luxo2/best.gait --render luxo2.gif
     nervo replay runs/luxo2/best.gait --viewer
+    nervo replay docs/results/quadruped_xl330/best.gait --json          # a servo body
+    nervo replay runs/quad/best.gait --body quadruped_xl330:xl430 --render quad.gif
 
-The run is the evaluation evolution made (sim/batch_eval.py, a batch of one): same start pose,
-same controller ticks, same fall rule, same stop. So on the terrain it evolved on, for the
-thesis's 10 s, `distance_m` equals the gait's fitness bit for bit. With --seconds beyond 10 the
-gait simply runs longer.
+Thesis bodies: the run is the evaluation evolution made (sim/batch_eval.py, a batch of one):
+same start pose, same controller ticks, same fall rule, same stop. So on the terrain it evolved
+on, for the thesis's 10 s, `distance_m` equals the gait's fitness bit for bit. With --seconds
+beyond 10 the gait simply runs longer.
+
+Servo bodies (sim.servo_eval.is_servo_body; docs/servo_evolution.md): the run is one nominal
+trial of sim/servo_eval.py's ServoPopulationEvaluator (randomization off: the nominal model,
+the manifest's bus latency, no noise, no play), i.e. the controller at the board's rate on the
+onboard terminals through the firmware's goal clamps, with evolve-servo's --timestep-ms,
+--max-speed, --loads and --imu (shared from sim/servo_eval_cli.py). `distance_m` is that
+evaluator's distance bit for bit, the same figure as `nervo evaluate-servo --no-randomize
+--trials 1`. The count is in control ticks ("ticks"; "steps" = ticks x physics steps per tick).
+The image already holds its CPG time constants as evolved (evolve-servo's --time-scale is
+applied when the image is built), so replay has no --time-scale. An image the firmware would
+refuse (another body, another terminal set, corrupt) is refused with nv_gait's reason.
 
 --render draws offscreen, headless: MUJOCO_GL=osmesa when the OSMesa library is found, else EGL
 (an MUJOCO_GL already set is respected). A tracking camera follows the body from the side.
@@ -39,11 +52,18 @@ def add_parser(subparsers) -> None:
                    help="ramp slope in degrees (default 5, sim/terrain.py)")
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds (default 10)")
     p.add_argument("--json", action="store_true",
-                   help='print {"distance_m", "fell", "steps", "sim_time_s"}')
+                   help='print {"distance_m", "fell", "steps", "sim_time_s", ...} (a servo '
+                        'body adds "ticks", "control_period_us")')
     p.add_argument("--render", metavar="OUT", help="write frames to OUT.gif or OUT.mp4")
     p.add_argument("--size", default="320x240", help="render size WxH (default 320x240)")
     p.add_argument("--fps", type=int, default=FPS, help=f"render frames per second ({FPS})")
-    p.add_argument("--viewer", action="store_true", help="open MuJoCo's interactive viewer")
+    p.add_argument("--viewer", action="store_true",
+                   help="open MuJoCo's interactive viewer (a servo body: the run played back "
+                        "in real time)")
+    from nervo.sim.servo_eval_cli import add_servo_model_arguments
+
+    add_servo_model_arguments(p.add_argument_group(
+        "servo bodies (as nervo evolve-servo evaluates them; docs/servo_evolution.md)"))
     p.set_defaults(func=cmd_replay)
 
 
@@ -101,8 +121,101 @@ def replay(gait_bytes: bytes, body: str, terrain: str = "flat", seconds: float =
     return out, frames, ev
 
 
-def render_frames(body, frames, path: Path, size=(320, 240), fps: int = FPS) -> int:
-    """Render qpos frames with a side tracking camera into a GIF or MP4; returns frame count."""
+class GaitRefused(ValueError):
+    """The firmware's loader (nv_gait) refuses the image for this body: code and text."""
+
+    def __init__(self, code: int, text: str):
+        super().__init__(text)
+        self.code = int(code)
+        self.text = text
+
+
+def servo_evaluator(body: str, terrain: str = "flat", seconds: float = 10.0, *,
+                    timestep_ms: float = 2.0, max_speed_rad_s: float = 4.0,
+                    soft_start_speed_rad_s: float = 0.5, loads: bool = False,
+                    imu: bool = False, slope_deg: float | None = None):
+    """The ServoPopulationEvaluator of a replay: one nominal trial, one thread, `seconds` long.
+
+    slope_deg: the terrain built as load_servo_body builds it by name (the ramp starting a
+    quarter body length ahead of the body's front), with that slope; the evaluator gets the
+    Terrain itself, since it takes no terrain options. Raises ManifestError, BodyError or
+    ValueError for a bad body or option."""
+    from nervo.sim.servo_eval import ServoPopulationEvaluator
+
+    timestep_s = timestep_ms * 1e-3
+    terr = terrain
+    if slope_deg is not None:
+        from nervo.sim.servo_body import load_servo_body
+
+        terr = load_servo_body(body, terrain, timestep_s=timestep_s, slope_deg=slope_deg).terrain
+    ev = ServoPopulationEvaluator(body, terr, randomization=None, nthread=1, duration_s=seconds,
+                                  trials=1, timestep_s=timestep_s, max_speed_rad_s=max_speed_rad_s,
+                                  soft_start_speed_rad_s=soft_start_speed_rad_s,
+                                  loads=loads, imu=imu)
+    ev.body  # load now: a bad body or option fails here, before anything runs
+    return ev
+
+
+def replay_servo(gait_bytes: bytes, ev, frame_every: int = 0, keep_all: bool = False):
+    """Run one gait on a servo body: one nominal trial of ev (servo_evaluator).
+
+    frame_every: keep the start pose and then the pose every frame_every control ticks (0:
+    none); keep_all: also return every tick's pose (the viewer's playback).
+    Returns (result dict, frames, all poses). Raises GaitRefused with nv_gait's reason when the
+    evaluator does not run the image (its NaN distance: the firmware would refuse it)."""
+    from nervo import _nvcore
+
+    frames: list[np.ndarray] = []
+    poses: list[np.ndarray] = []
+    start = ev.body.qpos_start.copy()
+    if frame_every:
+        frames.append(start)
+    if keep_all:
+        poses.append(start)
+
+    def rec(k, qpos, active):
+        # called after every control tick (ServoPopulationEvaluator.run_images)
+        if not active[0]:
+            return
+        if frame_every and (k + 1) % frame_every == 0:
+            frames.append(qpos[0].copy())
+        if keep_all:
+            poses.append(qpos[0].copy())
+
+    params = ev.draw_trials(0, 1)
+    ep = ev.run_images([gait_bytes], params, [0],
+                       record=rec if (frame_every or keep_all) else None)
+    dist = float(ep.distance_m[0])
+    if not np.isfinite(dist):
+        code, text = _nvcore.gait_verify(bytes(gait_bytes), ev.manifest)
+        if code == 0:
+            raise GaitRefused(0, "the servo evaluator ran no distance for this image, though "
+                                 "nv_gait accepts it")
+        raise GaitRefused(code, text)
+    ticks = int(ep.ticks[0])
+    period_us = ev.control_period_us
+    out = {"distance_m": dist, "fell": bool(ep.fell[0]), "ticks": ticks,
+           "steps": ticks * int(ev.body.physics_steps_per_tick),
+           "sim_time_s": round(ticks * period_us * 1e-6, 9), "control_period_us": period_us}
+    return out, frames, poses
+
+
+def frame_every_ticks(fps: int, period_us: int) -> int:
+    """Control ticks between two frames at fps: round(1 / (fps x period)), at least 1."""
+    return max(1, int(round(1e6 / (max(fps, 1) * period_us))))
+
+
+def render_frames(body, frames, path: Path, size=(320, 240), fps: int = FPS, *,
+                  distance_m: float | None = None, elevation_deg: float = -12.0,
+                  azimuth_deg: float = 90.0, lookat_z_m: float | None = None,
+                  track_body: int = 1, keep_rgba_prefix: str | None = None) -> int:
+    """Render qpos frames with a side tracking camera into a GIF or MP4; returns frame count.
+
+    The camera tracks body track_body (the root), looks along +y at azimuth 90 (the sagittal
+    plane, x to the right) from distance_m (default 2.2 body lengths + 0.5 m, the thesis
+    bodies' framing), its initial look-at point at height lookat_z_m (default 0.4 x the start
+    pose's height). Geoms of the world keep their colours, the body's become light orange,
+    except geoms whose name starts with keep_rgba_prefix (a servo body's housings)."""
     _choose_gl()
     import imageio.v2 as imageio
     import mujoco
@@ -112,19 +225,24 @@ def render_frames(body, frames, path: Path, size=(320, 240), fps: int = FPS) -> 
     w, h = size
     # the body in a light orange, the terrain left as it is; a brighter headlight
     for g in range(m.ngeom):
-        if m.geom_bodyid[g] != 0:
-            m.geom_rgba[g] = (0.95, 0.55, 0.15, 1.0)
+        if m.geom_bodyid[g] == 0:
+            continue
+        if keep_rgba_prefix and (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or
+                                 "").startswith(keep_rgba_prefix):
+            continue
+        m.geom_rgba[g] = (0.95, 0.55, 0.15, 1.0)
     m.vis.headlight.ambient[:] = (0.45, 0.45, 0.45)
     m.vis.headlight.diffuse[:] = (0.7, 0.7, 0.7)
     m.vis.global_.offwidth = max(m.vis.global_.offwidth, w)
     m.vis.global_.offheight = max(m.vis.global_.offheight, h)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-    cam.trackbodyid = 1                      # the root body (planar root)
-    cam.distance = 2.2 * body.size_m + 0.5
-    cam.azimuth = 90.0                       # look along +y: the sagittal plane, x to the right
-    cam.elevation = -12.0
-    cam.lookat[:] = body.qpos_start[body.root_qpos_adr[0]], 0.0, 0.4 * body.extent_z_m
+    cam.trackbodyid = track_body             # the root body (planar or free root)
+    cam.distance = 2.2 * body.size_m + 0.5 if distance_m is None else distance_m
+    cam.azimuth = azimuth_deg                # 90: look along +y, the sagittal plane
+    cam.elevation = elevation_deg
+    cam.lookat[:] = (body.qpos_start[body.root_qpos_adr[0]], 0.0,
+                     0.4 * body.extent_z_m if lookat_z_m is None else lookat_z_m)
     images = []
     renderer = mujoco.Renderer(m, height=h, width=w)
     try:
@@ -182,6 +300,32 @@ def _viewer(ev, gait_bytes: bytes, seconds: float) -> None:
             time.sleep(0.05)
 
 
+def _servo_viewer(body, poses, period_s: float) -> None:
+    """Play a servo replay's recorded poses (one per control tick) in MuJoCo's viewer, in real
+    time. A playback, not a second simulation: what is shown is the evaluator's run exactly."""
+    import time
+
+    import mujoco
+    import mujoco.viewer
+
+    m = body.model
+    d = body.make_data()
+    with mujoco.viewer.launch_passive(m, d) as v:
+        t0 = time.perf_counter()
+        for k, q in enumerate(poses):
+            if not v.is_running():
+                break
+            d.qpos[:] = q
+            d.time = k * period_s
+            mujoco.mj_forward(m, d)
+            v.sync()
+            lag = d.time - (time.perf_counter() - t0)
+            if lag > 0:
+                time.sleep(lag)
+        while v.is_running():
+            time.sleep(0.05)
+
+
 def _rerun(args, gl: str) -> int:
     """Run this replay in a fresh interpreter with MUJOCO_GL=gl; its exit code."""
     import subprocess
@@ -189,13 +333,15 @@ def _rerun(args, gl: str) -> int:
     env = dict(os.environ, MUJOCO_GL=gl, NERVO_REPLAY_RERUN="1")
     argv = ["replay", args.gait, "--terrain", args.terrain, "--seconds",
             repr(args.seconds), "--render", args.render, "--size", args.size, "--fps",
-            str(args.fps)]
+            str(args.fps), "--timestep-ms", repr(args.timestep_ms), "--max-speed",
+            repr(args.max_speed), "--soft-start-speed", repr(args.soft_start_speed)]
     if args.body:
         argv += ["--body", args.body]
     if args.slope_deg is not None:
         argv += ["--slope-deg", repr(args.slope_deg)]
-    if args.json:
-        argv.append("--json")
+    for flag in ("json", "loads", "imu"):
+        if getattr(args, flag):
+            argv.append("--" + flag)
     runner = "import sys; from nervo.host.cli import main; sys.exit(main(sys.argv[1:]))"
     r = subprocess.run([sys.executable, "-c", runner, *argv], env=env,
                        capture_output=True, text=True)
@@ -204,13 +350,111 @@ def _rerun(args, gl: str) -> int:
     return r.returncode
 
 
+def _refuse_servo_options(args, body: str) -> None:
+    """The servo options on a thesis body: refused, not silently ignored."""
+    from nervo.host.cli import CliError
+    from nervo.sim import servo_eval_cli as sec
+
+    given = [flag for flag, on in (
+        ("--timestep-ms", args.timestep_ms != sec.SERVO_TIMESTEP_MS),
+        ("--max-speed", args.max_speed != sec.SERVO_MAX_SPEED_RAD_S),
+        ("--soft-start-speed", args.soft_start_speed != sec.SERVO_SOFT_START_RAD_S),
+        ("--loads", args.loads), ("--imu", args.imu)) if on]
+    if given:
+        raise CliError(f"{', '.join(given)}: only for servo bodies (bodies with a servo "
+                       f"manifest, e.g. quadruped_xl330); {body} is a thesis body: drop "
+                       f"{'them' if len(given) > 1 else 'it'}")
+
+
+def _refused_text(exc: GaitRefused, image, ev) -> str:
+    """Why the firmware refuses the image, and what to do about it."""
+    from nervo import _nvcore
+
+    why = exc.text
+    if exc.code:
+        short = _nvcore.gait_strerror(exc.code)
+        if not why.startswith(short):
+            why = f"{short}: {why}"
+    if "sensor terminals" in why:
+        hint = (f"the gait reads {image.n_terminals} terminals and {ev.manifest.name} is run "
+                f"with {len(ev.manifest.terminal_names)}: add or drop --loads / --imu as in "
+                f"the gait's run")
+    elif "another body" in why:
+        hint = (f"the image was built for {image.body_name!r}: replay it with --body "
+                f"{image.body_name} (or its variant, NAME:VARIANT, if it was evolved on one), "
+                f"or evolve a gait for this body")
+    else:
+        hint = ("the file is damaged or not a gait for this firmware: copy it again, or "
+                "rebuild it with nervo evolve-servo")
+    return f"the firmware would refuse this gait image: {why}; {hint}"
+
+
+def _run_servo(args, image, body: str, every_frames: bool):
+    """A servo body's replay: (result, frames, poses, evaluator); CliError for what is wrong."""
+    from nervo.host.cli import CliError
+    from nervo.host.manifest import ManifestError
+
+    if not args.timestep_ms > 0:
+        raise CliError("--timestep-ms must be > 0")
+    try:
+        ev = servo_evaluator(body, args.terrain, args.seconds, timestep_ms=args.timestep_ms,
+                             max_speed_rad_s=args.max_speed,
+                             soft_start_speed_rad_s=args.soft_start_speed, loads=args.loads,
+                             imu=args.imu,
+                             slope_deg=args.slope_deg)
+    except (ManifestError, ValueError) as exc:
+        raise CliError(f"cannot replay {args.gait} on {body}: {exc}") from None
+    every = frame_every_ticks(args.fps, ev.control_period_us) if every_frames else 0
+    try:
+        res, frames, poses = replay_servo(image.to_bytes(), ev, every, keep_all=args.viewer)
+    except GaitRefused as exc:
+        raise CliError(f"cannot replay {args.gait} on {ev.body.name}: "
+                       f"{_refused_text(exc, image, ev)}") from None
+    if int(image.step_us) != ev.control_period_us:
+        print(f"warning: the gait's CPG step is {image.step_us} us, {ev.body.name}'s control "
+              f"period {ev.control_period_us} us: the oscillators run at another speed than "
+              f"they were evolved at", file=sys.stderr)
+    return res, frames, poses, ev
+
+
+def _servo_camera(body) -> dict:
+    """render_frames' camera for a servo body (3-D, free root, about 0.2 m): closer than the
+    thesis framing (whose +0.5 m leaves a small robot tiny), a little from above so the far
+    legs show, the look-at point at half the start pose's height; the housings stay dark."""
+    from nervo.sim.servo_body import SERVO_GEOM_PREFIX
+
+    return {"distance_m": 3.2 * body.size_m, "elevation_deg": -20.0,
+            "lookat_z_m": 0.5 * body.extent_z_m, "keep_rgba_prefix": SERVO_GEOM_PREFIX}
+
+
+def body_of_image(name: str) -> str:
+    """The body to replay an image on when --body is not given: the image's body name, or
+    BASE:VARIANT when that name is a shipped servo body's variant (a gait evolved on
+    "quadruped_xl330:ax12a" names the variant's manifest, "quadruped_ax12a")."""
+    from nervo.host.manifest import BODIES_DIR, MANIFEST_FILE, available_bodies
+
+    if name in available_bodies() or not name or "/" in name:
+        return name
+    for base in available_bodies():
+        try:
+            variants = json.loads((BODIES_DIR / base / MANIFEST_FILE).read_text()).get(
+                "variants") or {}
+            for key, file in variants.items():
+                if json.loads((BODIES_DIR / base / file).read_text()).get("name") == name:
+                    return f"{base}:{key}"
+        except (OSError, ValueError, AttributeError, TypeError):
+            continue        # a broken manifest elsewhere is not this replay's concern
+    return name
+
+
 def cmd_replay(args) -> int:
     from nervo.host import gait_build
     from nervo.host.cli import CliError
     from nervo.host.manifest import ManifestError
+    from nervo.sim.servo_eval import is_servo_body
 
     image = gait_build.load_gait(args.gait)
-    body = args.body or image.body_name
+    body = args.body or body_of_image(image.body_name)
     if not args.seconds > 0:
         raise CliError("--seconds must be > 0")
     try:
@@ -220,6 +464,9 @@ def cmd_replay(args) -> int:
     out_path = Path(args.render) if args.render else None
     if out_path is not None and out_path.suffix.lower() not in (".gif", ".mp4"):
         raise CliError(f"--render {out_path}: the file must end in .gif or .mp4")
+    servo = is_servo_body(body)          # reads the manifest only: mujoco is not imported
+    if not servo:
+        _refuse_servo_options(args, body)
     user_gl = bool(os.environ.get("MUJOCO_GL"))
     if args.render:
         gl = _choose_gl()  # before mujoco is imported anywhere below
@@ -227,19 +474,26 @@ def cmd_replay(args) -> int:
             # mujoco was imported earlier in this process (a test, a notebook) with another GL
             # backend, which it fixes at import: render in a fresh interpreter instead
             return _rerun(args, gl)
-    every = max(1, int(round(1000 / max(args.fps, 1)))) if out_path else 0
-    opts = {"slope_deg": args.slope_deg} if args.slope_deg is not None else None
-    try:
-        res, frames, ev = replay(image.to_bytes(), body, args.terrain, args.seconds, every, opts)
-    except (ManifestError, ValueError) as exc:
-        raise CliError(f"cannot replay {args.gait} on {body}: {exc}") from None
+    poses: list = []
+    camera: dict = {}
+    if servo:
+        res, frames, poses, ev = _run_servo(args, image, body, out_path is not None)
+        camera = _servo_camera(ev.body)
+    else:
+        every = max(1, int(round(1000 / max(args.fps, 1)))) if out_path else 0
+        opts = {"slope_deg": args.slope_deg} if args.slope_deg is not None else None
+        try:
+            res, frames, ev = replay(image.to_bytes(), body, args.terrain, args.seconds, every,
+                                     opts)
+        except (ManifestError, ValueError) as exc:
+            raise CliError(f"cannot replay {args.gait} on {body}: {exc}") from None
     res["body"] = ev.body.name
     res["terrain"] = args.terrain
     res["body_length_m"] = round(ev.body.size_m, 6)
     if out_path is not None:
         out_path.parent.mkdir(parents=True, exist_ok=True)
         try:
-            res["frames"] = render_frames(ev.body, frames, out_path, (w, h), args.fps)
+            res["frames"] = render_frames(ev.body, frames, out_path, (w, h), args.fps, **camera)
         except (mujoco_errors() or ()) as exc:
             if not user_gl and os.environ.get("MUJOCO_GL") == "osmesa" and \
                     not os.environ.get("NERVO_REPLAY_RERUN"):
@@ -251,15 +505,20 @@ def cmd_replay(args) -> int:
     if args.json:
         print(json.dumps(res))
     else:
+        count = (f"{res['ticks']} control ticks of {res['control_period_us'] / 1000:g} ms"
+                 if servo else f"{res['steps']} steps")
         print(f"{res['body']} on {res['terrain']}: {res['distance_m']:+.3f} m in "
-              f"{res['sim_time_s']:.3f} s ({res['steps']} steps), "
+              f"{res['sim_time_s']:.3f} s ({count}), "
               f"{'fell' if res['fell'] else 'did not fall'}; body length "
               f"{res['body_length_m']:.3f} m" +
               (f"; {res['frames']} frames -> {res['render']}" if out_path else ""))
     if args.viewer:
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             raise CliError("--viewer needs a display (DISPLAY is not set); use --render OUT.gif")
-        _viewer(ev, image.to_bytes(), args.seconds)
+        if servo:
+            _servo_viewer(ev.body, poses, ev.control_period_us * 1e-6)
+        else:
+            _viewer(ev, image.to_bytes(), args.seconds)
     return 0
 
 

@@ -18,6 +18,14 @@ the OpenRB-150) the physics advances period / timestep steps (2 ms by default: 5
 
 The gait image's CPG step is the control period (build_gait_image(..., step_us=period)).
 
+The start, as the firmware makes it (nv_app_loop.c nv_app_start, control_tick; docs/firmware.md
+"Soft start"): the body stands at its start pose and the servos arm there on the first tick
+(goal = the pose read). Then the goal moves toward the gait's initial pose (what the reset
+network commands, clamped to the joint range) at soft_start_speed_rad_s, and the controller is
+not ticked; on the tick after the goal reaches that pose the oscillators start. The trial's
+duration counts from the first tick, soft start included, as `nervo virtual-robot` counts it
+from the moment the firmware armed the servos (sim/mujoco_plant.py "Held start").
+
 An individual stops at `duration_s` (10 s) or at the first tick it is seen fallen: the
 manifest's fall rule with the torso tilt (ServoFallRule), a non-finite state, or a rise of the
 Batch's bad qpos / qvel / qacc warnings (a diverged simulation that MuJoCo reset silently to the
@@ -50,11 +58,38 @@ import numpy as np
 from nervo.host import gait_build
 from nervo.host.fixed import ONE
 
+from nervo.host.servo_map_cli import DEFAULT_MAX_SPEED_RAD_S as MAX_SPEED_RAD_S
+from nervo.host.servo_map_cli import DEFAULT_SOFT_START_RAD_S as SOFT_START_RAD_S
+
 DURATION_S = 10.0
 TIMESTEP_S = 0.002                 # physics step; implicitfast is stable here (FIELD_NOTES)
-MAX_SPEED_RAD_S = 4.0              # the servo map's default (host/servo_map_cli.py, docs/servo_map.md)
+# MAX_SPEED_RAD_S, SOFT_START_RAD_S: the servo map's defaults (docs/servo_map.md)
 _BAD_WARNINGS = (3, 4, 5)          # mjWARN_BADQPOS, mjWARN_BADQVEL, mjWARN_BADQACC
 _SEED_TAG = 0x5E7A0
+
+
+def step_per_tick_q16(speed_rad_s: float, period_us: int) -> int:
+    """nv_app_loop.c step_per_tick: the servo map's speed (Q16, as SERVO_MAP_SET packs it)
+    times the period, in Q16 rad per tick, at least one LSB."""
+    return max(1, int(round(speed_rad_s * 65536)) * int(period_us) // 1_000_000)
+
+
+def initial_pose_q16(ctrl_batch, images: list[bytes]) -> np.ndarray:
+    """(n, J) Q16: each image's initial pose, the joint targets of its network at reset (the
+    firmware's init_rad before the range clamp; nv_app_start). ctrl_batch must be fresh."""
+    from nervo import _nvcore
+
+    outs = np.asarray(ctrl_batch.unit_outputs(), dtype=np.int64)
+    pose = np.empty_like(outs)
+    maps: dict = {}
+    for k, img in enumerate(images):
+        key = bytes(img)
+        if key not in maps:
+            d = _nvcore.gait_decode(key)
+            maps[key] = list(zip(d["joint_lo_rad"], d["joint_hi_rad"], d["joint_gain"]))
+        for j, (lo, hi, gain) in enumerate(maps[key]):
+            pose[k, j] = _nvcore.joint_target_rad(lo, hi, gain, int(outs[k, j]))
+    return pose
 
 
 @dataclass(frozen=True)
@@ -180,6 +215,7 @@ class ServoPopulationEvaluator:
       randomization: a Randomization, or None for none (nominal).
       loads, imu: add the manifest's load / IMU terminals (off: today's firmware's set).
       max_speed_rad_s: the servo map's max joint speed (firmware goal rate limit).
+      soft_start_speed_rad_s: the servo map's soft start speed (the start, module doc).
       time_scale: multiplies the genome's CPG time constants in the image (1: as decoded).
         The genome's T, tau come from real genes in [0.01, 15] s (thesis table 5.1): median
         tau about 5 s, an oscillator far too slow for a 10 s trial; 0.1 puts it near 0.5 s.
@@ -190,15 +226,16 @@ class ServoPopulationEvaluator:
                  aggregate: str = "mean", energy_weight: float = 0.0, fall_penalty: float = 0.0,
                  randomization: Randomization | None = Randomization(), loads: bool = False,
                  imu: bool = False, max_speed_rad_s: float = MAX_SPEED_RAD_S,
-                 time_scale: float = 1.0):
+                 soft_start_speed_rad_s: float = SOFT_START_RAD_S, time_scale: float = 1.0):
         if aggregate not in ("mean", "worst"):
             raise ValueError(f"aggregate must be 'mean' or 'worst', got {aggregate!r}")
         if not duration_s > 0 or not timestep_s > 0:
             raise ValueError("duration_s and timestep_s must be > 0")
         if nthread < 1:
             raise ValueError(f"nthread must be >= 1, got {nthread}")
-        if not max_speed_rad_s > 0:
-            raise ValueError("max_speed_rad_s must be > 0")
+        if not 0 < soft_start_speed_rad_s <= max_speed_rad_s:
+            raise ValueError(f"need 0 < soft_start_speed_rad_s ({soft_start_speed_rad_s}) <= "
+                             f"max_speed_rad_s ({max_speed_rad_s}), as the servo map does")
         if not 0 < time_scale <= 1e3:
             raise ValueError(f"time_scale must be in (0, 1000], got {time_scale}")
         self.time_scale = float(time_scale)
@@ -215,6 +252,7 @@ class ServoPopulationEvaluator:
         self.loads = bool(loads)
         self.imu = bool(imu)
         self.max_speed_rad_s = float(max_speed_rad_s)
+        self.soft_start_speed_rad_s = float(soft_start_speed_rad_s)
         self._lazy = None
 
     def __getstate__(self):
@@ -261,12 +299,12 @@ class ServoPopulationEvaluator:
         ghi = np.asarray(fixed.to_q16(np.asarray(eman.joint_hi_rad)), dtype=np.int64)
         lo_q16 = np.maximum(glo, np.minimum(t0, t1).astype(np.int64))
         hi_q16 = np.minimum(ghi, np.maximum(t0, t1).astype(np.int64))
-        # step_per_tick (nv_app_loop.c): speed (Q16) * period_us / 1e6, at least one LSB
-        step_q16 = max(1, int(round(self.max_speed_rad_s * 65536)) * period_us // 1_000_000)
         self._lazy = {
             "body": body, "terminals": terms, "fall": fall, "nstep": nstep,
             "period_us": period_us, "batches": {},
-            "lo_q16": lo_q16, "hi_q16": hi_q16, "step_q16": step_q16,
+            "lo_q16": lo_q16, "hi_q16": hi_q16,
+            "step_q16": step_per_tick_q16(self.max_speed_rad_s, period_us),
+            "soft_step_q16": step_per_tick_q16(self.soft_start_speed_rad_s, period_us),
             "nominal": {"body_mass": m.body_mass.copy(), "body_inertia": m.body_inertia.copy(),
                         "geom_friction": m.geom_friction.copy()},
         }
@@ -354,8 +392,9 @@ class ServoPopulationEvaluator:
         record: optional callable(tick, qpos view, active) after each control tick (replay).
         profile: optional dict; seconds in "sense", "tick" and "physics" are added to it.
         trace: optional dict; per tick, lists "fresh_q16" (the terminals of this tick's
-          readings), "terminals_q16" (what the controller got: delayed), "goal_q16" (after the
-          firmware's clamps) and "ctrl" (the actuators' goal, after the play) are appended.
+          readings), "terminals_q16" (what the controller got: delayed), "running" (the
+          controller ticked: the soft start is over), "goal_q16" (after the firmware's clamps)
+          and "ctrl" (the actuators' goal, after the play) are appended.
         """
         import mujoco
         import mujoco.batch
@@ -395,10 +434,14 @@ class ServoPopulationEvaluator:
         an = params.angle_noise_ticks[trial_of]          # (n, ticks, J)
         vn = params.velocity_noise_rad_s[trial_of]
         dt_tick = lazy["period_us"] * 1e-6
+        nj = man.n_joints
 
-        # the goal starts at the start pose (the firmware's soft start ends at the gait's
-        # initial pose; here the rate limit below plays that part)
-        goal_q16 = np.asarray(np.rint(ctrl * ONE), dtype=np.int64)
+        # the start (module doc): armed at the pose read on the first tick, then the soft
+        # start to the initial pose; `running` once it is there
+        goal_q16 = None
+        init_q16 = np.clip(initial_pose_q16(ctrl_batch, images), lo, hi)
+        soft = lazy["soft_step_q16"]
+        running = np.zeros(n, dtype=bool)
         motor_goal = ctrl.copy()
         active = ~refused
         fell = refused.copy()
@@ -429,18 +472,30 @@ class ServoPopulationEvaluator:
             if trace is not None:
                 trace.setdefault("fresh_q16", []).append(terms.q16(regs))
                 trace.setdefault("terminals_q16", []).append(tq.copy())
+            if goal_q16 is None:
+                goal_q16 = tq[:, :nj].astype(np.int64)        # armed where it stands
             t1 = clock()
-            target = ctrl_batch.tick(tq, active=active, nthread=self.nthread).astype(np.int64)
+            run = active & running
+            if run.any():
+                target = ctrl_batch.tick(tq, active=run, nthread=self.nthread).astype(np.int64)
             t2 = clock()
-            # nv_app_loop.c control_tick: clamp, then step_toward by at most max_step_rad
-            t = np.clip(target, lo, hi)
-            g = np.clip(t, goal_q16 - step, goal_q16 + step)
-            goal_q16 = np.where(active[:, None], g, goal_q16)
+            # nv_app_loop.c control_tick: soft start toward the initial pose; then clamp the
+            # target and step_toward it by at most max_step_rad
+            if run.any():
+                t = np.clip(target, lo, hi)
+                g = np.clip(t, goal_q16 - step, goal_q16 + step)
+                goal_q16 = np.where(run[:, None], g, goal_q16)
+            starting = active & ~running
+            if starting.any():
+                g = np.clip(init_q16, goal_q16 - soft, goal_q16 + soft)
+                goal_q16 = np.where(starting[:, None], g, goal_q16)
+                running |= starting & (goal_q16 == init_q16).all(axis=1)
             goal = terms.goal_ctrl(terms.goal_ticks(goal_q16))
             # backlash: a play operator between the written goal and the motor's
             motor_goal = np.clip(motor_goal, goal - half_play, goal + half_play)
             ctrl[active] = motor_goal[active]
             if trace is not None:
+                trace.setdefault("running", []).append(run.copy())
                 trace.setdefault("goal_q16", []).append(goal_q16.copy())
                 trace.setdefault("ctrl", []).append(ctrl.copy())
             if self.energy_weight:

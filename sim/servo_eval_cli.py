@@ -29,6 +29,35 @@ HELD_OUT_SEED = 20_261_212     # evaluate-servo's default: not a trial seed of a
 # fall penalty the population lunges and falls.
 SERVO_TIME_SCALE = 0.1
 SERVO_FALL_PENALTY = 1.0
+# the physics step and the firmware's goal rate limit (sim/servo_eval.py's TIMESTEP_S and
+# MAX_SPEED_RAD_S, SOFT_START_RAD_S; literals here so the CLI's parser does not import the
+# evaluator; tests/sim/test_servo_eval.py checks they agree)
+SERVO_TIMESTEP_MS = 2.0
+SERVO_MAX_SPEED_RAD_S = 4.0
+SERVO_SOFT_START_RAD_S = 0.5
+
+
+def add_servo_model_arguments(g) -> None:
+    """The options that shape how a servo body runs a gait, not the randomization: the physics
+    step, the firmware's goal rate limit and the terminal set. Shared with `nervo replay`
+    (sim/replay.py), so a replay runs the gait as evolve-servo evaluated it."""
+    g.add_argument("--timestep-ms", type=float, default=SERVO_TIMESTEP_MS,
+                   help=f"physics step (default {SERVO_TIMESTEP_MS:g})")
+    g.add_argument("--max-speed", type=float, default=SERVO_MAX_SPEED_RAD_S, metavar="RAD_S",
+                   help=f"the servo map's max joint speed (default {SERVO_MAX_SPEED_RAD_S}, "
+                        "docs/servo_map.md)")
+    g.add_argument("--soft-start-speed", type=float, default=SERVO_SOFT_START_RAD_S,
+                   metavar="RAD_S",
+                   help=f"the servo map's soft start speed: the firmware walks the goals to the "
+                        f"gait's initial pose at it before the oscillators start (default "
+                        f"{SERVO_SOFT_START_RAD_S}, docs/firmware.md)")
+    g.add_argument("--loads", action="store_true",
+                   help="the gait reads the servos' loads too (needs a firmware that reads "
+                        "them)")
+    g.add_argument("--imu", action="store_true",
+                   help="the gait reads the IMU too (needs an imu in the manifest and a "
+                        "firmware that reads it)")
+
 
 def add_randomization_arguments(p) -> None:
     g = p.add_argument_group("servo evaluation and domain randomization (docs/servo_evolution.md)")
@@ -48,18 +77,11 @@ def add_randomization_arguments(p) -> None:
                                               "preset's; evaluate-servo: 20)")
     g.add_argument("--duration", type=float, default=10.0, metavar="S",
                    help="simulated seconds per trial (default 10)")
-    g.add_argument("--timestep-ms", type=float, default=2.0, help="physics step (default 2)")
-    g.add_argument("--max-speed", type=float, default=4.0, metavar="RAD_S",
-                   help="the servo map's max joint speed (default 4.0, docs/servo_map.md)")
     g.add_argument("--time-scale", type=float, default=SERVO_TIME_SCALE,
                    help="multiply the genome's CPG time constants T, tau in the gait image "
                         f"(default {SERVO_TIME_SCALE}: it brings the thesis's gene range, "
                         "0.01-15 s, near walking frequencies; docs/servo_evolution.md)")
-    g.add_argument("--loads", action="store_true",
-                   help="evolve on the servos' loads too (needs a firmware that reads them)")
-    g.add_argument("--imu", action="store_true",
-                   help="evolve on the IMU too (needs an imu in the manifest and a firmware "
-                        "that reads it)")
+    add_servo_model_arguments(g)
     g.add_argument("--energy-weight", type=float, default=0.0,
                    help="fitness -= weight x sum |torque x velocity| dt (J)")
     g.add_argument("--fall-penalty", type=float, default=SERVO_FALL_PENALTY, metavar="LENGTHS",
@@ -105,7 +127,8 @@ def make_evaluator(args, body: str, trials=None):
             nthread=args.threads, trials=trials, aggregate=args.aggregate,
             energy_weight=args.energy_weight, fall_penalty=args.fall_penalty,
             randomization=randomization_from_args(args, body), loads=args.loads, imu=args.imu,
-            max_speed_rad_s=args.max_speed, time_scale=args.time_scale)
+            max_speed_rad_s=args.max_speed, soft_start_speed_rad_s=args.soft_start_speed,
+            time_scale=args.time_scale)
         ev.body  # load now: errors here, not in the middle of a run
     except (ManifestError, ValueError) as exc:
         raise CliError(str(exc)) from None

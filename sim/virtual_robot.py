@@ -158,10 +158,12 @@ def load_world_body(body: str, terrain: str = "flat"):
     return b, smap
 
 
-def build_servos(b, smap, *, overload_after_s: float = 1.0):
+def build_servos(b, smap, *, overload_after_s: float = 1.0, hold_until_armed: bool = False):
     """(ServoWorld, [DxlServo]) for a compiled body and its servo map: one servo per joint, on
     the map's ID, model and baud, with the map's return delay, and a MuJoCo plant on actuator
-    k (sim/body.py and sim/servo_body.py: actuator k drives manifest joint k)."""
+    k (sim/body.py and sim/servo_body.py: actuator k drives manifest joint k).
+    hold_until_armed: the body stays at its start pose until every servo's torque is on
+    (sim/mujoco_plant.py, "Held start")."""
     import numpy as np
 
     from nervo.host.cli import CliError
@@ -171,7 +173,8 @@ def build_servos(b, smap, *, overload_after_s: float = 1.0):
     from nervo.sim.mujoco_plant import ServoWorld
 
     data = b.make_data()
-    world = ServoWorld(b.model, data, root_x_adr=int(np.atleast_1d(b.root_qpos_adr)[0]))
+    world = ServoWorld(b.model, data, root_x_adr=int(np.atleast_1d(b.root_qpos_adr)[0]),
+                       hold_until_armed=hold_until_armed)
     servos = []
     for k, j in enumerate(smap.joints):
         model = BY_MODEL_NUMBER.get(j.model)
@@ -201,13 +204,19 @@ class VirtualRobot:
 
     Use: `vr = VirtualRobot("luxo2"); vr.start(); vr.run(seconds=3.0); vr.close()`. run() can
     run on a thread while a host talks to `vr.link_path`; `at(t_ns, fn)` runs fn(vr) on the
-    loop at that simulated time (fault injection), `request_stop()` ends run().
+    loop at that simulated time (fault injection), `on_release(fn)` runs fn(vr) when the held
+    body is let go, `request_stop()` ends run().
+
+    limp_start: False (default), the body is held at its start pose until the firmware has
+    armed every servo (ServoWorld hold_until_armed), so a run starts from the same pose however
+    long the upload took; True, the servos power up limp on the floor and the body sags until
+    armed, as a robot set down before power-on.
     """
 
     def __init__(self, body: str, *, terrain: str = "flat", firmware: str | None = None,
                  storage: str | None = None, bus_log: IO[str] | None = None,
                  speed: float = 0.0, overload_after_s: float = 1.0,
-                 firmware_stderr: IO | int | None = None) -> None:
+                 firmware_stderr: IO | int | None = None, limp_start: bool = False) -> None:
         from nervo.sim.dxl_bus import DxlBus, SimClock
 
         if not speed >= 0.0 or not math.isfinite(speed):
@@ -216,7 +225,10 @@ class VirtualRobot:
         self.terrain = terrain
         self.body, self.servo_map = load_world_body(body, terrain)
         self.world, self.servos = build_servos(self.body, self.servo_map,
-                                               overload_after_s=overload_after_s)
+                                               overload_after_s=overload_after_s,
+                                               hold_until_armed=not limp_start)
+        self.limp_start = bool(limp_start)
+        self._release_fns: list = []
         protocol = self.servos[0].protocol
         baud = self.servo_map.joints[0].baud_bps
         self.bus = DxlBus(self.servos, protocol=protocol, baud=baud,
@@ -264,6 +276,13 @@ class VirtualRobot:
         with self._lock:
             self._hook_seq += 1
             heapq.heappush(self._hooks, (int(t_ns), self._hook_seq, fn))
+
+    def on_release(self, fn: Callable[["VirtualRobot"], None]) -> None:
+        """Run fn(self) on the loop at the physics step where the held body is let go (the
+        firmware armed every servo); at once on the loop if that has happened (or the body was
+        never held: limp_start)."""
+        with self._lock:
+            self._release_fns.append(fn)
 
     def request_stop(self) -> None:
         self._stop.set()
@@ -332,6 +351,11 @@ class VirtualRobot:
         while w.time_ns + w.dt_ns <= t_ns:
             bus.advance_to_ns(w.time_ns + w.dt_ns - 1)
             w.step()
+            if self._release_fns and w.release_ns is not None:
+                with self._lock:
+                    fns, self._release_fns = self._release_fns, []
+                for fn in fns:
+                    fn(self)
         if t_ns > bus.clock.now_ns:
             bus.clock.set_ns(t_ns)
 
@@ -454,13 +478,46 @@ def demo_gait(body: str, *, tau_s: float = 0.1, T_s: float = 0.5, w: float = 2.0
                      consts=[0.5, -1.0, 2.0, 0.125]).to_bytes()
 
 
-def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list) -> dict:
+def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list,
+          sample_every_s: float | None = None) -> dict:
     """Be the host on the robot's link, as `nervo servo-map set`, `nervo upload` and
     `nervo robot start` would: store the servo map, upload and activate the gait, START,
-    then let it run `seconds` of simulated time from START (None: until a signal). vr.run()
-    must be running on another thread. Returns what happened, from the firmware's STATUS."""
+    then let it run `seconds` of simulated time (None: until a signal). vr.run() must be
+    running on another thread. Returns what happened, from the firmware's STATUS.
+
+    The walk is timed in simulated time, on the loop (VirtualRobot.at), never by this thread's
+    clock: from the moment the held body is let go (the firmware's first tick after START has
+    armed every servo), or from START's answer with limp_start. `distance_since_start_m` is
+    the root's x, `com_distance_m` the centre of mass's, as `nervo replay` measures it.
+    sample_every_s: also record, on the loop at that simulated period from the start, the
+    time, the root's x and the joint angles (the result's "samples", for --plot)."""
     from nervo.host import link
     from nervo.host.cli import CliError
+
+    marks: dict = {}
+    ended = threading.Event()
+
+    def mark_end(v):
+        marks.update(t1_ns=v.now_ns, x1=v.world.root_x_m, c1=v.world.com_x_m)
+        ended.set()
+
+    samples: list = []
+    jadr = vr.body.joint_qpos_adr
+
+    def sample(v):
+        if "t1_ns" in marks:
+            return
+        d = v.world.data
+        samples.append([(v.now_ns - marks["t0_ns"]) * 1e-9, v.world.root_x_m - marks["x0"],
+                        *(float(q) for q in d.qpos[jadr])])
+        v.at(v.now_ns + int(round(sample_every_s * 1e9)), sample)
+
+    def mark_start(v):
+        marks.update(t0_ns=v.now_ns, x0=v.world.root_x_m, c0=v.world.com_x_m)
+        if seconds is not None:
+            v.at(v.now_ns + int(round(seconds * 1e9)), mark_end)
+        if sample_every_s:
+            sample(v)
 
     ser = link.open_serial(vr.link_path)
     try:
@@ -469,16 +526,26 @@ def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list) -
             client.servo_map_set(vr.servo_map.pack())
             slot, _ = client.upload(gait)
             client.activate(slot)
+            if not vr.limp_start:
+                vr.on_release(mark_start)
             client.start()
+            if vr.limp_start:
+                vr.at(vr.now_ns, mark_start)
         except link.RemoteError as exc:
             raise CliError(f"the firmware refused: {exc}") from None
         except link.LinkTimeout as exc:
             raise CliError(f"the firmware did not answer on its link: {exc}") from None
-        t0_ns, x0 = vr.now_ns, vr.world.root_x_m
-        end_ns = None if seconds is None else t0_ns + int(round(seconds * 1e9))
-        while not stop and vr.error is None and (end_ns is None or vr.now_ns < end_ns):
-            time.sleep(0.01)
-        x1, t1_ns = vr.world.root_x_m, vr.now_ns
+        while not stop and vr.error is None and not ended.wait(0.01):
+            pass
+        if "t1_ns" not in marks:
+            # a signal, an error, or no --seconds: what the world shows now (the loop may
+            # still be stepping, so this end is not to the tick)
+            for k, v in (("t0_ns", vr.now_ns), ("x0", vr.world.root_x_m),
+                         ("c0", vr.world.com_x_m)):
+                marks.setdefault(k, v)
+            marks.update(t1_ns=vr.now_ns, x1=vr.world.root_x_m, c1=vr.world.com_x_m)
+        t0_ns, t1_ns = marks["t0_ns"], marks["t1_ns"]
+        x0, x1 = marks["x0"], marks["x1"]
         try:
             st = client.status() if vr.error is None else None
         except (link.LinkTimeout, link.RemoteError, ValueError):
@@ -486,15 +553,88 @@ def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list) -
         return {"started_at_s": round((t0_ns - vr._t0_ns) * 1e-9, 6),
                 "ran_s": round((t1_ns - t0_ns) * 1e-9, 6),
                 "distance_since_start_m": round(x1 - x0, 6),
+                "com_distance_m": round(marks["c1"] - marks["c0"], 6),
                 "run_state": None if st is None else st.run_state,
                 "stop_reason": None if st is None else st.stop_reason,
                 "stop_text": "no STATUS from the firmware" if st is None else st.text,
-                "ticks": None if st is None else st.ticks}
+                "ticks": None if st is None else st.ticks,
+                **({"samples": samples} if sample_every_s else {})}
     finally:
         ser.close()
 
 
 # ---- the command --------------------------------------------------------------------------
+
+def compare_with_replay(vr: VirtualRobot, gait: bytes, driven: dict, seconds: float) -> dict:
+    """`nervo replay` of the same image on the same body and terrain for as long, with the
+    servo map's speeds: what the simulation says beside what the firmware did. Returns
+    {"replay_m", "firmware_m", "difference_pct", "replay_fell", "replay_s" (where replay ended:
+    a fall ends it early, as it ends a trial in evolution; the firmware has no fall rule and
+    walks on), "replay": (t_s, root x, joints) per tick}."""
+    import numpy as np
+
+    from nervo.sim.replay import replay_servo, servo_evaluator
+
+    ev = servo_evaluator(vr.body_name, vr.terrain, seconds,
+                         max_speed_rad_s=vr.servo_map.max_speed_rad_s,
+                         soft_start_speed_rad_s=vr.servo_map.soft_start_speed_rad_s)
+    res, _, poses = replay_servo(gait, ev, keep_all=True)
+    period_s = ev.control_period_us * 1e-6
+    x_adr = int(np.atleast_1d(ev.body.root_qpos_adr)[0])
+    jadr = ev.body.joint_qpos_adr
+    trace = [[k * period_s, float(q[x_adr] - poses[0][x_adr]), *(float(v) for v in q[jadr])]
+             for k, q in enumerate(poses)]
+    fw = driven["com_distance_m"]
+    sim = res["distance_m"]
+    pct = 100.0 * (fw - sim) / abs(sim) if sim else float("nan")
+    return {"replay_m": round(sim, 6), "firmware_m": fw, "difference_pct": round(pct, 2),
+            "replay_fell": res["fell"], "replay_s": res["sim_time_s"], "replay": trace}
+
+
+def plot_comparison(path: str, body, cmp: dict, samples: list, title: str) -> None:
+    """Root x and every joint's angle over time: nervo replay (lines) and the firmware on the
+    virtual robot (dots), one figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    sim = np.asarray(cmp["replay"], dtype=float)
+    fw = np.asarray(samples, dtype=float)
+    names = list(body.manifest.joint_names)
+    fig, (ax_x, ax_q) = plt.subplots(2, 1, figsize=(9, 7), sharex=True,
+                                     gridspec_kw={"height_ratios": [1, 1.6]})
+    ax_x.plot(sim[:, 0], sim[:, 1], color="tab:blue", label="nervo replay (simulation)")
+    ax_x.plot(fw[:, 0], fw[:, 1], color="tab:orange", ls="--",
+              label="firmware on the virtual robot")
+    ax_x.set_ylabel("root x from start (m)")
+    fell = f", replay fell at {cmp['replay_s']:.2f} s" if cmp["replay_fell"] else ""
+    ax_x.set_title(f"{title}\nreplay {cmp['replay_m']:+.3f} m, firmware {cmp['firmware_m']:+.3f} "
+                   f"m (centre of mass, {cmp['difference_pct']:+.1f} %{fell})")
+    ax_x.legend(loc="upper left", fontsize=8)
+    colors = plt.cm.tab10(np.linspace(0, 1, 10))
+    for j, name in enumerate(names):
+        c = colors[j % 10]
+        ax_q.plot(sim[:, 0], sim[:, 2 + j], color=c, lw=1.0, label=name)
+        ax_q.plot(fw[:, 0], fw[:, 2 + j], color=c, lw=0, marker=".", ms=1.5)
+    ax_q.set_ylabel("joint angle (rad)")
+    ax_q.set_xlabel("simulated time from the first tick (s)")
+    ax_q.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=7,
+                ncol=min(len(names), 8), title="lines: replay, dots: firmware", title_fontsize=7)
+    ax_x.grid(alpha=0.3)
+    ax_q.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _gait_step_s(gait: bytes) -> float:
+    """The image's CPG step, which the firmware runs as its control period (s)."""
+    from nervo import _nvcore
+
+    return _nvcore.gait_decode(bytes(gait))["step_us"] * 1e-6
+
 
 def _write_atomic(path: str, text: str) -> None:
     tmp = Path(str(path) + ".tmp")
@@ -531,6 +671,18 @@ def cmd_virtual_robot(args) -> int:
         from nervo.host.export_cli import read_checked_image
 
         gait, _ = read_checked_image(args.gait)
+    if (args.compare or args.plot) and (gait is None or args.seconds is None):
+        raise CliError("--compare and --plot need --gait G and --seconds S: they replay G for "
+                       "S seconds beside the firmware's run")
+    if args.plot and Path(args.plot).suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise CliError(f"--plot {args.plot}: give a .png, .svg or .pdf file")
+    if args.compare or args.plot:
+        from nervo.sim.servo_eval import is_servo_body
+
+        if not is_servo_body(args.body):
+            raise CliError(f"--compare: {args.body} is a thesis body, which nervo replay runs "
+                           "at 1 ms without the firmware's loop; compare on a servo body "
+                           "(bodies/quadruped_xl330, bodies/biped_xl330)")
     driven = None
     if args.firmware == "qemu":
         # the Cortex-M4 image under qemu-system-arm, its clock on the lockstep UART3
@@ -540,7 +692,8 @@ def cmd_virtual_robot(args) -> int:
     else:
         cls, fw_kw = VirtualRobot, {"firmware": args.firmware_binary}
     vr = cls(args.body, terrain=args.terrain, storage=args.storage, bus_log=log,
-             speed=args.speed, overload_after_s=args.overload_after_s, **fw_kw)
+             speed=args.speed, overload_after_s=args.overload_after_s,
+             limp_start=args.limp_start, **fw_kw)
     stop = []
 
     def on_signal(signum, frame):   # noqa: ARG001
@@ -582,7 +735,8 @@ def cmd_virtual_robot(args) -> int:
             th = threading.Thread(target=loop, daemon=True)
             th.start()
             try:
-                driven = drive(vr, gait, seconds=args.seconds, stop=stop)
+                driven = drive(vr, gait, seconds=args.seconds, stop=stop,
+                               sample_every_s=_gait_step_s(gait) if args.plot else None)
             finally:
                 vr.request_stop()
                 th.join(30)
@@ -599,6 +753,15 @@ def cmd_virtual_robot(args) -> int:
                 os.unlink(args.link_file)
             except OSError:
                 pass
+    cmp = None
+    if driven is not None and (args.compare or args.plot) and vr.error is None:
+        cmp = compare_with_replay(vr, gait, driven, args.seconds)
+        if args.plot:
+            plot_comparison(args.plot, vr.body, cmp, driven["samples"],
+                            f"{vr.body.name}, {Path(args.gait).name}, {args.seconds:g} s on "
+                            f"{args.terrain}")
+    if driven is not None:
+        driven.pop("samples", None)
     c = vr.bus.counters
     summary = RunSummary(body=vr.body.name, terrain=args.terrain,
                          sim_seconds=round(vr.sim_seconds, 6),
@@ -606,7 +769,10 @@ def cmd_virtual_robot(args) -> int:
                          physics_steps=vr.world.steps, packets=c.packets, replies=c.replies,
                          bad_crc=c.bad_crc, wall_seconds=round(time.monotonic() - wall0, 3))
     if args.json:
-        print(json.dumps({**summary.to_dict(), "error": vr.error, "gait": driven}))
+        extra = {}
+        if cmp is not None:
+            extra["compare"] = {k: v for k, v in cmp.items() if k != "replay"}
+        print(json.dumps({**summary.to_dict(), "error": vr.error, "gait": driven, **extra}))
     else:
         print(f"virtual-robot: {summary.body} walked {summary.distance_m:+.4f} m (root x) in "
               f"{summary.sim_seconds:.3f} s of simulated time ({summary.wall_seconds:.1f} s "
@@ -614,8 +780,19 @@ def cmd_virtual_robot(args) -> int:
               f"{code}")
         if driven is not None:
             print(f"virtual-robot: through the firmware: {driven['distance_since_start_m']:+.4f} "
-                  f"m in {driven['ran_s']:.3f} s after START (state {driven['run_state']}, "
+                  f"m (centre of mass {driven['com_distance_m']:+.4f} m) in "
+                  f"{driven['ran_s']:.3f} s after START (state {driven['run_state']}, "
                   f"{driven['stop_text']})")
+        if cmp is not None:
+            print(f"virtual-robot: centre of mass in {args.seconds:g} s: "
+                  f"simulation (nervo replay) {cmp['replay_m']:+.4f} m | through the firmware "
+                  f"{cmp['firmware_m']:+.4f} m | {cmp['difference_pct']:+.1f} %")
+            if cmp["replay_fell"]:
+                print(f"virtual-robot: replay saw a fall at {cmp['replay_s']:.2f} s and ended "
+                      "there, as evolution ends a trial; the firmware has no fall rule and "
+                      "walked on, so the two distances do not compare")
+    if args.plot and cmp is not None:
+        print(f"virtual-robot: wrote {args.plot}", file=sys.stderr)
     if vr.error:
         raise CliError(vr.error)
     return 0
@@ -660,6 +837,16 @@ def add_parser(subparsers) -> None:
     p.add_argument("--gait", default=None,
                    help="be the host too: set the servo map, upload and activate this gait "
                         "image, START, and count --seconds from START")
+    p.add_argument("--compare", action="store_true",
+                   help="with --gait and --seconds: also run nervo replay of the gait for as "
+                        "long and print both distances side by side (servo bodies)")
+    p.add_argument("--plot", metavar="PNG", default=None,
+                   help="with --gait and --seconds: draw root x and joint angles over time, "
+                        "replay against the firmware (implies --compare)")
+    p.add_argument("--limp-start", action="store_true",
+                   help="power the servos up limp on the floor: the body sags until the "
+                        "firmware arms it (default: held at its start pose until then, so "
+                        "every run starts from the same pose)")
     p.add_argument("--write-demo-gait", metavar="OUT", default=None,
                    help="write an oscillating (not evolved) gait image for BODY and exit")
     p.add_argument("--json", action="store_true", help="print the run's summary as one JSON line")

@@ -77,6 +77,34 @@ def test_goal_drives_the_joint_only_while_torque_is_on():
     assert w.data.actuator_force[0] == 0.0 and not plant.torque_on
 
 
+def test_a_held_world_waits_for_every_servos_torque_then_lets_go():
+    """hold_until_armed (the virtual robot's held start): no physics until every servo is
+    armed, however long that takes; then the body moves from exactly where it was held."""
+    m = mujoco.MjModel.from_xml_string(MJCF.replace('gravity="0 0 0"', 'gravity="0 0 -9.81"'))
+    m.opt.gravity[:] = (0.0, 0.0, -9.81)
+    d = mujoco.MjData(m)
+    d.qpos[0] = 0.4
+    mujoco.mj_forward(m, d)
+    w = ServoWorld(m, d, root_x_adr=0, hold_until_armed=True)
+    a = DxlServo(XL330_M288, 1, plant=w.plant(0))
+    assert w.held and w.release_ns is None
+    run(w, a, 0.3)                                   # limp, but held: the arm does not fall
+    assert d.qpos[0] == 0.4 and w.steps == 0 and w.time_ns == 300_000_000
+    assert a.write(116, (2048 + round(0.4 * TICKS_PER_RAD)).to_bytes(4, "little")) == 0
+    assert a.write(64, b"\x01") == 0
+    run(w, a, 0.2)
+    assert not w.held and w.release_ns == 300_000_000 and w.steps == 200
+    assert d.qpos[0] == pytest.approx(0.4, abs=0.05)   # armed where it was held: it holds
+    # without the hold the same limp arm falls under gravity at once
+    d2 = mujoco.MjData(m)
+    d2.qpos[0] = 0.4
+    mujoco.mj_forward(m, d2)
+    w2 = ServoWorld(m, d2, root_x_adr=0)
+    b = DxlServo(XL330_M288, 1, plant=w2.plant(0))
+    run(w2, b, 0.3)
+    assert w2.release_ns == 0 and abs(d2.qpos[0] - 0.4) > 0.1
+
+
 def test_a_blocked_horn_saturates_and_the_servo_overloads():
     w = world()
     plant = w.plant(0)

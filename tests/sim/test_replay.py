@@ -1,5 +1,6 @@
-"""`nervo replay`: JSON fields, a GIF with frames, errors."""
+"""`nervo replay`: JSON fields, a GIF with frames, errors; thesis bodies and servo bodies."""
 import json
+from pathlib import Path
 
 import imageio.v2 as imageio
 import numpy as np
@@ -9,6 +10,7 @@ from nervo.host import evolution, gait_build, genome
 from nervo.host.cli import main
 from nervo.host.manifest import load_manifest
 from nervo.sim.batch_eval import PopulationEvaluator
+from nervo.sim.servo_eval import ServoPopulationEvaluator
 
 
 @pytest.fixture(scope="module")
@@ -56,3 +58,122 @@ def test_errors(gait, tmp_path, capsys):
     assert ".gif or .mp4" in capsys.readouterr().err
     assert main(["replay", str(path), "--body", "luxo2", "--seconds", "0.01"]) == 2
     assert "cannot replay" in capsys.readouterr().err
+
+
+# --- servo bodies (sim/servo_eval.py's evaluator) ------------------------------------------
+
+RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results"
+QUAD_GAIT = RESULTS / "quadruped_xl330" / "best.gait"
+SERVO = "quadruped_xl330"
+
+
+def _servo_run(capsys, *argv):
+    assert main(["replay", str(QUAD_GAIT), "--json", *argv]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+@pytest.fixture(scope="module")
+def quad_10s():
+    """The evaluator's own figure for the shipped gait: one nominal trial of 10 s."""
+    img = gait_build.load_gait(QUAD_GAIT).to_bytes()
+    ev = ServoPopulationEvaluator(SERVO, "flat", randomization=None, nthread=1, duration_s=10.0,
+                                  trials=1)
+    ep = ev.run_images([img], ev.draw_trials(0, 1), [0])
+    return ev, ep
+
+
+def test_servo_replay_is_the_servo_evaluators_run(quad_10s, capsys):
+    ev, ep = quad_10s
+    res = _servo_run(capsys)
+    assert res["distance_m"] == float(ep.distance_m[0])          # bit for bit
+    assert res["fell"] is False and res["distance_m"] > 0.3      # the shipped gait walks
+    assert res["ticks"] == int(ep.ticks[0]) == ev.ticks == 1000
+    assert res["control_period_us"] == ev.control_period_us == 10_000
+    assert res["steps"] == res["ticks"] * ev.body.physics_steps_per_tick
+    assert res["sim_time_s"] == pytest.approx(10.0)
+    assert res["body"] == SERVO and res["terrain"] == "flat"
+    assert res["body_length_m"] == pytest.approx(ev.body.size_m, abs=1e-6)
+    short = _servo_run(capsys, "--seconds", "2")
+    assert short["ticks"] == 200 and short["distance_m"] < res["distance_m"]
+
+
+def test_servo_slope_and_options(capsys):
+    ramp = _servo_run(capsys, "--seconds", "4", "--terrain", "ramp")
+    assert _servo_run(capsys, "--seconds", "4", "--terrain", "ramp", "--slope-deg", "5") == ramp
+    steep = _servo_run(capsys, "--seconds", "4", "--terrain", "ramp", "--slope-deg", "15")
+    assert steep["distance_m"] < ramp["distance_m"]
+    fine = _servo_run(capsys, "--seconds", "0.5", "--timestep-ms", "1")
+    assert fine["ticks"] == 50 and fine["steps"] == 500          # 10 physics steps a tick
+    # the shipped gait reads angles and velocities: with --loads the firmware refuses it
+    assert main(["replay", str(QUAD_GAIT), "--loads", "--seconds", "0.1"]) == 2
+    assert "add or drop --loads" in capsys.readouterr().err
+
+
+def test_servo_render_gif(tmp_path, capsys):
+    out = tmp_path / "quad.gif"
+    res = _servo_run(capsys, "--seconds", "1", "--render", str(out), "--size", "96x72",
+                     "--fps", "25")
+    frames = imageio.mimread(out)
+    every = 4                                  # round(1 / (25 fps x 10 ms))
+    assert len(frames) == res["frames"] == 1 + res["ticks"] // every == 26
+    assert frames[0].shape[:2] == (72, 96)
+    # the robot is drawn (orange) in every frame, and it moves
+    orange = [((f[..., 0] > 150) & (f[..., 2] < 100)).mean() for f in map(np.asarray, frames)]
+    assert min(orange) > 0.02
+    assert not np.array_equal(frames[0], frames[-1])
+
+
+def test_servo_refusals(tmp_path, capsys):
+    thesis_gait = RESULTS / "luxo2" / "best.gait"
+    assert main(["replay", str(thesis_gait), "--body", SERVO, "--seconds", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert "firmware would refuse" in err and "another body" in err and "luxo2" in err
+    assert main(["replay", str(thesis_gait), "--loads", "--seconds", "0.1"]) == 2
+    assert "only for servo bodies" in capsys.readouterr().err
+    # a gait evolved on a variant names the variant's manifest: replayed on BASE:VARIANT
+    from nervo.sim.replay import body_of_image
+
+    assert body_of_image("quadruped_ax12a") == "quadruped_xl330:ax12a"
+    assert body_of_image("luxo2") == "luxo2" and body_of_image("nobody") == "nobody"
+    # the evaluator's NaN for an image nv_gait refuses becomes its reason
+    from nervo import _nvcore
+    from nervo.host.gait_image import GaitError
+    from nervo.sim.replay import GaitRefused, replay_servo, servo_evaluator
+
+    bad = bytearray(QUAD_GAIT.read_bytes())
+    bad[len(bad) // 2] ^= 0xFF
+    with pytest.raises(GaitRefused) as info:
+        replay_servo(bytes(bad), servo_evaluator(SERVO, seconds=0.1))
+    assert info.value.code == GaitError.CRC
+    assert info.value.text == _nvcore.gait_verify(bytes(bad))[1]
+
+
+def test_servo_viewer_plays_the_recorded_run(monkeypatch, capsys):
+    """--viewer on a servo body plays back the evaluator's poses, one per control tick."""
+    import contextlib
+
+    import mujoco.viewer
+
+    n_ticks = 20
+    synced = []
+
+    class FakeViewer:
+        def __init__(self, d):
+            self.d = d
+
+        def is_running(self):                     # "closed" once the run is played
+            return len(synced) <= n_ticks
+
+        def sync(self):
+            synced.append(self.d.qpos.copy())
+
+    @contextlib.contextmanager
+    def fake_launch(m, d):
+        yield FakeViewer(d)
+
+    monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.setattr(mujoco.viewer, "launch_passive", fake_launch)
+    res = _servo_run(capsys, "--seconds", "0.2", "--viewer")
+    assert res["ticks"] == n_ticks
+    assert len(synced) == n_ticks + 1                         # the start pose, then each tick
+    assert not np.array_equal(synced[0], synced[-1])          # the robot moved

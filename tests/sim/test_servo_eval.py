@@ -101,6 +101,48 @@ def test_goals_obey_the_firmware_clamps(ev, pop):
     assert np.all(np.abs(ctrl - written) <= 0.5 * params.backlash_rad[0] + 1e-12)
 
 
+def test_the_start_is_the_firmwares_soft_start(pop):
+    """Armed where it stands, then the goal walks to the initial pose at the soft start speed
+    with the controller idle; the oscillators start fresh on the tick after (nv_app_loop.c)."""
+    from nervo import _nvcore
+    from nervo.sim.servo_eval import initial_pose_q16
+
+    slow = ServoPopulationEvaluator(BODY, duration_s=1.0, nthread=1, randomization=None,
+                                    soft_start_speed_rad_s=0.5)
+    lazy = slow._setup()
+    lo, hi, soft, step = lazy["lo_q16"], lazy["hi_q16"], lazy["soft_step_q16"], lazy["step_q16"]
+    assert soft < step
+    img = _images(slow, pop, [1])
+    trace = {}
+    slow.run_images(img, slow.draw_trials(0, 1), [0], trace=trace)
+    goal = np.array(trace["goal_q16"], dtype=np.int64)[:, 0]
+    running = np.array(trace["running"])[:, 0]
+    seen = np.array(trace["terminals_q16"], dtype=np.int64)[:, 0]
+    nj = slow.manifest.n_joints
+    init = np.clip(initial_pose_q16(_nvcore.CtrlBatch(img, expect_body=slow.manifest), img)[0],
+                   lo, hi)
+    start = seen[0, :nj]
+    first = int(np.argmax(running))
+    assert not running[0] and running[first] and running[first:].all()
+    # tick 0 takes the first soft step; the tick that reaches the pose is the last idle one
+    assert first == int(np.ceil(np.abs(init - start).max() / soft))
+    assert np.array_equal(goal[0], np.clip(init, start - soft, start + soft))
+    assert np.all(np.abs(np.diff(goal[:first], axis=0)) <= soft)
+    assert np.array_equal(goal[first - 1], init)
+    # the oscillators start from reset at the first running tick, on that tick's terminals
+    fresh = _nvcore.CtrlBatch(img, expect_body=slow.manifest)
+    target = np.clip(fresh.tick(seen[first][None].astype(np.int32)).astype(np.int64)[0], lo, hi)
+    assert np.array_equal(goal[first], np.clip(target, init - step, init + step))
+    # a faster soft start reaches the pose sooner
+    fast = ServoPopulationEvaluator(BODY, duration_s=1.0, nthread=1, randomization=None,
+                                    soft_start_speed_rad_s=2.0)
+    t2 = {}
+    fast.run_images(img, fast.draw_trials(0, 1), [0], trace=t2)
+    assert int(np.argmax(np.array(t2["running"])[:, 0])) < first
+    with pytest.raises(ValueError, match="soft_start_speed_rad_s"):
+        ServoPopulationEvaluator(BODY, soft_start_speed_rad_s=5.0, max_speed_rad_s=4.0)
+
+
 def test_a_batch_equals_each_alone(ev, pop):
     images = _images(ev, pop)
     f_all, d_all, fell_all = ev.evaluate_images(images, 77, 2)
@@ -223,3 +265,16 @@ def test_time_scale_scales_the_image_time_constants(pop):
     assert np.all(T >= 4 * h - 1e-4) and np.all(tau >= 2 * h - 1e-4) and np.all(tau <= 0.5 * T + 1e-4)
     free = np.asarray(a.T_s) * 0.1 >= 4 * h
     assert np.allclose(T[free], np.asarray(a.T_s)[free] * 0.1, atol=1e-4)
+
+
+def test_the_cli_defaults_are_the_evaluators_and_the_servo_maps():
+    """servo_eval_cli keeps literals (its parser must not import the evaluator): they must be
+    the evaluator's defaults, which are the servo map's (what the firmware will be sent)."""
+    from nervo.host import servo_map_cli
+    from nervo.sim import servo_eval, servo_eval_cli
+
+    assert servo_eval_cli.SERVO_MAX_SPEED_RAD_S == servo_eval.MAX_SPEED_RAD_S == \
+        servo_map_cli.DEFAULT_MAX_SPEED_RAD_S
+    assert servo_eval_cli.SERVO_SOFT_START_RAD_S == servo_eval.SOFT_START_RAD_S == \
+        servo_map_cli.DEFAULT_SOFT_START_RAD_S
+    assert servo_eval_cli.SERVO_TIMESTEP_MS * 1e-3 == servo_eval.TIMESTEP_S
