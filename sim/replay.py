@@ -292,12 +292,25 @@ def _viewer(ev, gait_bytes: bytes, seconds: float) -> None:
             mujoco.mj_step(m, d)
             mujoco.mj_forward(m, d)
             if k % 16 == 0:
-                v.sync()
-                lag = d.time - (time.perf_counter() - t0)
-                if lag > 0:
-                    time.sleep(lag)
-        while v.is_running():
-            time.sleep(0.05)
+                _show_at(v, d.time, t0)
+        _until_closed(v)
+
+
+def _show_at(v, sim_time_s: float, t0: float) -> None:
+    """Draw the viewer's scene, then wait until sim_time_s of wall time since t0 (real time)."""
+    import time
+
+    v.sync()
+    lag = sim_time_s - (time.perf_counter() - t0)
+    if lag > 0:
+        time.sleep(lag)
+
+
+def _until_closed(v) -> None:
+    import time
+
+    while v.is_running():
+        time.sleep(0.05)
 
 
 def _servo_viewer(body, poses, period_s: float) -> None:
@@ -318,12 +331,8 @@ def _servo_viewer(body, poses, period_s: float) -> None:
             d.qpos[:] = q
             d.time = k * period_s
             mujoco.mj_forward(m, d)
-            v.sync()
-            lag = d.time - (time.perf_counter() - t0)
-            if lag > 0:
-                time.sleep(lag)
-        while v.is_running():
-            time.sleep(0.05)
+            _show_at(v, d.time, t0)
+        _until_closed(v)
 
 
 def _rerun(args, gl: str) -> int:
