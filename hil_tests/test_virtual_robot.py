@@ -437,6 +437,10 @@ def test_an_evolved_gait_walks_through_the_firmware_as_far_as_replay_says(firmwa
     assert abs(fw_m - sim_m) <= 0.05 * sim_m, \
         f"through the firmware {fw_m:.4f} m, replay {sim_m:.4f} m: {100 * (fw_m / sim_m - 1):+.1f} %"
     assert plot.stat().st_size > 20_000 and plot.read_bytes()[:4] == b"\x89PNG"
+    # beside them, the spread of the randomized trials evolution trained against
+    r = cmp["randomized"]
+    assert r["trials"] == 10 and r["fell"] == 0 and r["min_m"] <= r["median_m"] <= r["max_m"]
+    assert r["gap_of_spread_pct"] == round(100 * abs(fw_m - sim_m) / (r["max_m"] - r["min_m"]), 1)
     # the held start makes the run repeatable: the same walk to the micrometre
     runs = []
     for _ in range(2):

@@ -565,9 +565,18 @@ def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list,
 
 # ---- the command --------------------------------------------------------------------------
 
-def compare_with_replay(vr: VirtualRobot, gait: bytes, driven: dict, seconds: float) -> dict:
+COMPARE_TRIALS = 10
+
+
+def compare_with_replay(vr: VirtualRobot, gait: bytes, driven: dict, seconds: float,
+                        trials: int = COMPARE_TRIALS) -> dict:
     """`nervo replay` of the same image on the same body and terrain for as long, with the
-    servo map's speeds: what the simulation says beside what the firmware did. Returns
+    servo map's speeds: what the simulation says beside what the firmware did; and the spread
+    of `trials` randomized trials (the manifest's domain randomization, evaluate-servo's
+    held-out seed), which says how much the simulation itself expects a run to vary: a gait
+    whose walk hangs on its feedback diverges from replay after a few steps on any small
+    difference (here the firmware reads the servos about 1 ms into the tick), and the gap is
+    then best read against that spread ("gap_of_spread_pct"). Returns
     {"replay_m", "firmware_m", "difference_pct", "replay_fell", "replay_s" (where replay ended:
     a fall ends it early, as it ends a trial in evolution; the firmware has no fall rule and
     walks on), "replay": (t_s, root x, joints) per tick}."""
@@ -587,8 +596,27 @@ def compare_with_replay(vr: VirtualRobot, gait: bytes, driven: dict, seconds: fl
     fw = driven["com_distance_m"]
     sim = res["distance_m"]
     pct = 100.0 * (fw - sim) / abs(sim) if sim else float("nan")
-    return {"replay_m": round(sim, 6), "firmware_m": fw, "difference_pct": round(pct, 2),
-            "replay_fell": res["fell"], "replay_s": res["sim_time_s"], "replay": trace}
+    out = {"replay_m": round(sim, 6), "firmware_m": fw, "difference_pct": round(pct, 2),
+           "replay_fell": res["fell"], "replay_s": res["sim_time_s"], "replay": trace}
+    if trials:
+        from nervo.sim.servo_eval import Randomization, ServoPopulationEvaluator
+        from nervo.sim.servo_eval_cli import HELD_OUT_SEED
+
+        rev = ServoPopulationEvaluator(
+            vr.body_name, vr.terrain, duration_s=seconds, nthread=2,
+            randomization=Randomization.from_manifest(vr.body_name),
+            max_speed_rad_s=vr.servo_map.max_speed_rad_s,
+            soft_start_speed_rad_s=vr.servo_map.soft_start_speed_rad_s)
+        _, dist, fell = rev.evaluate_images([gait], HELD_OUT_SEED, trials)
+        d = dist[:, 0]
+        out["randomized"] = {"trials": trials, "seed": HELD_OUT_SEED,
+                             "min_m": round(float(d.min()), 6),
+                             "median_m": round(float(np.median(d)), 6),
+                             "max_m": round(float(d.max()), 6), "fell": int(fell[:, 0].sum())}
+        width = float(d.max() - d.min())
+        out["randomized"]["gap_of_spread_pct"] = round(100.0 * abs(fw - sim) / width, 1) \
+            if width > 0 else None
+    return out
 
 
 def plot_comparison(path: str, body, cmp: dict, samples: list, title: str) -> None:
@@ -610,6 +638,10 @@ def plot_comparison(path: str, body, cmp: dict, samples: list, title: str) -> No
               label="firmware on the virtual robot")
     ax_x.set_ylabel("root x from start (m)")
     fell = f", replay fell at {cmp['replay_s']:.2f} s" if cmp["replay_fell"] else ""
+    r = cmp.get("randomized")
+    if r:
+        ax_x.axhspan(r["min_m"], r["max_m"], xmin=0.97, xmax=1.0, color="0.6", alpha=0.5,
+                     label=f"{r['trials']} randomized trials: range at the end (centre of mass)")
     ax_x.set_title(f"{title}\nreplay {cmp['replay_m']:+.3f} m, firmware {cmp['firmware_m']:+.3f} "
                    f"m (centre of mass, {cmp['difference_pct']:+.1f} %{fell})")
     ax_x.legend(loc="upper left", fontsize=8)
@@ -787,6 +819,14 @@ def cmd_virtual_robot(args) -> int:
             print(f"virtual-robot: centre of mass in {args.seconds:g} s: "
                   f"simulation (nervo replay) {cmp['replay_m']:+.4f} m | through the firmware "
                   f"{cmp['firmware_m']:+.4f} m | {cmp['difference_pct']:+.1f} %")
+            r = cmp.get("randomized")
+            if r:
+                gap = r["gap_of_spread_pct"]
+                print(f"virtual-robot: {r['trials']} randomized trials in simulation (the "
+                      f"variation evolution trained against): {r['min_m']:+.4f} .. "
+                      f"{r['max_m']:+.4f} m, median {r['median_m']:+.4f}, {r['fell']} fell; "
+                      f"the firmware-replay gap is "
+                      f"{'-' if gap is None else f'{gap:.0f} %'} of that spread")
             if cmp["replay_fell"]:
                 print(f"virtual-robot: replay saw a fall at {cmp['replay_s']:.2f} s and ended "
                       "there, as evolution ends a trial; the firmware has no fall rule and "
