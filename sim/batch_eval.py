@@ -42,6 +42,7 @@ import numpy as np
 
 from nervo.host import gait_build
 from nervo.host.fixed import ONE
+from nervo.sim.episode import EpisodeStops
 
 THESIS_STEPS = 10_000          # thesis table 5.1: 10,000 steps of h = 1 ms
 TRIAL_JOINT_NOISE_RAD = 0.02   # start-pose jitter of trials k >= 1 (default preset: 3 trials)
@@ -171,34 +172,21 @@ class PopulationEvaluator:
         sd = b.bind("sensordata")
         cog_x = body.sensor_adr["cog.pos"][0]
 
-        active = np.ones(n, dtype=bool)
+        # falls and divergence (a simulation MuJoCo reset silently counts too): sim/episode.py
+        stops = EpisodeStops(b, sd[:, cog_x])
+        active = stops.active
         done_steps = np.zeros(n, dtype=np.int64)
-        fell = np.zeros(n, dtype=bool)
-        x_start = sd[:, cog_x].copy()
-        x_end = x_start.copy()
         energy = np.zeros(n)
         prev = ctrl.copy()
-        # mujoco.batch resets a simulation whose state blows up (bad qpos, qvel or qacc) to the
-        # model's default pose and only counts a warning: that must end it as a fall, with the
-        # distance of its last good state, or a diverged luxo2 (which never falls) would score
-        # the reset pose.
-        warn = b.warning
-        bad_warn = [int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
-                    int(mujoco.mjtWarning.mjWARN_BADQACC)]
-        warn_seen = warn[:, bad_warn, 1].sum(axis=1)
         scale = 1.0 / ONE
         clock = time.perf_counter
         t_sense = t_tick = t_phys = 0.0
         for k in range(steps):
             t0 = clock()
-            new_fall = fall.fell(sd, qpos) & active
-            if new_fall.any():
-                fell |= new_fall
-                if self.stop_on_fall:
-                    active &= ~new_fall
-                    x_end[new_fall] = sd[new_fall, cog_x]
-                    if not active.any():
-                        break
+            stops.fall(fall.fell(sd, qpos), sd[:, cog_x], stop=self.stop_on_fall)
+            active = stops.active
+            if not active.any():
+                break
             tq = terms.q16(sd)
             t1 = clock()
             targets = ctrl_batch.tick(tq, active=active, nthread=self.nthread)
@@ -207,27 +195,9 @@ class PopulationEvaluator:
             if self.energy_weight:
                 energy[active] += np.abs(ctrl[active] - prev[active]).sum(axis=1)
                 prev[active] = ctrl[active]
-            ids = None if active.all() else np.flatnonzero(active).astype(np.int32)
-            x_before = sd[:, cog_x].copy()
             t3 = clock()
-            try:
-                b.step(ids=ids, stage=mujoco.mjtStage.mjSTAGE_VEL)
-            except mujoco.batch.SimulationError as exc:
-                # MuJoCo raised in some simulations (they kept their state; the others
-                # stepped): a diverged simulation counts as fallen, like a non-finite state
-                bad = np.zeros(n, dtype=bool)
-                bad[np.asarray(exc.ids, dtype=np.int64)] = True
-                bad &= active
-                fell |= bad
-                x_end[bad] = sd[bad, cog_x]
-                active &= ~bad
-            warn_now = warn[:, bad_warn, 1].sum(axis=1)
-            diverged = (warn_now > warn_seen) & active
-            if diverged.any():
-                fell |= diverged
-                x_end[diverged] = x_before[diverged]
-                active &= ~diverged
-            warn_seen = warn_now
+            stops.step(sd[:, cog_x], stage=mujoco.mjtStage.mjSTAGE_VEL)
+            active = stops.active
             t4 = clock()
             t_sense += (t1 - t0) + (t3 - t2)
             t_tick += t2 - t1
@@ -239,12 +209,9 @@ class PopulationEvaluator:
             for key, v in (("sense", t_sense), ("tick", t_tick), ("physics", t_phys)):
                 profile[key] = profile.get(key, 0.0) + v
         # the survivors: their state after the last step; a last fall check at that state
-        last = active.copy()
-        if last.any():
-            new_fall = fall.fell(sd, qpos) & last
-            fell |= new_fall
-            x_end[last] = sd[last, cog_x]
-        return Episode(x_end - x_start, fell, done_steps, energy, x_start, x_end)
+        stops.finish(fall.fell(sd, qpos), sd[:, cog_x])
+        return Episode(stops.distance_m, stops.fell, done_steps, energy, stops.x_start,
+                       stops.x_end)
 
     # --- the evaluator protocol ------------------------------------------------------------
     def images_for(self, batch) -> list[bytes]:

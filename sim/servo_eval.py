@@ -27,9 +27,11 @@ duration counts from the first tick, soft start included, as `nervo virtual-robo
 from the moment the firmware armed the servos (sim/mujoco_plant.py "Held start").
 
 An individual stops at `duration_s` (10 s) or at the first tick it is seen fallen: the
-manifest's fall rule with the torso tilt (ServoFallRule), a non-finite state, or a rise of the
-Batch's bad qpos / qvel / qacc warnings (a diverged simulation that MuJoCo reset silently to the
-default pose: FIELD_NOTES, H5's finding). The distance is taken at that tick.
+manifest's fall rule with the torso tilt (ServoFallRule) or a non-finite state; the distance is
+taken at that tick. A diverged simulation (MuJoCo raised for it, or reset it silently to the
+default pose and counted a bad qpos / qvel / qacc warning: FIELD_NOTES) ends as a fall at its
+last good state, before the control period that broke it (sim/episode.py, shared with the
+thesis evaluator).
 
 Fitness: the forward distance of the centre of mass (x at the end minus x at the start, m),
 minus energy_weight x the energy sum |torque x velocity| x dt (J) when asked, aggregated over
@@ -57,6 +59,7 @@ import numpy as np
 
 from nervo.host import gait_build
 from nervo.host.fixed import ONE
+from nervo.sim.episode import EpisodeStops
 
 from nervo.host.servo_map_cli import DEFAULT_MAX_SPEED_RAD_S as MAX_SPEED_RAD_S
 from nervo.host.servo_map_cli import DEFAULT_SOFT_START_RAD_S as SOFT_START_RAD_S
@@ -64,7 +67,6 @@ from nervo.host.servo_map_cli import DEFAULT_SOFT_START_RAD_S as SOFT_START_RAD_
 DURATION_S = 10.0
 TIMESTEP_S = 0.002                 # physics step; implicitfast is stable here (FIELD_NOTES)
 # MAX_SPEED_RAD_S, SOFT_START_RAD_S: the servo map's defaults (docs/servo_map.md)
-_BAD_WARNINGS = (3, 4, 5)          # mjWARN_BADQPOS, mjWARN_BADQVEL, mjWARN_BADQACC
 _SEED_TAG = 0x5E7A0
 
 
@@ -443,28 +445,21 @@ class ServoPopulationEvaluator:
         soft = lazy["soft_step_q16"]
         running = np.zeros(n, dtype=bool)
         motor_goal = ctrl.copy()
-        active = ~refused
-        fell = refused.copy()
-        diverged = np.zeros(n, dtype=bool)
+        # falls and divergence, as the thesis evaluator stops them (sim/episode.py); a refused
+        # image counts as fallen from the start
+        stops = EpisodeStops(b, sd[:, cog_x], running=~refused)
+        active = stops.active
         done = np.zeros(n, dtype=np.int64)
-        x_start = sd[:, cog_x].copy()
-        x_end = x_start.copy()
         energy = np.zeros(n)
-        warn0 = b.warning[:, _BAD_WARNINGS, 1].sum(axis=1).copy()
         clock = time.perf_counter
         t_sense = t_tick = t_phys = 0.0
         for k in range(self.ticks):
             t0 = clock()
-            warn = b.warning[:, _BAD_WARNINGS, 1].sum(axis=1)
-            bad = (warn > warn0) | ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
-            new_fall = (fall.fell(sd, qpos) | bad) & active
-            if new_fall.any():
-                fell |= new_fall
-                diverged |= bad & new_fall
-                active &= ~new_fall
-                x_end[new_fall] = np.where(bad[new_fall], x_start[new_fall], sd[new_fall, cog_x])
-                if not active.any():
-                    break
+            bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
+            stops.fall(fall.fell(sd, qpos) | bad, sd[:, cog_x], diverged=bad)
+            active = stops.active
+            if not active.any():
+                break
             sdn = sd.copy()
             sdn[:, qd_cols] += vn[:, k]
             regs = terms.registers(sdn, angle_noise_ticks=an[:, k])
@@ -501,18 +496,9 @@ class ServoPopulationEvaluator:
             if self.energy_weight:
                 p = np.abs(sd[:, f_cols] * sd[:, qd_cols]).sum(axis=1)
                 energy[active] += p[active] * dt_tick
-            ids = None if active.all() else np.flatnonzero(active).astype(np.int32)
             t3 = clock()
-            try:
-                b.step(ids=ids, nstep=nstep, stage=mujoco.mjtStage.mjSTAGE_VEL)
-            except mujoco.batch.SimulationError as exc:
-                badids = np.zeros(n, dtype=bool)
-                badids[np.asarray(exc.ids, dtype=np.int64)] = True
-                badids &= active
-                fell |= badids
-                diverged |= badids
-                x_end[badids] = x_start[badids]
-                active &= ~badids
+            stops.step(sd[:, cog_x], nstep=nstep, stage=mujoco.mjtStage.mjSTAGE_VEL)
+            active = stops.active
             t4 = clock()
             t_sense += (t1 - t0) + (t3 - t2)
             t_tick += t2 - t1
@@ -523,16 +509,9 @@ class ServoPopulationEvaluator:
         if profile is not None:
             for key, v in (("sense", t_sense), ("tick", t_tick), ("physics", t_phys)):
                 profile[key] = profile.get(key, 0.0) + v
-        last = active.copy()
-        if last.any():
-            warn = b.warning[:, _BAD_WARNINGS, 1].sum(axis=1)
-            bad = (warn > warn0) | ~np.isfinite(qpos).all(axis=1)
-            nf = (fall.fell(sd, qpos) | bad) & last
-            fell |= nf
-            diverged |= bad & last
-            x_end[last] = np.where(bad[last], x_start[last], sd[last, cog_x])
-        dist = np.where(refused, np.nan, x_end - x_start)
-        return ServoEpisode(dist, fell, done, energy, diverged)
+        stops.finish(fall.fell(sd, qpos), sd[:, cog_x])
+        dist = np.where(refused, np.nan, stops.distance_m)
+        return ServoEpisode(dist, stops.fell, done, energy, stops.diverged)
 
     # --- the evaluator protocol ------------------------------------------------------------
     def gait_image(self, spec, genes, consts):
