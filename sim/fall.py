@@ -36,7 +36,13 @@ class FallRule:
             out = (sd[:, self._touch] > 0).any(axis=1)
         else:
             out = np.zeros(sd.shape[0], dtype=bool)
+        out |= self._fallen_pose(sd)
         out |= ~np.isfinite(sd).all(axis=1)
         if qpos is not None:
             out |= ~np.isfinite(np.atleast_2d(qpos)).all(axis=1)
         return bool(out[0]) if single else out
+
+    def _fallen_pose(self, sd: np.ndarray):
+        """(N, nsensordata) -> (N,) bool: a fall the pose shows without a contact (none
+        here; sim/servo_body.py's ServoFallRule adds the torso's tilt)."""
+        return False

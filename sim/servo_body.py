@@ -34,6 +34,7 @@ import numpy as np
 from nervo.host.servo_manifest import ServoManifest, load_servo_manifest
 from nervo.sim import body as thesis_body
 from nervo.sim.body import BodyError, TIMESTEP_S
+from nervo.sim.fall import FallRule
 from nervo.sim.servo_model import ServoActuators, servo_type
 from nervo.sim.terrain import Terrain
 
@@ -281,14 +282,13 @@ def load_servo_body(name_or_path, terrain: Terrain | str = "flat", *, variant: s
     )
 
 
-class ServoFallRule:
-    """Sensordata rows -> fallen flags: the manifest's contact rule (as sim/fall.py) or the
-    tilt body's up axis leaning more than tilt_max_rad from vertical, or a non-finite row."""
+class ServoFallRule(FallRule):
+    """Sensordata rows -> fallen flags: the manifest's contact rule and non-finite check
+    (sim/fall.py), or the tilt body's up axis leaning more than tilt_max_rad from vertical."""
 
     def __init__(self, body: ServoBody):
+        super().__init__(body)
         man = body.manifest
-        self._touch = np.array([body.sensor_adr[f"{b}.touch"][0] for b in man.fall_bodies],
-                               dtype=np.int64)
         self._cos_max = None
         if man.tilt_body is not None:
             name = ("imu.quat" if man.imu is not None and man.imu.body == man.tilt_body
@@ -303,18 +303,10 @@ class ServoFallRule:
         _w, x, y, _z = (sd[:, self._q[i]] for i in range(4))
         return 1.0 - 2.0 * (x * x + y * y)
 
-    def fell(self, sensordata, qpos=None):
-        sd = np.asarray(sensordata, dtype=np.float64)
-        single = sd.ndim == 1
-        sd = np.atleast_2d(sd)
-        out = (sd[:, self._touch] > 0).any(axis=1) if self._touch.size else \
-            np.zeros(sd.shape[0], dtype=bool)
-        if self._cos_max is not None:
-            out |= self.tilt_cos(sd) < self._cos_max
-        out |= ~np.isfinite(sd).all(axis=1)
-        if qpos is not None:
-            out |= ~np.isfinite(np.atleast_2d(qpos)).all(axis=1)
-        return bool(out[0]) if single else out
+    def _fallen_pose(self, sd):
+        if self._cos_max is None:
+            return False
+        return self.tilt_cos(sd) < self._cos_max
 
 
 __all__ = ["ServoBody", "ServoFallRule", "load_servo_body"]
