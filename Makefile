@@ -43,7 +43,8 @@ $(VENV)/.stamp: pyproject.toml setup.py
 venv: $(VENV)/.stamp
 
 # pip install -e builds the extension once; rebuild it in place whenever the C changes.
-$(BUILD)/.ext-stamp: $(VENV)/.stamp $(CORE_SRC) $(CORE_HDR) $(BIND_SRC) setup.py
+$(BUILD)/.ext-stamp: $(VENV)/.stamp $(CORE_SRC) $(CORE_HDR) $(BIND_SRC) \
+                    firmware/app/nv_servo_map.c firmware/app/nv_servo_map.h setup.py
 	@mkdir -p $(BUILD)
 	$(VPY) setup.py -q build_ext --inplace
 	touch $@

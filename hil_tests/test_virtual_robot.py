@@ -461,3 +461,49 @@ def test_compare_needs_a_gait_and_a_servo_body(firmware, capsys):
         capsys.readouterr()
         assert main(["virtual-robot", *argv]) == 2
         assert text in capsys.readouterr().err
+
+
+def test_a_gait_that_reads_the_servo_loads_runs_and_one_that_reads_the_imu_is_refused(
+        firmware, tmp_path, capsys):
+    """Load terminals on the firmware: a quadruped_xl330 gait of 3 J terminals (angles,
+    velocities, then each servo's Present Current as N m, as `nervo evolve-servo --loads`
+    evolves them) whose extensors are fed by their joint's load runs through START on the
+    posix firmware, where it used to be refused (the board built 2 J terminals only). A gait
+    that also reads the IMU's 4 terminals is still refused at START, saying what is read."""
+    from nervo.host.gait_image import GaitImage
+
+    man, _ = load_map_body("quadruped_xl330")
+    nj = man.n_joints
+    n = 2 * nj
+    weights = [[2.0 if (i // 2 == j // 2 and i != j) else 0.0 for j in range(n)]
+               for i in range(n)]
+
+    def gait(n_terminals: int) -> Path:
+        # neuron 2j (joint j's extensor): feed = load of joint j (terminal 2J + j) * c0;
+        # PUSH_TERM, PUSH_CONST 0, MUL (docs/vm.md)
+        programs = [bytes([0x01, 2 * nj + i // 2, 0x02, 0x00, 0x12]) if i % 2 == 0 else b""
+                    for i in range(n)]
+        img = GaitImage(body_name=man.name, servo_ids=list(man.servo_ids),
+                        n_terminals=n_terminals, step_us=10_000, tau_s=[0.1] * n,
+                        T_s=[0.5] * n, w=weights, b=2.5, u0=1.0,
+                        joint_lo_rad=list(man.joint_lo_rad), joint_hi_rad=list(man.joint_hi_rad),
+                        joint_gain=[1.5] * nj, consts=[0.5, -1.0, 2.0, 0.125], programs=programs)
+        path = tmp_path / f"reads{n_terminals}.gait"
+        path.write_bytes(img.to_bytes())
+        return path
+
+    capsys.readouterr()
+    assert main(["virtual-robot", "quadruped_xl330", "--gait", str(gait(3 * nj)), "--seconds",
+                 "1", "--speed", "0", "--firmware-binary", str(firmware), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    g = rep["gait"]
+    assert rep["error"] is None and rep["firmware_exit"] == 0
+    assert g["stop_reason"] == STOP_NONE and g["run_state"] == RUNNING, g
+    assert g["ran_s"] >= 1.0 and g["ticks"] >= 95
+    # 3 J + the IMU's pitch, roll and their rates: refused at START, by what the board reads
+    assert main(["virtual-robot", "quadruped_xl330", "--gait", str(gait(3 * nj + 4)),
+                 "--seconds", "1", "--speed", "0", "--firmware-binary", str(firmware),
+                 "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "the firmware refused" in err and f"reads {3 * nj + 4} terminals" in err
+    assert "angle, velocity and load" in err and "IMU" in err

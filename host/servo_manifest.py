@@ -44,8 +44,8 @@ class ServoRegisters:
     """What the firmware knows of a model (firmware/app/nv_servo_map.c MODELS; ROBOTIS e-manual).
 
     The Q0.32 constants are the firmware's integers, so conversions here are bit-exact with
-    nv_servo_ticks_to_rad and nv_servo_velocity_to_rad_s. load_unit_q32 is ours (the firmware
-    decodes the load register but has no terminal for it yet): N m per register unit * 2^32.
+    nv_servo_ticks_to_rad, nv_servo_velocity_to_rad_s and nv_servo_load_to_nm. load_unit_q32
+    (ours, the firmware's load terminal): N m per register unit * 2^32.
     """
 
     name: str
@@ -77,7 +77,7 @@ def _q32(x: float) -> int:
 
 # The load units: XL330-M288 Present Current, 1 mA, 0.52 N m at the 1.47 A stall (5 V), so
 # 0.52 / 1470 N m per mA; XL430-W250 Present Load, 0.1 % of 1.4 N m; AX-12A Present Load, 1023 =
-# 100 % of 1.5 N m (e-manual). Rounded once here; the sim and a future firmware share them.
+# 100 % of 1.5 N m (e-manual). Rounded once here; the sim and the firmware (nv_servo_map.c) share them.
 SERVO_REGISTERS = {r.name: r for r in (
     ServoRegisters("XL330-M288", 1200, 2, 0, 4095, 2048, 6588397, 42722830, 102996854,
                    False, "current_ma", False, _q32(0.52 / 1470.0)),
@@ -178,8 +178,9 @@ class ServoManifest:
 
 def onboard_terminal_names(joints, *, load: bool, imu: bool) -> tuple[str, ...]:
     """The onboard set, in the firmware's order (firmware/app/nv_app_loop.c control_tick):
-    angles 0..J-1, velocities J..2J-1, then (ours, not yet in the firmware) loads 2J..3J-1 and
-    the IMU's pitch, roll, pitch rate, roll rate. The 4 random constants follow (GP leaves)."""
+    angles 0..J-1, velocities J..2J-1, loads 2J..3J-1 (ours), then the IMU's pitch, roll,
+    pitch rate, roll rate (not yet in the firmware, which refuses such a gait at START). The 4
+    random constants follow (GP leaves)."""
     names = [f"{j}.angle" for j in joints] + [f"{j}.velocity" for j in joints]
     if load:
         names += [f"{j}.load" for j in joints]

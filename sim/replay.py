@@ -405,12 +405,20 @@ def _run_servo(args, image, body: str, every_frames: bool):
 
     if not args.timestep_ms > 0:
         raise CliError("--timestep-ms must be > 0")
+    loads, imu = args.loads, args.imu
+    if not (loads or imu):
+        # the terminal set the gait was evolved on, from how many terminals it reads
+        from nervo.sim.servo_eval import terminal_set_of
+
+        try:
+            loads, imu = terminal_set_of(int(image.n_terminals), body)
+        except ValueError:
+            pass        # run as asked: the refusal below says what does not fit
     try:
         ev = servo_evaluator(body, args.terrain, args.seconds, timestep_ms=args.timestep_ms,
                              max_speed_rad_s=args.max_speed,
-                             soft_start_speed_rad_s=args.soft_start_speed, loads=args.loads,
-                             imu=args.imu,
-                             slope_deg=args.slope_deg)
+                             soft_start_speed_rad_s=args.soft_start_speed, loads=loads,
+                             imu=imu, slope_deg=args.slope_deg)
     except (ManifestError, ValueError) as exc:
         raise CliError(f"cannot replay {args.gait} on {body}: {exc}") from None
     every = frame_every_ticks(args.fps, ev.control_period_us) if every_frames else 0

@@ -43,9 +43,10 @@ bit-for-bit its fitness in any batch. Everything physical goes through mujoco.ba
 simulation fields (Batch.expand: body_mass, body_inertia, geom_friction, actuator_gainprm,
 actuator_biasprm; then set_const), never through copies of a model file.
 
-The terminal set: by default angles and velocities only, the 2 x joints terminals today's
-firmware builds (nv_app_loop.c refuses a gait that reads more at START); loads=True / imu=True
-add the manifest's loads and IMU terminals for a firmware that reads them.
+The terminal set: by default angles and velocities only (2 x joints terminals); loads=True
+adds the manifest's loads (3 x joints), which the firmware builds too (nv_app_loop.c
+control_tick); imu=True adds the IMU terminals, for a firmware that reads them (today's refuses
+such a gait at START).
 
 The evaluator is picklable (names and options only); the model and Batch are built lazily.
 """
@@ -567,6 +568,39 @@ class ServoPopulationEvaluator:
     __call__ = evaluate
 
 
+def terminal_set_of(n_terminals: int, body) -> tuple[bool, bool]:
+    """(loads, imu): the onboard terminal set a gait image reading n_terminals was evolved on,
+    for a servo body (name, "name:variant" or manifest path): 2J angles and velocities, + J
+    loads, + 4 IMU terminals (host/servo_manifest.py onboard_terminal_names). ValueError when
+    no set of the body has that many, or two have (4 joints: 3J = 2J + 4), naming the
+    choices."""
+    from nervo.host.servo_manifest import load_servo_manifest
+
+    man = load_servo_manifest(body)
+    nj = man.n_joints
+    sets = [(False, False)]
+    if man.onboard_load:
+        sets.append((True, False))
+    if man.imu is not None:
+        sets.append((False, True))
+        if man.onboard_load:
+            sets.append((True, True))
+    size = {k: 2 * nj + nj * k[0] + 4 * k[1] for k in sets}
+    match = [k for k in sets if size[k] == n_terminals]
+
+    def say(k):
+        return " ".join(["angles, velocities"] + ["+ loads"] * k[0] + ["+ IMU"] * k[1]) + \
+            f" ({size[k]})"
+    if len(match) == 1:
+        return match[0]
+    known = "; ".join(say(k) for k in sets)
+    if not match:
+        raise ValueError(f"a gait reading {n_terminals} terminals was not evolved for "
+                         f"{man.name}, whose onboard sets are: {known}")
+    raise ValueError(f"{n_terminals} terminals fit two onboard sets of {man.name} ({known}): "
+                     f"say which with --loads or --imu")
+
+
 def is_servo_body(name_or_path) -> bool:
     """True if the body's manifest is a servo manifest: `nervo evolve` routes it here."""
     from pathlib import Path
@@ -583,5 +617,5 @@ def is_servo_body(name_or_path) -> bool:
         return False
 
 
-__all__ = ["DURATION_S", "is_servo_body", "Randomization", "ServoEpisode", "ServoPopulationEvaluator",
+__all__ = ["DURATION_S", "is_servo_body", "terminal_set_of", "Randomization", "ServoEpisode", "ServoPopulationEvaluator",
            "TIMESTEP_S", "TrialParams"]

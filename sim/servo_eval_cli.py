@@ -52,8 +52,8 @@ def add_servo_model_arguments(g) -> None:
                         f"gait's initial pose at it before the oscillators start (default "
                         f"{SERVO_SOFT_START_RAD_S}, docs/firmware.md)")
     g.add_argument("--loads", action="store_true",
-                   help="the gait reads the servos' loads too (needs a firmware that reads "
-                        "them)")
+                   help="the gait reads the servos' loads too (the firmware builds them; "
+                        "replay finds this out from the image)")
     g.add_argument("--imu", action="store_true",
                    help="the gait reads the IMU too (needs an imu in the manifest and a "
                         "firmware that reads it)")

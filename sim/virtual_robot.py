@@ -582,12 +582,21 @@ def compare_with_replay(vr: VirtualRobot, gait: bytes, driven: dict, seconds: fl
     walks on), "replay": (t_s, root x, joints) per tick}."""
     import numpy as np
 
-    from nervo.sim.replay import replay_servo, servo_evaluator
+    from nervo import _nvcore
+    from nervo.host.cli import CliError
+    from nervo.sim.replay import GaitRefused, replay_servo, servo_evaluator
+    from nervo.sim.servo_eval import terminal_set_of
 
-    ev = servo_evaluator(vr.body_name, vr.terrain, seconds,
-                         max_speed_rad_s=vr.servo_map.max_speed_rad_s,
-                         soft_start_speed_rad_s=vr.servo_map.soft_start_speed_rad_s)
-    res, _, poses = replay_servo(gait, ev, keep_all=True)
+    try:
+        loads, imu = terminal_set_of(_nvcore.gait_decode(bytes(gait))["n_terminals"],
+                                     vr.body_name)
+        ev = servo_evaluator(vr.body_name, vr.terrain, seconds,
+                             max_speed_rad_s=vr.servo_map.max_speed_rad_s,
+                             soft_start_speed_rad_s=vr.servo_map.soft_start_speed_rad_s,
+                             loads=loads, imu=imu)
+        res, _, poses = replay_servo(gait, ev, keep_all=True)
+    except (ValueError, GaitRefused) as exc:
+        raise CliError(f"--compare: cannot replay this gait on {vr.body_name}: {exc}") from None
     period_s = ev.control_period_us * 1e-6
     x_adr = int(np.atleast_1d(ev.body.root_qpos_adr)[0])
     jadr = ev.body.joint_qpos_adr
@@ -603,7 +612,7 @@ def compare_with_replay(vr: VirtualRobot, gait: bytes, driven: dict, seconds: fl
         from nervo.sim.servo_eval_cli import HELD_OUT_SEED
 
         rev = ServoPopulationEvaluator(
-            vr.body_name, vr.terrain, duration_s=seconds, nthread=2,
+            vr.body_name, vr.terrain, duration_s=seconds, nthread=2, loads=loads, imu=imu,
             randomization=Randomization.from_manifest(vr.body_name),
             max_speed_rad_s=vr.servo_map.max_speed_rad_s,
             soft_start_speed_rad_s=vr.servo_map.soft_start_speed_rad_s)

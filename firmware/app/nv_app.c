@@ -226,22 +226,19 @@ static nv_link_err_t stage_slot(nv_app_t *a, uint8_t slot, const char **text)
     return nv_app_stage_image(a, len, text);
 }
 
-/* The server calls this after nv_slots_activate has made the slot the boot slot. A slot can
- * be valid in storage yet fail nv_gait_load (written by another firmware version, or sealed
- * over a bad image): then the refusal must not leave it the boot slot. If it stayed, boot
- * would fall back to the other slot, which the next UPLOAD_BEGIN, aiming at the slot that is
- * not the newest, would then overwrite: a cut in that upload would leave no bootable gait.
- * So a refused ACTIVATE undoes the boot-slot change (docs/storage.md "Activating"). */
-static nv_link_err_t cb_activate(void *ctx, uint8_t slot, const char **text)
+/* ACTIVATE, verify first: the server asks this before nv_slots_activate, so a slot that is
+ * valid in storage but fails nv_gait_load (written by another firmware version, or sealed
+ * over a bad image) is refused with the boot slot untouched (docs/storage.md "Activating").
+ * The running gait keeps running from the other buffer meanwhile. */
+static nv_link_err_t cb_activate_check(void *ctx, uint8_t slot, const char **text)
 {
-    nv_app_t *a = ctx;
-    nv_link_err_t e = stage_slot(a, slot, text);
-    if (e != NV_LINK_OK) {
-        (void)nv_slots_activate_undo(&a->slots);
-        return e;
-    }
-    nv_app_take_staged(a, slot);
-    return NV_LINK_OK;
+    return stage_slot(ctx, slot, text);
+}
+
+/* ...then take: the slot is the boot slot now, and the checked gait becomes the running one. */
+static void cb_activate_take(void *ctx, uint8_t slot)
+{
+    nv_app_take_staged(ctx, slot);
 }
 
 /* ---- link output queue ---- */
@@ -318,7 +315,8 @@ void nv_app_init(nv_app_t *a, const nv_app_config_t *cfg)
                          .info = cb_info,
                          .busy = cb_busy,
                          .verify = cb_verify,
-                         .activate = cb_activate};
+                         .activate_check = cb_activate_check,
+                         .activate_take = cb_activate_take};
     nv_link_server_init(&a->link, &a->slots, &app);
     /* several control periods of slack; the loop's own watchdog (watchdog_ms) stops the
      * robot first, this one restarts a board whose main loop hangs */

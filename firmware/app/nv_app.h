@@ -7,7 +7,7 @@
  * run the control tick if it is due, send telemetry if it is due, idle until the next thing.
  * The tick runs every step_us of the loaded gait (its integration step is the control period):
  *   read the servos (Fast Sync Read, Sync Read for those that lack it; Read on Protocol 1.0)
- *   -> terminals (present angle and velocity, Q16 rad and rad/s)
+ *   -> terminals (present angle, velocity and load, Q16 rad, rad/s and N m)
  *   -> soft start (move to the gait's initial pose) or nv_ctrl_tick
  *   -> clamp to the joint limits and to the max joint speed -> ticks, clamped to the tick
  *      limits -> Sync Write of the goal positions.
@@ -138,7 +138,7 @@ typedef struct nv_app {
     uint8_t rx_pos, rx_n;            /* link bytes read but not yet fed (queue was full) */
     uint8_t rx_buf[64];
     uint8_t txq[NV_APP_TXQ_BYTES];
-    char text[112];                  /* texts handed to the link server (live until the reply) */
+    char text[160];                  /* texts handed to the link server (live until the reply) */
     char stop_text[160];             /* reason text + servo, for the TELEMETRY stop record */
 } nv_app_t;
 

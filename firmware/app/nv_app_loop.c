@@ -123,10 +123,32 @@ nv_link_err_t nv_app_start(nv_app_t *a, const char **text)
         if (a->map.joint[j].servo_id != a->body.servo_id[j])
             return refuse_joint(a, "the servo map and the gait name different servo IDs at joint ",
                                 j, text);
-    if (a->ctrl.n_terminals > 2u * n_j) {
-        *text = "the gait reads more terminals than the onboard set (angle and velocity per joint)";
+    /* The onboard set (docs/firmware.md "Onboard terminal set"): 2J terminals (angles,
+     * velocities) or 3J (and loads). Anything else is a set the board does not build: the IMU
+     * terminals follow the loads, or the velocities when there are no loads, so a count
+     * between 2J and 3J is an IMU set too, and reading loads there would feed the gait the
+     * wrong sensor. */
+    uint32_t n_t = a->ctrl.n_terminals;
+    if (n_t > 2u * n_j && n_t != 3u * n_j) {
+        nv_app_text_clear(a->text);
+        nv_app_text_add(a->text, sizeof a->text, "the gait reads ");
+        nv_app_text_uint(a->text, sizeof a->text, n_t);
+        nv_app_text_add(a->text, sizeof a->text, " terminals; this firmware reads angle, velocity "
+                        "and load per joint (");
+        nv_app_text_uint(a->text, sizeof a->text, 2u * n_j);
+        nv_app_text_add(a->text, sizeof a->text, " or ");
+        nv_app_text_uint(a->text, sizeof a->text, 3u * n_j);
+        nv_app_text_add(a->text, sizeof a->text, "), no IMU: evolve the gait without the IMU");
+        *text = a->text;
         return NV_LINK_E_STATE;
     }
+    if (n_t > 2u * n_j)
+        for (uint8_t j = 0; j < n_j; j++) {
+            const nv_servo_model_t *mj = nv_servo_model_find(a->map.joint[j].model);
+            if (mj == NULL || mj->load_unit_q32 == 0)
+                return refuse_joint(a, "the gait reads servo loads, and this firmware has no "
+                                    "load unit for the servo model of joint ", j, text);
+        }
     nv_app_bus_setup(a);
     const nv_servo_model_t *md = bus_model(a);
     for (uint8_t j = 0; j < n_j; j++) {
@@ -306,10 +328,14 @@ static void control_tick(nv_app_t *a)
         }
         if (done) a->state = NV_RUN_RUNNING;   /* the oscillators start at the next tick */
     } else {
-        /* onboard terminals: angles 0..J-1, then velocities J..2J-1 (docs/firmware.md) */
+        /* onboard terminals: angles 0..J-1, velocities J..2J-1, loads 2J..3J-1 (N m, from
+         * Present Current/Load; docs/firmware.md, sim/onboard_terminals.py). A gait of 2J
+         * terminals never reads the loads; building them anyway keeps the tick's time the
+         * same for every gait. */
         for (uint8_t j = 0; j < n_j; j++) {
             a->terminals[j] = a->present_rad[j];
             a->terminals[n_j + j] = a->present_rad_s[j];
+            a->terminals[2u * n_j + j] = nv_servo_load_to_nm(&a->map.joint[j], a->load_raw[j]);
         }
         q16_t target[NV_MAX_JOINTS];
         nv_ctrl_tick(&a->ctrl, a->terminals, target);

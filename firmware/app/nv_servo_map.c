@@ -15,19 +15,32 @@
  * Constants: 2 pi / 4096 * 2^32 = 6588397.3; 4096 / (2 pi) * 2^16 = 42722829.7;
  *            0.229 rpm = 0.0239808 rad/s, * 2^32 = 102996854.5;
  *            (300 deg / 1024) * 2^32 = 21961324.4 rad; 1024 / 300 deg * 2^16 = 12816848.9;
- *            0.111 rpm = 0.0116239 rad/s, * 2^32 = 49924239.5. */
-#define X_SERIES(num, nm)                                                                 \
-    {num, 2, nm, 64, 116, 4, 126, 10, 0, 2, 6, 4, 4, false, false, 6588397, 42722830, 102996854}
-#define AX_SERIES(num, nm)                                                                \
-    {num, 1, nm, 24, 30, 2, 36, 6, 4, 2, 0, 2, 2, true, true, 21961324, 12816849, 49924240}
+ *            0.111 rpm = 0.0116239 rad/s, * 2^32 = 49924239.5.
+ * Load units (the load terminal, ours: N m per register unit * 2^32, the stall torque over the
+ * register's count at the stall, from the specification tables of the ROBOTIS e-manual, the
+ * same figures as sim/servo_model.py SERVO_TYPES and host/servo_manifest.py SERVO_REGISTERS,
+ * so the simulator's terminals equal these bit for bit; tests/sim/test_onboard_terminals.py):
+ *   XL330-M288: Present Current in 1 mA; stall 0.52 N m at 5.0 V, 1.47 A:
+ *               0.52 / 1470 * 2^32 = 1519308.2
+ *   XL430-W250: Present Load in 0.1 % of the stall torque; 1.4 N m at 11.1 V:
+ *               1.4 / 1000 * 2^32 = 6012954.2
+ *   AX-12A:     Present Load, 1023 = 100 % of the stall torque; 1.5 N m at 12 V:
+ *               1.5 / 1023 * 2^32 = 6297606.0
+ *   XM430-W350, XM430-W210, XL330-M077: 0, no load unit yet (the simulator does not model
+ *               them): a gait that reads loads is refused at START on them. */
+#define X_SERIES(num, nm, load_q32)                                                       \
+    {num, 2, nm, 64, 116, 4, 126, 10, 0, 2, 6, 4, 4, false, false, 6588397, 42722830, 102996854, \
+     load_q32}
+#define AX_SERIES(num, nm, load_q32)                                                      \
+    {num, 1, nm, 24, 30, 2, 36, 6, 4, 2, 0, 2, 2, true, true, 21961324, 12816849, 49924240, load_q32}
 
 static const nv_servo_model_t MODELS[] = {
-    X_SERIES(1020, "XM430-W350"),
-    X_SERIES(1030, "XM430-W210"),
-    X_SERIES(1060, "XL430-W250"),
-    X_SERIES(1190, "XL330-M077"),
-    X_SERIES(1200, "XL330-M288"),
-    AX_SERIES(12, "AX-12A"),
+    X_SERIES(1020, "XM430-W350", 0),
+    X_SERIES(1030, "XM430-W210", 0),
+    X_SERIES(1060, "XL430-W250", 6012954),
+    X_SERIES(1190, "XL330-M077", 0),
+    X_SERIES(1200, "XL330-M288", 1519308),
+    AX_SERIES(12, "AX-12A", 6297606),
 };
 
 const nv_servo_model_t *nv_servo_model_find(uint16_t model)
@@ -195,6 +208,13 @@ q16_t nv_servo_velocity_to_rad_s(const nv_servo_joint_t *j, int32_t raw)
     const nv_servo_model_t *md = nv_servo_model_find(j->model);
     if (md == NULL) return 0;
     return mul_q32_to_q16((int64_t)j->direction * raw, md->rad_s_per_unit_q32);
+}
+
+q16_t nv_servo_load_to_nm(const nv_servo_joint_t *j, int32_t load_raw)
+{
+    const nv_servo_model_t *md = nv_servo_model_find(j->model);
+    if (md == NULL) return 0;
+    return mul_q32_to_q16((int64_t)j->direction * load_raw, md->load_unit_q32);
 }
 
 /* AX-12A sign-magnitude (e-manual, Present Speed and Present Load): bits 0-9 the magnitude,

@@ -8,8 +8,9 @@
  *   angle_rad   = direction * (ticks - zero_ticks) * rad_per_tick          (Q16.16)
  *   ticks       = zero_ticks + direction * angle_rad / rad_per_tick         (rounded)
  *   velocity    = direction * raw_velocity * rad_s_per_unit                (Q16.16 rad/s)
- * with rad_per_tick and rad_s_per_unit held in Q0.32 (value * 2^32) per model family, so that
- * 2 pi / 4096 (X series) keeps 9 significant digits instead of Q16's 2.
+ *   load        = direction * raw_load * load_unit                         (Q16.16 N m)
+ * with rad_per_tick, rad_s_per_unit and load_unit held in Q0.32 (value * 2^32) per model, so
+ * that 2 pi / 4096 (X series) keeps 9 significant digits instead of Q16's 2.
  */
 #ifndef NV_SERVO_MAP_H
 #define NV_SERVO_MAP_H
@@ -50,6 +51,9 @@ typedef struct nv_servo_model {
     int64_t rad_per_tick_q32;     /* radians per position tick, * 2^32 */
     int64_t ticks_per_rad_q16;    /* position ticks per radian, * 2^16 */
     int64_t rad_s_per_unit_q32;   /* rad/s per velocity unit, * 2^32 */
+    int64_t load_unit_q32;        /* N m per Present Current/Load unit, * 2^32 (the servo's
+                                     torque, ours: the stall torque over its register count);
+                                     0 if this firmware has no datasheet figure for the model */
 } nv_servo_model_t;
 
 /* NULL if the model number is not one this firmware knows. */
@@ -90,6 +94,10 @@ size_t nv_servo_map_encode(const nv_servo_map_t *map, uint8_t *out, size_t cap);
 q16_t nv_servo_ticks_to_rad(const nv_servo_joint_t *j, int32_t ticks);
 int32_t nv_servo_rad_to_ticks(const nv_servo_joint_t *j, q16_t angle_rad);
 q16_t nv_servo_velocity_to_rad_s(const nv_servo_joint_t *j, int32_t raw);
+/* The load terminal: load_raw as nv_servo_decode_present gives it (signed) -> N m in Q16,
+ * positive when the servo pushes toward growing joint angle. 0 for a model without a load
+ * unit (nv_app_start refuses a gait that reads loads on one). */
+q16_t nv_servo_load_to_nm(const nv_servo_joint_t *j, int32_t load_raw);
 /* Position, velocity and load of one servo from its present block (little-endian, signed as
  * the control table says). Velocity and load come out signed either way: an AX's sign-magnitude
  * values (bit 10 = clockwise) become negative for clockwise, as an X series servo's two's

@@ -38,6 +38,14 @@ static nv_link_err_t slots_err(nv_slots_err_t e)
     return NV_LINK_E_STORAGE;
 }
 
+/* A slot store refusal: its link code, and nv_slots_strerror's text unless the caller has a
+ * more precise one. */
+static nv_link_err_t slots_fail(nv_slots_err_t e, const char **text)
+{
+    if (*text == NULL) *text = nv_slots_strerror(e);
+    return slots_err(e);
+}
+
 /* The gait image's own CRC-32: its last 4 bytes (docs/gait_image.md). The slot header's CRC
  * covers the whole image, CRC included, so it is the CRC-32 residue 0x2144DF1C for every
  * valid gait and cannot tell two gaits apart; this one can (docs/host_link.md "INFO reply").
@@ -88,8 +96,8 @@ static nv_link_err_t act(nv_link_server_t *s, const nv_link_frame_t *f, uint8_t 
             return NV_LINK_E_PAYLOAD;
         }
         uint8_t slot;
-        nv_link_err_t e = slots_err(nv_slots_begin(sl, len, crc, &slot));
-        if (e != NV_LINK_OK) return e;
+        nv_slots_err_t se = nv_slots_begin(sl, len, crc, &slot);
+        if (se != NV_SLOTS_OK) return slots_fail(se, text);
         nv_le16(p, NV_LINK_MAX_CHUNK);
         p[2] = slot;
         *n = 3;
@@ -106,9 +114,9 @@ static nv_link_err_t act(nv_link_server_t *s, const nv_link_frame_t *f, uint8_t 
             *text = "chunk offset is not the next byte: resend from the offset of the last ack";
             return NV_LINK_E_OFFSET;
         }
-        nv_link_err_t e = slots_err(nv_slots_write(sl, off, f->payload + 4, (size_t)f->n - 4u));
-        if (e == NV_LINK_E_PAYLOAD) *text = "chunk runs past the size given in UPLOAD_BEGIN";
-        if (e != NV_LINK_OK) return e;
+        nv_slots_err_t se = nv_slots_write(sl, off, f->payload + 4, (size_t)f->n - 4u);
+        if (se == NV_SLOTS_ERR_TOO_BIG) *text = "chunk runs past the size given in UPLOAD_BEGIN";
+        if (se != NV_SLOTS_OK) return slots_fail(se, text);
         nv_le32(p, sl->w_done);
         *n = 4;
         return NV_LINK_OK;
@@ -134,7 +142,7 @@ static nv_link_err_t act(nv_link_server_t *s, const nv_link_frame_t *f, uint8_t 
         uint32_t seq;
         nv_slots_err_t se = nv_slots_commit(sl, &slot, &seq);
         if (se == NV_SLOTS_ERR_VERIFY) *text = "image read back from storage differs from its CRC-32";
-        if (se != NV_SLOTS_OK) return slots_err(se);
+        if (se != NV_SLOTS_OK) return slots_fail(se, text);
         p[0] = slot;
         nv_le32(p + 1, seq);
         *n = 5;
@@ -148,17 +156,25 @@ static nv_link_err_t act(nv_link_server_t *s, const nv_link_frame_t *f, uint8_t 
             *text = "no valid gait in that slot";
             return NV_LINK_E_STATE;
         }
-        /* asked before nv_slots_activate: a refused ACTIVATE must not change the boot slot */
+        /* Verify first, then take: busy() and the app's check of the gait both come before
+         * nv_slots_activate, so a refused ACTIVATE never changes the boot slot (a refused slot
+         * left as the boot slot would make boot fall back to the other one, and the next
+         * upload, aimed at the slot that is not the newest, overwrite the gait that runs:
+         * docs/storage.md "Activating"). */
         if (app->busy && app->busy(app->ctx, NV_LINK_ACTIVATE)) {
             *text = "robot is running: STOP it before ACTIVATE";
             return NV_LINK_E_BUSY;
         }
-        nv_link_err_t e = slots_err(nv_slots_activate(sl, slot));
-        if (e != NV_LINK_OK) return e;
-        if (app->activate) {
-            e = app->activate(app->ctx, slot, text);
+        if (app->activate_check) {
+            nv_link_err_t e = app->activate_check(app->ctx, slot, text);
             if (e != NV_LINK_OK) return e;
         }
+        nv_slots_err_t se = nv_slots_activate(sl, slot);
+        if (se == NV_SLOTS_ERR_STATE)
+            *text = "an upload is in progress: finish it (UPLOAD_COMMIT) before ACTIVATE of "
+                    "another slot";
+        if (se != NV_SLOTS_OK) return slots_fail(se, text);
+        if (app->activate_take) app->activate_take(app->ctx, slot);
         p[0] = slot;
         *n = 1;
         return NV_LINK_OK;

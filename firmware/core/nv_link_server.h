@@ -40,9 +40,17 @@ typedef struct nv_link_app {
     /* Check the complete upload before it is sealed (e.g. nv_gait_load on a copy read with
      * nv_slots_read_pending). NV_LINK_OK or NV_LINK_E_IMAGE with a text. */
     nv_link_err_t (*verify)(void *ctx, const nv_slots_t *slots, uint32_t len, const char **text);
-    /* ACTIVATE, after busy() said no and the server made the slot the boot slot: load it
-     * into the controller. */
-    nv_link_err_t (*activate)(void *ctx, uint8_t slot, const char **text);
+    /* ACTIVATE is verify first, then take. activate_check, after busy() said no and before
+     * the slot becomes the boot slot: load the slot's gait and verify it (nv_gait_load into a
+     * staging controller) without running it. An error refuses the ACTIVATE and storage is
+     * left untouched, so the boot slot stays the one that booted (a slot can be valid in
+     * storage yet fail nv_gait_load: sealed by another firmware version, or over a bad
+     * image). NULL: every valid slot is accepted. */
+    nv_link_err_t (*activate_check)(void *ctx, uint8_t slot, const char **text);
+    /* ACTIVATE, once activate_check accepted the slot and nv_slots_activate made it the boot
+     * slot: run the gait activate_check verified. Not called if nv_slots_activate failed
+     * (the running gait then stays, and so does the boot slot). */
+    void (*activate_take)(void *ctx, uint8_t slot);
 } nv_link_app_t;
 
 typedef struct nv_link_server_counters {

@@ -65,7 +65,6 @@ nv_slots_err_t nv_slots_init(nv_slots_t *s, const nv_storage_t *st, uint32_t era
     memset(s, 0, sizeof *s);
     s->st = *st;
     s->writing = NV_SLOTS_NONE;
-    s->undo_slot = NV_SLOTS_NONE;
     if (erase_block == 0) erase_block = 1;
     s->data_off = erase_block > 32u ? erase_block : 32u;
     /* round the data offset and the slot size to whole erase blocks */
@@ -103,7 +102,6 @@ nv_slots_err_t nv_slots_begin(nv_slots_t *s, uint32_t len, uint32_t crc, uint8_t
     /* step 1: the idle slot is invalid from now on, whatever its old header said */
     uint8_t zero[NV_SLOTS_HEADER_BYTES] = {0};
     s->writing = NV_SLOTS_NONE;
-    s->undo_slot = NV_SLOTS_NONE;   /* the boot order an undo would restore is gone */
     s->hdr[idle].valid = false;
     if (!s->st.write(s->st.ctx, slot_base(s, idle), zero, sizeof zero)) return NV_SLOTS_ERR_IO;
     s->writing = idle;
@@ -184,7 +182,6 @@ nv_slots_err_t nv_slots_read_pending(const nv_slots_t *s, uint32_t offset, uint8
 
 nv_slots_err_t nv_slots_activate(nv_slots_t *s, uint8_t slot)
 {
-    s->undo_slot = NV_SLOTS_NONE;
     if (slot >= NV_SLOTS_N || !s->hdr[slot].valid) return NV_SLOTS_ERR_STATE;
     uint8_t newest = nv_slots_pick(s, NV_SLOTS_NONE);
     /* Already the boot slot: nothing to write. This comes before the upload check: an upload
@@ -205,18 +202,7 @@ nv_slots_err_t nv_slots_activate(nv_slots_t *s, uint8_t slot)
     }
     read_header(s, slot);
     if (!s->hdr[slot].valid) return NV_SLOTS_ERR_VERIFY;
-    s->undo_slot = newest;
     return NV_SLOTS_OK;
-}
-
-nv_slots_err_t nv_slots_activate_undo(nv_slots_t *s)
-{
-    uint8_t prev = s->undo_slot;
-    s->undo_slot = NV_SLOTS_NONE;
-    if (prev == NV_SLOTS_NONE || prev >= NV_SLOTS_N || !s->hdr[prev].valid) return NV_SLOTS_OK;
-    nv_slots_err_t e = nv_slots_activate(s, prev);
-    s->undo_slot = NV_SLOTS_NONE;   /* an undo is not undone */
-    return e;
 }
 
 const char *nv_slots_strerror(nv_slots_err_t err)
@@ -225,7 +211,7 @@ const char *nv_slots_strerror(nv_slots_err_t err)
     case NV_SLOTS_OK: return "ok";
     case NV_SLOTS_ERR_NO_SLOT: return "no valid gait in storage: upload one with `nervo upload`";
     case NV_SLOTS_ERR_TOO_BIG: return "image larger than a storage slot";
-    case NV_SLOTS_ERR_STATE: return "no upload in progress, or no such valid slot";
+    case NV_SLOTS_ERR_STATE: return "not now: no upload in progress (send UPLOAD_BEGIN), no valid gait in that slot, or an upload in progress (finish it before ACTIVATE of another slot)";
     case NV_SLOTS_ERR_OFFSET: return "upload bytes out of order or incomplete";
     case NV_SLOTS_ERR_IO: return "storage read or write failed";
     case NV_SLOTS_ERR_VERIFY: return "read-back of the written image does not match its CRC";

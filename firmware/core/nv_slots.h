@@ -52,7 +52,8 @@ typedef enum nv_slots_err {
     NV_SLOTS_OK = 0,
     NV_SLOTS_ERR_NO_SLOT,     /* no valid slot (nothing uploaded yet, or both damaged) */
     NV_SLOTS_ERR_TOO_BIG,     /* image larger than a slot */
-    NV_SLOTS_ERR_STATE,       /* write/commit without begin, or slot number out of range */
+    NV_SLOTS_ERR_STATE,       /* write/commit without begin, a slot that is not a valid one,
+                                 or activating another slot while an upload is in progress */
     NV_SLOTS_ERR_OFFSET,      /* chunk not at the next byte expected */
     NV_SLOTS_ERR_IO,          /* the storage refused a read or write */
     NV_SLOTS_ERR_VERIFY,      /* read-back CRC differs from the one announced */
@@ -74,9 +75,6 @@ typedef struct nv_slots {
     /* upload in progress */
     uint8_t writing;          /* slot being written, NV_SLOTS_NONE if none */
     uint32_t w_len, w_crc, w_done;
-    /* the boot slot before the last nv_slots_activate that rewrote a header, for
-     * nv_slots_activate_undo; NV_SLOTS_NONE when that activate wrote nothing */
-    uint8_t undo_slot;
 } nv_slots_t;
 
 /* erase_block: the storage's erase unit in bytes (1 for EEPROM or a file). Scans both slots. */
@@ -105,14 +103,11 @@ nv_slots_err_t nv_slots_read_pending(const nv_slots_t *s, uint32_t offset, uint8
  * sequence = newest + 1 (a cut during that write leaves the newest as it was). The newest
  * slot is already the boot slot: activating it again writes nothing and succeeds, even with
  * an upload begun and never committed (a cable pulled mid-upload). Activating the other slot
- * is refused (NV_SLOTS_ERR_STATE) only while an upload is in progress. */
+ * is refused (NV_SLOTS_ERR_STATE) only while an upload is in progress. Nothing here can tell
+ * a slot that is valid in storage from a gait that nv_gait_load accepts, so a caller that must
+ * check the gait (the link server, with the app's activate_check) verifies the slot first and
+ * calls this only once the gait passed: verify, then take. */
 nv_slots_err_t nv_slots_activate(nv_slots_t *s, uint8_t slot);
-/* Undo the last nv_slots_activate, if it rewrote a header: the slot that was the boot slot
- * before it becomes the newest again (its header rewritten with newest + 1). For a caller that
- * refuses the activated gait after the slot store accepted it (the app's gait verifier at
- * ACTIVATE), so the refused slot does not stay the boot slot. A cut during the rewrite leaves
- * the refused slot newest, which boot then refuses and falls back from. No-op otherwise. */
-nv_slots_err_t nv_slots_activate_undo(nv_slots_t *s);
 
 const char *nv_slots_strerror(nv_slots_err_t err);
 

@@ -371,9 +371,10 @@ static uint32_t q16(double v) { return (uint32_t)(int32_t)(v * 65536.0 + (v >= 0
 
 /* Two joints on servos 1 and 2, a Matsuoka pair each (tau 0.25 s, T 3 s, w 2.5 between the
  * pair, b 2.5, u0 1, h 10 ms), joint ranges [-0.5, 0.5] and [-0.3, 0.6] rad with gain 4 so the
- * targets reach the limits, 4 terminals; neuron 0's feed is terminal 0 * c0 (PUSH_TERM 0,
- * PUSH_CONST 0, MUL). Returns the length (docs/gait_image.md). */
-static size_t build_gait(uint8_t *img, const char *name)
+ * targets reach the limits, n_terminals terminals; neuron 0's feed is terminal `term` * c0
+ * (PUSH_TERM term, PUSH_CONST 0, MUL). Returns the length (docs/gait_image.md). */
+static size_t build_gait_reading(uint8_t *img, const char *name, uint8_t n_terminals,
+                                 uint8_t term)
 {
     enum { J = 2, N = 4 };
     size_t name_len = strlen(name);
@@ -413,7 +414,7 @@ static size_t build_gait(uint8_t *img, const char *name)
     put32(img + off + 12, q16(0.125));
     off += 16;
     size_t programs_off = off;
-    static const uint8_t prog0[] = {0x01, 0x00, 0x02, 0x00, 0x12};
+    const uint8_t prog0[] = {0x01, term, 0x02, 0x00, 0x12};
     nv_le16(img + off, sizeof prog0);
     off += 2 * N;
     memcpy(img + off, prog0, sizeof prog0);
@@ -426,7 +427,7 @@ static size_t build_gait(uint8_t *img, const char *name)
     put32(img + 8, (uint32_t)total);
     put32(img + 12, nv_crc32(0, (const uint8_t *)name, name_len));
     img[16] = J;
-    img[17] = 4;
+    img[17] = n_terminals;
     img[18] = (uint8_t)name_len;
     put32(img + 20, 10000);
     put32(img + 24, (uint32_t)name_off);
@@ -438,6 +439,9 @@ static size_t build_gait(uint8_t *img, const char *name)
     put32(img + off, nv_crc32(0, img, off));
     return total;
 }
+
+/* The 2J-terminal gait most tests run: feed 0 reads joint 0's angle. */
+static size_t build_gait(uint8_t *img, const char *name) { return build_gait_reading(img, name, 4, 0); }
 
 static reply_t upload_reply;
 
@@ -536,6 +540,57 @@ static void test_conversions(void)
     nv_servo_decode_present(&x, xblk, &ticks, &vel, &load);
     NV_CHECK_EQ_INT(load, -7);
     NV_CHECK_EQ_INT(ticks, 2048);
+}
+
+/* The load terminal (docs/firmware.md "Units"): load = sat((direction * raw * load_unit_q32 +
+ * 2^15) >> 16) N m, with the same load units as sim/onboard_terminals.py. The expected values
+ * are worked by hand from the datasheet figures in nv_servo_map.c. */
+static void test_load_conversion(void)
+{
+    nv_servo_joint_t x = {.servo_id = 1, .direction = 1, .proto = 2, .baud_code = 3,
+                          .model = 1200, .zero_ticks = 2048, .min_ticks = 0, .max_ticks = 4095};
+    /* XL330-M288 Present Current, 1 mA: 100 mA of 1470 mA at 0.52 N m = 0.035374 N m */
+    NV_CHECK_EQ_INT(nv_servo_model_find(1200)->load_unit_q32, 1519308);
+    NV_CHECK_EQ_INT(nv_servo_load_to_nm(&x, 100), 2318);           /* 0.035370 N m in Q16 */
+    NV_CHECK_EQ_INT(nv_servo_load_to_nm(&x, -1750), -40570);       /* 1.2 x stall, -0.619 N m */
+    NV_CHECK_EQ_INT(nv_servo_load_to_nm(&x, 0), 0);
+    NV_CHECK_EQ_INT(nv_servo_load_to_nm(&x, 32767), 759631);       /* the register's extremes */
+    NV_CHECK_EQ_INT(nv_servo_load_to_nm(&x, -32768), -759654);
+    /* from the wire: the current is two's complement at block offset 0; a mirrored servo */
+    uint8_t xblk[10] = {0xF9, 0xFF, 0, 0, 0, 0, 0x00, 0x08, 0, 0};   /* -7 mA */
+    int32_t ticks, vel;
+    int16_t load;
+    x.direction = -1;
+    nv_servo_decode_present(&x, xblk, &ticks, &vel, &load);
+    NV_CHECK_EQ_INT(nv_servo_load_to_nm(&x, load), 162);           /* +7 mA on the joint */
+    /* XL430-W250 Present Load, 0.1 % of 1.4 N m: 100 % is 1.4 N m = 91750.4 in Q16 */
+    nv_servo_joint_t w = x;
+    w.model = 1060;
+    w.direction = 1;
+    NV_CHECK_EQ_INT(nv_servo_load_to_nm(&w, 1000), 91750);
+    /* AX-12A Present Load: bits 0-9 the magnitude (1023 = 1.5 N m), bit 10 = clockwise */
+    nv_servo_joint_t ax = {.servo_id = 3, .direction = 1, .proto = 1, .baud_code = 3,
+                           .model = 12, .zero_ticks = 512, .min_ticks = 0, .max_ticks = 1023};
+    const struct { uint16_t wire; int8_t dir; q16_t want; } ax_loads[] = {
+        {1023, 1, 98304},            /* 1.5 N m counter-clockwise: exactly 1.5 in Q16 */
+        {0x400 | 1023, 1, -98304},   /* the same clockwise */
+        {0x400 | 100, 1, -9609},     /* -0.146628 N m */
+        {0x400 | 100, -1, 9609},     /* mirrored: the joint sees the opposite sign */
+        {0x400, 1, 0},               /* clockwise zero */
+        {100, 1, 9609},
+    };
+    for (size_t k = 0; k < sizeof ax_loads / sizeof ax_loads[0]; k++) {
+        uint8_t blk[6] = {0x00, 0x02, 0, 0, (uint8_t)(ax_loads[k].wire & 0xFF),
+                          (uint8_t)(ax_loads[k].wire >> 8)};
+        ax.direction = ax_loads[k].dir;
+        nv_servo_decode_present(&ax, blk, &ticks, &vel, &load);
+        NV_CHECK_EQ_INT(nv_servo_load_to_nm(&ax, load), ax_loads[k].want);
+    }
+    /* a model without a datasheet load unit in this firmware reads 0 */
+    nv_servo_joint_t xm = x;
+    xm.model = 1020;
+    NV_CHECK_EQ_INT(nv_servo_model_find(1020)->load_unit_q32, 0);
+    NV_CHECK_EQ_INT(nv_servo_load_to_nm(&xm, 500), 0);
 }
 
 static void test_servo_map_codec(void)
@@ -1096,6 +1151,72 @@ static void test_refused_activate_keeps_the_boot_slot(void)
     NV_CHECK_EQ_INT(info.slot[good].crc, rd32(gait + gait_len - 4));
 }
 
+/* Bug (issue: load terminals on the firmware): nv_app_start refused every gait reading more
+ * than 2J terminals, so a gait evolved with the loads (nervo evolve-servo --loads, 3J
+ * terminals) could not run on the board. Now the tick builds terminals 2J..3J-1 from each
+ * servo's Present Current/Load; 3J + the IMU's 4 (or 2J + 4) is still refused, by name. */
+static void test_a_gait_that_reads_the_loads_runs(void)
+{
+    reply_t r;
+    static uint8_t g[1024];
+    uint8_t p[NV_SERVO_MAP_MAX_BYTES];
+    /* 3J = 6 terminals, neuron 0 fed by joint 0's load (terminal 4) */
+    size_t g_len = build_gait_reading(g, "biped2", 6, 4);
+    fresh_board();
+    size_t n = build_map(p, NV_STOP_HOLD, -1);      /* joint 1 mirrored */
+    NV_CHECK_EQ_INT(request(NV_LINK_SERVO_MAP_SET, p, n, &r), 0);
+    uint8_t slot = 0xFF;
+    NV_CHECK_EQ_INT(upload(g, g_len, &slot), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+    NV_CHECK_EQ_INT(app.ctrl.n_terminals, 6);
+    nv_le16(servo[0].table + 126, (uint16_t)-300);   /* Present Current -300 mA */
+    nv_le16(servo[1].table + 126, 420);
+    NV_CHECK_EQ_INT(request(NV_LINK_START, NULL, 0, &r), 0);
+    run_ms(4000);
+    NV_CHECK_EQ_INT(app.state, NV_RUN_RUNNING);
+    /* -300 mA * 0.52 / 1470 N m = -0.106122 N m; joint 1 is mirrored: -(420 mA) */
+    NV_CHECK_EQ_INT(app.terminals[4], -6955);
+    NV_CHECK_EQ_INT(app.terminals[5], -9737);
+    NV_CHECK_EQ_INT(app.terminals[4], nv_servo_load_to_nm(&app.map.joint[0], -300));
+    /* the angle and velocity terminals are where they were */
+    NV_CHECK_EQ_INT(app.terminals[0], app.present_rad[0]);
+    NV_CHECK_EQ_INT(app.terminals[3], app.present_rad_s[1]);
+    /* the load reaches the network: neuron 0's feed is load * c0 = -0.106 * 0.5 N m */
+    NV_CHECK_EQ_INT(app.ctrl.feed[0], nv_q16_mul(-6955, (q16_t)q16(0.5)));
+    NV_CHECK_EQ_INT(request(NV_LINK_STOP, NULL, 0, &r), 0);
+
+    /* 3J + 4 (loads and the IMU) and 2J + 4 (the IMU alone): refused with what is read */
+    const uint8_t refused[] = {10, 8, 5};
+    for (size_t k = 0; k < sizeof refused; k++) {
+        g_len = build_gait_reading(g, "biped2", refused[k], 0);
+        NV_CHECK_EQ_INT(upload(g, g_len, &slot), 0);
+        NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+        NV_CHECK_EQ_INT(request(NV_LINK_START, NULL, 0, &r), NV_LINK_E_STATE);
+        char text[NV_LINK_MAX_PAYLOAD + 1];
+        memcpy(text, r.p + 2, r.n - 2u);
+        text[r.n - 2u] = '\0';
+        NV_CHECK(strstr(text, "angle, velocity and load") != NULL && strstr(text, "IMU") != NULL);
+        NV_CHECK(strstr(text, refused[k] == 10 ? "reads 10 terminals" : refused[k] == 8 ?
+                        "reads 8 terminals" : "reads 5 terminals") != NULL);
+        NV_CHECK(strstr(text, "(4 or 6)") != NULL);
+    }
+    /* 3J on a servo model without a load unit here (XM430-W350): refused, naming the joint */
+    g_len = build_gait_reading(g, "biped2", 6, 4);
+    NV_CHECK_EQ_INT(upload(g, g_len, &slot), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+    n = build_map(p, NV_STOP_HOLD, 1);
+    nv_le16(p + 20 + 12 + 4, 1020);                 /* joint 1 an XM430-W350 */
+    NV_CHECK_EQ_INT(request(NV_LINK_SERVO_MAP_SET, p, n, &r), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_START, NULL, 0, &r), NV_LINK_E_STATE);
+    NV_CHECK(strstr((const char *)r.p + 2, "no load unit") != NULL &&
+             strstr((const char *)r.p + 2, "joint 1") != NULL);
+    /* ... where the same servos run a 2J gait */
+    g_len = build_gait_reading(g, "biped2", 4, 0);
+    NV_CHECK_EQ_INT(upload(g, g_len, &slot), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_START, NULL, 0, &r), 0);
+}
+
 static void test_protocol1_ax12(void)
 {
     /* two AX-12A on Protocol 1.0 at 1 Mbps: zero 512, ticks [200, 824], torque off on faults */
@@ -1154,6 +1275,7 @@ int main(void)
     nv_ctrl_t check;
     NV_CHECK_EQ_INT(nv_gait_load(gait, gait_len, NULL, &check), NV_GAIT_OK);
     test_conversions();
+    test_load_conversion();
     test_servo_map_codec();
     test_info_and_refusals();
     test_soft_start_and_clamps();
@@ -1169,6 +1291,7 @@ int main(void)
     test_boot_fallback();
     test_activate_the_boot_slot_after_an_abandoned_upload();
     test_refused_activate_keeps_the_boot_slot();
+    test_a_gait_that_reads_the_loads_runs();
     test_protocol1_ax12();
     return nv_test_summary("test_app");
 }

@@ -23,13 +23,23 @@ static bool st_write(void *ctx, uint32_t off, const uint8_t *data, size_t len)
     memcpy(mem + off, data, len);
     return true;
 }
+static bool st_write_fails(void *ctx, uint32_t off, const uint8_t *data, size_t len)
+{
+    (void)ctx;
+    (void)off;
+    (void)data;
+    (void)len;
+    return false;
+}
 
 /* ---- a pretend control loop ---- */
 typedef struct robot {
     bool running;
     uint32_t ticks;
-    int starts, stops, estops, activations;
+    int starts, stops, estops, activations, checks;
     bool reject_image;
+    uint8_t refuse_slot;          /* activate_check refuses this slot (0xFF: none) */
+    uint8_t boot_slot_at_check, boot_slot_at_take, taken_slot;
     bool uploads_while_running;   /* false: a flash that stalls the loop (uploads BUSY too) */
     int busy_asked;
 } robot_t;
@@ -74,16 +84,29 @@ static nv_link_err_t app_verify(void *ctx, const nv_slots_t *s, uint32_t len, co
     }
     return NV_LINK_OK;
 }
-static nv_link_err_t app_activate(void *ctx, uint8_t slot, const char **text)
+/* The app's check of a slot at ACTIVATE: refuses slot `refuse_slot` as a gait that fails
+ * nv_gait_load would be, and records the boot slot storage held while it was asked. */
+static nv_slots_t slots;
+static nv_link_err_t app_activate_check(void *ctx, uint8_t slot, const char **text)
 {
-    (void)slot;
-    (void)text;
-    ((robot_t *)ctx)->activations++;
+    robot_t *r = ctx;
+    r->checks++;
+    r->boot_slot_at_check = nv_slots_pick(&slots, NV_SLOTS_NONE);
+    if (r->refuse_slot == slot) {
+        *text = "gait image CRC-32 does not match (a test refusal)";
+        return NV_LINK_E_IMAGE;
+    }
     return NV_LINK_OK;
+}
+static void app_activate_take(void *ctx, uint8_t slot)
+{
+    robot_t *r = ctx;
+    r->activations++;
+    r->taken_slot = slot;
+    r->boot_slot_at_take = nv_slots_pick(&slots, NV_SLOTS_NONE);
 }
 
 static robot_t robot;
-static nv_slots_t slots;
 static nv_link_server_t srv;
 static nv_link_rx_t host;           /* the host's decoder of the replies */
 static uint16_t seq;
@@ -123,10 +146,12 @@ static void setup(void)
 {
     memset(mem, 0xFF, sizeof mem);
     memset(&robot, 0, sizeof robot);
+    robot.refuse_slot = 0xFF;
     nv_storage_t st = {.ctx = NULL, .size = sizeof mem, .read = st_read, .write = st_write};
     nv_slots_init(&slots, &st, 1);
     nv_link_app_t app = {.ctx = &robot, .command = app_command, .info = app_info, .busy = app_busy,
-                         .verify = app_verify, .activate = app_activate};
+                         .verify = app_verify, .activate_check = app_activate_check,
+                         .activate_take = app_activate_take};
     nv_link_server_init(&srv, &slots, &app);
     nv_link_rx_init(&host);
     seq = 0;
@@ -357,6 +382,83 @@ static void test_refused_activate_leaves_the_boot_slot(void)
     NV_CHECK_EQ_INT(last.cmd, NV_LINK_STATUS | NV_LINK_REPLY);
 }
 
+/* Bug: the server made the slot the boot slot (nv_slots_activate) before the app checked its
+ * gait, and the app undid that when the check failed: a second header write, and a window in
+ * which the refused slot was the boot slot. Now ACTIVATE is verify first, then take: the
+ * check runs while the previous boot slot is still the boot slot, a refusal writes nothing,
+ * and the gait is taken only after the slot became the boot slot. */
+static void test_activate_checks_the_gait_before_the_slot_becomes_the_boot_slot(void)
+{
+    setup();
+    static uint8_t a[300], b[300];
+    memcpy(a, "NVGI", 4);
+    memcpy(b, "NVGI", 4);
+    for (size_t i = 4; i < sizeof a; i++) {
+        a[i] = (uint8_t)(i * 7);
+        b[i] = (uint8_t)(i * 9 + 2);
+    }
+    request(NV_LINK_INFO, seq, NULL, 0);
+    NV_CHECK_EQ_INT(upload_image(a, sizeof a), 0);
+    NV_CHECK_EQ_INT(upload_image(b, sizeof b), 1);
+    NV_CHECK_EQ_INT(nv_slots_pick(&slots, NV_SLOTS_NONE), 1);
+    /* the app refuses slot 0's gait: an error with the app's text, storage byte for byte as
+     * it was, the gait never taken, slot 1 still the boot slot after a reboot */
+    static uint8_t before[sizeof mem];
+    memcpy(before, mem, sizeof mem);
+    robot.refuse_slot = 0;
+    request(NV_LINK_ACTIVATE, ++seq, (const uint8_t[]){0}, 1);
+    NV_CHECK(is_error(NV_LINK_E_IMAGE));
+    NV_CHECK(last.n > 2 && strstr((const char *)last.payload + 2, "CRC-32") != NULL);
+    NV_CHECK_EQ_INT(robot.checks, 1);
+    NV_CHECK_EQ_INT(robot.boot_slot_at_check, 1);
+    NV_CHECK_EQ_INT(robot.activations, 0);
+    NV_CHECK(memcmp(before, mem, sizeof mem) == 0);
+    nv_storage_t st = {.ctx = NULL, .size = sizeof mem, .read = st_read, .write = st_write};
+    nv_slots_t again;
+    nv_slots_init(&again, &st, 1);
+    NV_CHECK_EQ_INT(nv_slots_pick(&again, NV_SLOTS_NONE), 1);
+    /* accepted: checked while slot 1 boots, taken once slot 0 is the boot slot */
+    robot.refuse_slot = 0xFF;
+    request(NV_LINK_ACTIVATE, ++seq, (const uint8_t[]){0}, 1);
+    NV_CHECK_EQ_INT(last.cmd, NV_LINK_ACTIVATE | NV_LINK_REPLY);
+    NV_CHECK_EQ_INT(robot.checks, 2);
+    NV_CHECK_EQ_INT(robot.boot_slot_at_check, 1);
+    NV_CHECK_EQ_INT(robot.activations, 1);
+    NV_CHECK_EQ_INT(robot.taken_slot, 0);
+    NV_CHECK_EQ_INT(robot.boot_slot_at_take, 0);
+    nv_slots_init(&again, &st, 1);
+    NV_CHECK_EQ_INT(nv_slots_pick(&again, NV_SLOTS_NONE), 0);
+    /* a slot the store refuses (never written) is refused before the app is asked */
+    setup();
+    request(NV_LINK_INFO, seq, NULL, 0);
+    request(NV_LINK_ACTIVATE, ++seq, (const uint8_t[]){1}, 1);
+    NV_CHECK(is_error(NV_LINK_E_STATE));
+    NV_CHECK_EQ_INT(robot.checks, 0);
+}
+
+/* A slot store error reaches the host with nv_slots_strerror's text, not the link's generic
+ * one for its code. */
+static void test_slot_store_errors_carry_their_text(void)
+{
+    setup();
+    request(NV_LINK_INFO, seq, NULL, 0);
+    uint8_t p[8] = {0};
+    nv_le32(p, 10);
+    request(NV_LINK_UPLOAD_BEGIN, ++seq, p, 8);
+    NV_CHECK_EQ_INT(last.cmd, NV_LINK_UPLOAD_BEGIN | NV_LINK_REPLY);
+    /* storage that fails under UPLOAD_BEGIN's header write: the store's IO text */
+    slots.st.write = st_write_fails;
+    request(NV_LINK_UPLOAD_BEGIN, ++seq, p, 8);
+    NV_CHECK(is_error(NV_LINK_E_STORAGE));
+    NV_CHECK(last.n > 2 && memcmp(last.payload + 2, nv_slots_strerror(NV_SLOTS_ERR_IO),
+                                  strlen(nv_slots_strerror(NV_SLOTS_ERR_IO))) == 0);
+    /* every slot store code has its own text */
+    for (int e = NV_SLOTS_OK; e <= NV_SLOTS_ERR_GEOMETRY; e++)
+        for (int f = e + 1; f <= NV_SLOTS_ERR_GEOMETRY; f++)
+            NV_CHECK(strcmp(nv_slots_strerror((nv_slots_err_t)e), nv_slots_strerror((nv_slots_err_t)f)) != 0);
+    NV_CHECK(strstr(nv_slots_strerror(NV_SLOTS_ERR_STATE), "upload") != NULL);
+}
+
 /* Bug: INFO's slot CRC was the CRC-32 over the whole image, trailing CRC included: the residue
  * 0x2144DF1C for every valid gait. It is now the image's own CRC, its last 4 bytes. */
 static void test_info_slot_crc_is_the_image_crc(void)
@@ -386,6 +488,8 @@ int main(void)
 {
     test_upload();
     test_refused_activate_leaves_the_boot_slot();
+    test_activate_checks_the_gait_before_the_slot_becomes_the_boot_slot();
+    test_slot_store_errors_carry_their_text();
     test_info_slot_crc_is_the_image_crc();
     test_bad_frames_while_running();
     return nv_test_summary("test_link_server");

@@ -202,45 +202,6 @@ static void test_activate_the_boot_slot_again(void)
     NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 0);
 }
 
-/* nv_slots_activate_undo: the app's verifier refused the gait after the store made its slot
- * the boot slot; the previous boot slot becomes the newest again. */
-static void test_activate_undo(void)
-{
-    nv_slots_t s;
-    memset(fs.mem, 0xFF, sizeof fs.mem);
-    fs.budget = -1;
-    fs.dead = false;
-    NV_CHECK_EQ_INT(nv_slots_init(&s, &storage, 1), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(nv_slots_activate_undo(&s), NV_SLOTS_OK);     /* nothing to undo */
-    NV_CHECK_EQ_INT(upload(&s, img1, sizeof img1), NV_SLOTS_OK);  /* slot 0, seq 1 */
-    NV_CHECK_EQ_INT(upload(&s, img2, sizeof img2), NV_SLOTS_OK);  /* slot 1, seq 2 */
-    NV_CHECK_EQ_INT(nv_slots_activate(&s, 0), NV_SLOTS_OK);       /* rollback: slot 0, seq 3 */
-    NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 0);
-    NV_CHECK_EQ_INT(nv_slots_activate_undo(&s), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 1);
-    NV_CHECK_EQ_INT(s.hdr[1].seq, 4);
-    NV_CHECK_EQ_INT(boot(got, NULL), sizeof img2);
-    /* an undo is not undone, and a second undo does nothing */
-    fs.written = 0;
-    NV_CHECK_EQ_INT(nv_slots_activate_undo(&s), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(fs.written, 0);
-    NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 1);
-    /* activating the boot slot writes nothing, so undoing it must not move the boot slot */
-    NV_CHECK_EQ_INT(nv_slots_activate(&s, 1), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(nv_slots_activate_undo(&s), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(fs.written, 0);
-    NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 1);
-    /* an upload begun after an activate forgets the undo */
-    NV_CHECK_EQ_INT(nv_slots_activate(&s, 0), NV_SLOTS_OK);
-    uint8_t k;
-    NV_CHECK_EQ_INT(nv_slots_begin(&s, sizeof img3, nv_crc32(0, img3, sizeof img3), &k), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(k, 1);
-    fs.written = 0;
-    NV_CHECK_EQ_INT(nv_slots_activate_undo(&s), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(fs.written, 0);
-    NV_CHECK_EQ_INT(nv_slots_pick(&s, NV_SLOTS_NONE), 0);
-}
-
 static uint8_t snapshot[MEM_BYTES];
 
 /* From the storage in `snapshot`, run op with the power cut at every byte k; after each cut
@@ -325,7 +286,6 @@ int main(void)
     fill(img3, sizeof img3, 3);
     test_basics();
     test_activate_the_boot_slot_again();
-    test_activate_undo();
     test_power_cut();
     return nv_test_summary("test_slots");
 }

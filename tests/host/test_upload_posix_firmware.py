@@ -3,6 +3,7 @@ posix HAL (firmware/hal/posix), built here with gcc, its host link on a pty."""
 import json
 import os
 import shutil
+import struct
 import subprocess
 import time
 import tty
@@ -207,6 +208,59 @@ def test_activating_the_boot_slot_again_after_a_cut_upload_succeeds(fw, gaits, c
     robot.client.activate(0)
     info = robot.client.info()
     assert info.active_slot == 0 and [s.seq for s in info.slots] == [3, 2]
+    robot.close()
+
+
+# the posix port's storage (main_posix.c: 65536 bytes, erase block 1): two servo-map copies of
+# 256 bytes, then two slots of (65536 - 512) / 2 bytes, each a 32-byte header block then the
+# image (docs/storage.md, firmware/core/nv_slots.h)
+SLOTS_OFFSET, SLOT_BYTES, DATA_OFF = 512, (65536 - 512) // 2, 32
+
+
+def _seal_bad_gait_into_slot(storage: Path, slot: int) -> None:
+    """Flip a bit of the gait image in `slot` (its own trailing CRC-32) and re-seal the slot
+    header over it with the same sequence: valid to the slot store, refused by nv_gait_load, as
+    a slot written by another firmware version would be."""
+    mem = bytearray(storage.read_bytes())
+    base = SLOTS_OFFSET + slot * SLOT_BYTES
+    magic, seq, length, _crc, _hcrc = struct.unpack_from("<5I", mem, base)
+    assert magic == 0x4C53564E and length > 4
+    mem[base + DATA_OFF + length - 1] ^= 0x01
+    image = bytes(mem[base + DATA_OFF:base + DATA_OFF + length])
+    head = struct.pack("<4I", magic, seq, length, zlib.crc32(image))
+    mem[base:base + 20] = head + struct.pack("<I", zlib.crc32(head))
+    storage.write_bytes(bytes(mem))
+
+
+def test_a_refused_activate_writes_nothing_and_the_boot_slot_stays(fw, gaits, tmp_path, capsys):
+    # Bug: the link server made the slot the boot slot before the app verified its gait, and a
+    # refusal then undid it by rewriting the other slot's header (sequences 3, then 4). Now
+    # ACTIVATE is verify first, then take: a refused slot leaves every header as it was.
+    a, b = gaits
+    f = fw()
+    assert main(["upload", str(a), "--port", f.path, "--json", *FAST]) == 0
+    assert main(["upload", str(b), "--port", f.path, "--json", *FAST]) == 0
+    capsys.readouterr()
+    f.close()
+    storage = tmp_path / "storage.bin"
+    _seal_bad_gait_into_slot(storage, 0)
+    before = storage.read_bytes()
+    g = fw()
+    robot = robot_port.connect(g.path, timeout_s=0.5)
+    info = robot.client.info()
+    assert info.active_slot == 1 and [s.seq for s in info.slots] == [1, 2]
+    assert info.slots[0].valid                       # valid to the slot store
+    with pytest.raises(link.RemoteError) as exc:
+        robot.client.activate(0)
+    assert exc.value.code == link.Err.IMAGE and "CRC" in exc.value.text
+    info = robot.client.info()
+    assert info.active_slot == 1 and [s.seq for s in info.slots] == [1, 2]
+    robot.close()
+    assert storage.read_bytes()[SLOTS_OFFSET:] == before[SLOTS_OFFSET:]
+    g.close()
+    h = fw()                                         # and after a power cycle
+    robot = robot_port.connect(h.path, timeout_s=0.5)
+    assert robot.client.info().active_slot == 1
     robot.close()
 
 

@@ -2,7 +2,8 @@
 
 The firmware's side is the real C code: firmware/app/nv_servo_map.c compiled here into a small
 shared library (it needs only nv_link.h's inline byte readers and libc) and called through
-ctypes, with present blocks built byte for byte as the servos send them.
+ctypes, with present blocks built byte for byte as the servos send them; and the same file as
+compiled into nervo._nvcore (servo_load_to_q16, firmware/bindings/python/bind_dxl.c).
 """
 import ctypes
 import math
@@ -45,6 +46,8 @@ def fw(tmp_path_factory):
     lib.nv_servo_velocity_to_rad_s.argtypes = [ctypes.POINTER(Joint), ctypes.c_int32]
     lib.nv_servo_rad_to_ticks.restype = ctypes.c_int32
     lib.nv_servo_rad_to_ticks.argtypes = [ctypes.POINTER(Joint), ctypes.c_int32]
+    lib.nv_servo_load_to_nm.restype = ctypes.c_int32
+    lib.nv_servo_load_to_nm.argtypes = [ctypes.POINTER(Joint), ctypes.c_int32]
     lib.nv_servo_decode_present.restype = None
     lib.nv_servo_decode_present.argtypes = [
         ctypes.POINTER(Joint), ctypes.c_char_p, ctypes.POINTER(ctypes.c_int32),
@@ -63,9 +66,10 @@ def _present_block(reg, ticks: int, vel: int, load: int) -> bytes:
 
 
 def _firmware_terminals(fw, servos, regs: ServoRegisterValues) -> np.ndarray:
-    """nv_app_loop.c control_tick's terminals: angles 0..J-1, then velocities J..2J-1."""
+    """nv_app_loop.c control_tick's terminals: angles 0..J-1, velocities J..2J-1, then loads
+    2J..3J-1."""
     n, j = regs.position.shape
-    out = np.zeros((n, 2 * j), dtype=np.int32)
+    out = np.zeros((n, 3 * j), dtype=np.int32)
     for k, s in enumerate(servos):
         reg = SERVO_REGISTERS[s.model]
         cj = Joint(s.servo_id, s.direction, s.protocol, 3, reg.number, s.zero_ticks,
@@ -78,6 +82,7 @@ def _firmware_terminals(fw, servos, regs: ServoRegisterValues) -> np.ndarray:
                                        ctypes.byref(ld))
             out[i, k] = fw.nv_servo_ticks_to_rad(ctypes.byref(cj), t.value)
             out[i, j + k] = fw.nv_servo_velocity_to_rad_s(ctypes.byref(cj), v.value)
+            out[i, 2 * j + k] = fw.nv_servo_load_to_nm(ctypes.byref(cj), ld.value)
     return out
 
 
@@ -106,7 +111,9 @@ def test_terminals_equal_the_firmwares_conversion_bit_for_bit(fw, name):
     ours = t.q16(regs)
     j = body.manifest.n_joints
     theirs = _firmware_terminals(fw, body.manifest.servos, regs)
-    np.testing.assert_array_equal(ours[:, :2 * j], theirs)
+    assert t.load    # both bodies declare the loads: terminals 2J..3J-1 are compared too
+    np.testing.assert_array_equal(ours[:, :3 * j], theirs)
+    assert np.any(theirs[:, 2 * j:] != 0)
     # mirrored servos (direction -1) are among them, so the sign handling is exercised
     assert -1 in [s.direction for s in body.manifest.servos]
 
@@ -122,7 +129,45 @@ def test_every_tick_of_the_range_converts_as_the_firmware_does(fw):
     ours = t.q16(regs)
     sub = ServoRegisterValues(pos[::37], vel[::37], np.zeros_like(pos[::37]), None)
     np.testing.assert_array_equal(ours[::37, :2 * j], _firmware_terminals(
-        fw, body.manifest.servos, sub))
+        fw, body.manifest.servos, sub)[:, :2 * j])
+
+
+@pytest.mark.parametrize("name,model", [("quadruped_xl330", "XL330-M288"),
+                                        ("quadruped_xl330:xl430", "XL430-W250"),
+                                        ("quadruped_xl330:ax12a", "AX-12A")])
+def test_load_terminals_equal_the_firmwares_for_random_register_values(name, model):
+    """Terminals 2J..3J-1 (the loads) against the firmware's nv_servo_load_to_nm as built into
+    nervo._nvcore, for random Present Current/Load values over the whole 16-bit register (AX:
+    bit 10 the clockwise sign, bits 11-15 ignored by both), on mirrored servos too."""
+    from nervo import _nvcore
+
+    body = load_servo_body(name)
+    t = OnboardTerminals(body)
+    j = body.manifest.n_joints
+    reg = SERVO_REGISTERS[model]
+    assert t.load and {s.model for s in body.manifest.servos} == {model}
+    rng = np.random.default_rng(5)
+    n = 300
+    if reg.load_sign_bit10:
+        raw = rng.integers(0, 0x10000, size=(n, j))
+        raw[:20] = rng.integers(0, 0x800, size=(20, j))          # what an AX-12A sends
+    else:
+        raw = rng.integers(-32768, 32768, size=(n, j))
+        raw[:20] = rng.integers(-1750, 1751, size=(20, j))       # within the stall current
+    raw[20, :] = 0x400 if reg.load_sign_bit10 else -32768
+    zero = np.zeros((n, j), dtype=np.int64)
+    ours = t.q16(ServoRegisterValues(zero + reg.center_ticks, zero, raw.astype(np.int64), None))
+    theirs = np.array([[_nvcore.servo_load_to_q16(reg.number, int(raw[i, k]),
+                                                  body.manifest.servos[k].direction)
+                        for k in range(j)] for i in range(n)], dtype=np.int32)
+    np.testing.assert_array_equal(ours[:, 2 * j:3 * j], theirs)
+    assert -1 in t.direction and len(np.unique(theirs)) > n
+    # the unit: the stall torque over the register's count at the stall (datasheet)
+    full = {"XL330-M288": 1470, "XL430-W250": 1000, "AX-12A": 1023}[model]
+    stall = {"XL330-M288": 0.52, "XL430-W250": 1.4, "AX-12A": 1.5}[model]
+    assert _nvcore.servo_load_to_q16(reg.number, full) / 65536 == pytest.approx(stall, abs=2e-5)
+    with pytest.raises(ValueError, match="model number"):
+        _nvcore.servo_load_to_q16(4242, 1)
 
 
 def test_position_is_quantized_to_the_servos_ticks():

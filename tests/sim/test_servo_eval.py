@@ -278,3 +278,29 @@ def test_the_cli_defaults_are_the_evaluators_and_the_servo_maps():
     assert servo_eval_cli.SERVO_SOFT_START_RAD_S == servo_eval.SOFT_START_RAD_S == \
         servo_map_cli.DEFAULT_SOFT_START_RAD_S
     assert servo_eval_cli.SERVO_TIMESTEP_MS * 1e-3 == servo_eval.TIMESTEP_S
+
+
+def test_the_terminal_set_of_an_image_is_read_from_its_terminal_count(tmp_path, capsys):
+    from nervo.host.cli import main
+    from nervo.sim.servo_eval import terminal_set_of
+
+    assert terminal_set_of(16, BODY) == (False, False)
+    assert terminal_set_of(24, BODY) == (True, False)
+    # the biped (6 joints) has loads and an IMU: four sets
+    assert [terminal_set_of(n, "biped_xl330") for n in (12, 18, 16, 22)] == \
+        [(False, False), (True, False), (False, True), (True, True)]
+    with pytest.raises(ValueError, match=r"angles, velocities \(16\); .*loads \(24\)"):
+        terminal_set_of(17, BODY)
+    # nervo replay of a gait evolved with --loads needs no --loads: the image says it
+    ev = ServoPopulationEvaluator(BODY, loads=True, duration_s=0.5, nthread=1, randomization=None)
+    spec = gn.spec_for_body(ev.manifest, 4)
+    rng = np.random.default_rng(5)
+    img = ev.image_for(spec, gn.random_population(spec, 1, rng)[0], gn.random_constants(rng))
+    path = tmp_path / "loads.gait"
+    path.write_bytes(img)
+    capsys.readouterr()
+    assert main(["replay", str(path), "--seconds", "0.5", "--json"]) == 0
+    import json
+
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["distance_m"] == ev.run_images([img], ev.draw_trials(0, 1), [0]).distance_m[0]

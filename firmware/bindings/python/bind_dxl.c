@@ -10,6 +10,10 @@
 #include "nv_link.h"
 #include "nv_link_server.h"
 #include "nv_slots.h"
+/* The servo conversions live in the firmware application (firmware/app), not the core. The
+ * onboard terminals of the simulator must equal them bit for bit, so setup.py builds that one
+ * application file (it needs only core headers) into the extension too. */
+#include "nv_servo_map.h"
 
 #define OUT_CAP 4096
 
@@ -609,7 +613,45 @@ static PyObject *py_link_server_boot_slot(PyObject *self, PyObject *args)
     return Py_BuildValue("(ikN)", k, (unsigned long)b->slots.hdr[k].seq, img);
 }
 
+/* servo_load_to_q16(model_number, raw, direction=1) -> int: the firmware's load terminal
+ * (N m in Q16) for Present Current/Load register value `raw` as the servo sends it (16 bits;
+ * AX-12A: bits 0-9 the magnitude, bit 10 = clockwise), through the tick's own path: the raw
+ * value placed in a present block, nv_servo_decode_present, nv_servo_load_to_nm. */
+static PyObject *py_servo_load_to_q16(PyObject *self, PyObject *args)
+{
+    (void)self;
+    long model, raw, direction = 1;
+    if (!PyArg_ParseTuple(args, "ll|l", &model, &raw, &direction)) return NULL;
+    const nv_servo_model_t *md =
+        model >= 0 && model <= 0xFFFF ? nv_servo_model_find((uint16_t)model) : NULL;
+    if (md == NULL) {
+        PyErr_Format(PyExc_ValueError, "servo model number %ld is not one the firmware knows "
+                     "(12, 1020, 1030, 1060, 1190, 1200)", model);
+        return NULL;
+    }
+    if (direction != 1 && direction != -1) {
+        PyErr_Format(PyExc_ValueError, "direction must be +1 or -1, got %ld", direction);
+        return NULL;
+    }
+    if (raw < -32768 || raw > 0xFFFF) {
+        PyErr_Format(PyExc_ValueError, "raw %ld is not a 16-bit register value", raw);
+        return NULL;
+    }
+    nv_servo_joint_t j = {.servo_id = 1, .direction = (int8_t)direction, .proto = md->proto,
+                          .baud_code = 3, .model = (uint16_t)model, .zero_ticks = 0,
+                          .min_ticks = 0, .max_ticks = 1};
+    uint8_t block[16] = {0};
+    nv_le16(block + md->off_load, (uint16_t)raw);
+    int32_t ticks, vel;
+    int16_t load;
+    nv_servo_decode_present(&j, block, &ticks, &vel, &load);
+    return PyLong_FromLong((long)nv_servo_load_to_nm(&j, load));
+}
+
 PyMethodDef nv_bind_dxl_methods[] = {
+    {"servo_load_to_q16", py_servo_load_to_q16, METH_VARARGS,
+     "servo_load_to_q16(model_number, raw, direction=1) -> int: the firmware's load terminal "
+     "(N m, Q16) of a Present Current/Load register value (firmware/app/nv_servo_map.c)."},
     {"link_server_new", py_link_server_new, METH_VARARGS, "link_server_new(storage_bytes=8192) -> board (RAM storage)."},
     {"link_server_feed", py_link_server_feed, METH_VARARGS, "link_server_feed(board, data) -> reply bytes."},
     {"link_server_boot_slot", py_link_server_boot_slot, METH_VARARGS, "link_server_boot_slot(board) -> (slot, seq, image) or None."},
