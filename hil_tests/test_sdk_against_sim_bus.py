@@ -190,6 +190,19 @@ def test_hardware_errors_need_a_reboot(start_sim_bus, dxl, open_sdk_port):
     port.closePort()
 
 
+def answered_again(call, ok, what: str, within_s: float = 10.0):
+    """The first result of call() that ok() accepts, retried for up to within_s of wall time.
+    nervo sim-bus runs its simulation at real time, so a fault lasting 0.2 s of simulated time
+    lasts longer on a loaded machine: wait for its end rather than sleep a fixed time."""
+    end = time.monotonic() + within_s
+    while True:
+        r = call()
+        if ok(r):
+            return r
+        assert time.monotonic() < end, f"{what}: still {r} after {within_s} s"
+        time.sleep(0.05)
+
+
 def test_faults_seen_by_the_sdk(start_sim_bus, dxl, open_sdk_port):
     bus = start_sim_bus("frog")
     port = open_sdk_port(dxl, bus.port)
@@ -202,8 +215,9 @@ def test_faults_seen_by_the_sdk(start_sim_bus, dxl, open_sdk_port):
     assert ph.read4ByteTxRx(port, 2, ADDR_PRESENT)[1] == dxl.COMM_SUCCESS
     bus.control(cmd="fault", kind="late_reply", id=1, delay_s=0.3)
     assert ph.ping(port, 1)[1] == dxl.COMM_RX_TIMEOUT
-    time.sleep(0.35)
-    assert ph.ping(port, 1)[:2] == (1200, dxl.COMM_SUCCESS)   # the late bytes were flushed
+    # the late bytes were flushed: once the servo answers again, it answers right
+    assert answered_again(lambda: ph.ping(port, 1), lambda r: r[1] == dxl.COMM_SUCCESS,
+                          "ping after the late reply")[:2] == (1200, dxl.COMM_SUCCESS)
 
     sr = dxl.GroupSyncRead(port, ph, ADDR_PRESENT, 4)
     for sid in (1, 2, 3, 4):
@@ -218,8 +232,9 @@ def test_faults_seen_by_the_sdk(start_sim_bus, dxl, open_sdk_port):
     assert ph.write1ByteTxRx(port, 4, ADDR_TORQUE, 1) == (dxl.COMM_SUCCESS, 0)
     bus.control(cmd="brownout", duration_s=0.2)
     assert ph.ping(port, 4)[1] == dxl.COMM_RX_TIMEOUT
-    time.sleep(0.25)
-    assert ph.read1ByteTxRx(port, 4, ADDR_TORQUE) == (0, dxl.COMM_SUCCESS, 0)  # RAM was lost
+    r = answered_again(lambda: ph.read1ByteTxRx(port, 4, ADDR_TORQUE),
+                       lambda r: r[1] == dxl.COMM_SUCCESS, "read after the brown-out")
+    assert r == (0, dxl.COMM_SUCCESS, 0)  # RAM was lost: torque off
     port.closePort()
 
 
