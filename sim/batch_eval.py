@@ -191,7 +191,8 @@ class PopulationEvaluator:
             t1 = clock()
             targets = ctrl_batch.tick(tq, active=active, nthread=self.nthread)
             t2 = clock()
-            ctrl[active] = targets[active] * scale
+            # every row, stopped ones too (they are not stepped): no fancy-indexed copy
+            np.multiply(targets, scale, out=ctrl)
             if self.energy_weight:
                 energy[active] += np.abs(ctrl[active] - prev[active]).sum(axis=1)
                 prev[active] = ctrl[active]

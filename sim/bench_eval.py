@@ -18,7 +18,9 @@ Python step loop cost nothing beside the physics. The breakdown (seconds in the 
 tick, in physics, in terminals and fall checks) says what limits it. On shared cores wall
 time depends on the other jobs, so the CPU time of this process per step is reported too
 (cpu_ratio), and --no-fall keeps every simulation running, which separates the per-step cost
-from the smaller batches left after falls.
+from the smaller batches left after falls. --repeat R runs both R times, alternating, and keeps
+the fastest of each (and the profile of the fastest closed loop): a burst of another job then
+spoils one round, not the figure.
 """
 from __future__ import annotations
 
@@ -43,6 +45,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--no-fall", action="store_true",
                    help="run every simulation the full steps even after a fall (isolates the "
                         "per-step cost from the shrinking batch)")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="run both R times, alternating, and keep the fastest of each "
+                        "(steadier figures on shared cores; default 1)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_eval)
 
@@ -70,7 +75,7 @@ def _cpu_s() -> float:
 
 
 def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int = 2,
-          height: int = 10, seed: int = 1, no_fall: bool = False) -> dict:
+          height: int = 10, seed: int = 1, no_fall: bool = False, repeat: int = 1) -> dict:
     import mujoco
     import mujoco.rollout
 
@@ -79,11 +84,12 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
     images, ops = random_images(body_name, population, height, seed)
     ev = PopulationEvaluator(body_name, steps=steps, nthread=threads, stop_on_fall=not no_fall)
     ev.run_images(images[:1], steps=1)  # build the model and warm up
-    prof: dict = {}
-    t, c = time.perf_counter(), _cpu_s()
-    ep = ev.run_images(images, profile=prof)
-    eval_s, eval_cpu = time.perf_counter() - t, _cpu_s() - c
-    eval_steps = int(ep.steps.sum())
+
+    def closed_loop():
+        prof: dict = {}
+        t, c = time.perf_counter(), _cpu_s()
+        ep = ev.run_images(images, profile=prof)
+        return time.perf_counter() - t, _cpu_s() - c, ep, prof
 
     body = ev.body
     m = body.model
@@ -94,16 +100,30 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
     datas = [mujoco.MjData(m) for _ in range(threads)]
     ctrl = np.tile(m.key_ctrl[0], (population, 1, 1))
     chunk = max(1, min(steps, 4_000_000 // max(population * state0.size, 1)))
-    init = np.tile(state0, (population, 1))
-    done = 0
-    t, c = time.perf_counter(), _cpu_s()
-    with mujoco.rollout.Rollout(nthread=threads) as ro:
-        while done < steps:
-            n = min(chunk, steps - done)
-            st, _ = ro.rollout(m, datas, init, ctrl, nstep=n)
-            init = st[:, -1, :].copy()
-            done += n
-    roll_s, roll_cpu = time.perf_counter() - t, _cpu_s() - c
+
+    def open_loop():
+        init = np.tile(state0, (population, 1))
+        done = 0
+        t, c = time.perf_counter(), _cpu_s()
+        with mujoco.rollout.Rollout(nthread=threads) as ro:
+            while done < steps:
+                n = min(chunk, steps - done)
+                st, _ = ro.rollout(m, datas, init, ctrl, nstep=n)
+                init = st[:, -1, :].copy()
+                done += n
+        return time.perf_counter() - t, _cpu_s() - c
+
+    best_eval = best_roll = None
+    for _ in range(max(1, int(repeat))):
+        run = closed_loop()
+        if best_eval is None or run[0] < best_eval[0]:
+            best_eval = run
+        run = open_loop()
+        if best_roll is None or run[0] < best_roll[0]:
+            best_roll = run
+    eval_s, eval_cpu, ep, prof = best_eval
+    eval_steps = int(ep.steps.sum())
+    roll_s, roll_cpu = best_roll
     roll_steps = population * steps
 
     eval_rate = eval_steps / eval_s
@@ -115,7 +135,7 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
         "ratio": round(eval_rate / roll_rate, 4),
         "body": body.name, "population": population, "steps": steps, "threads": threads,
         "height": height, "eval_steps": eval_steps, "fell": int(ep.fell.sum()),
-        "mean_ops_per_controller": round(ops, 1), "no_fall": no_fall,
+        "mean_ops_per_controller": round(ops, 1), "no_fall": no_fall, "repeat": int(repeat),
         "cpu_us_per_step": {"eval": round(eval_cpu * per, 3),
                             "rollout": round(roll_cpu * 1e6 / roll_steps, 3)},
         "cpu_ratio": round((roll_cpu / roll_steps) / max(eval_cpu / eval_steps, 1e-12), 4),
@@ -131,13 +151,13 @@ def cmd_bench_eval(args) -> int:
     from nervo.host.cli import CliError
     from nervo.host.manifest import ManifestError
 
-    if args.population < 1 or args.steps < 1 or args.threads < 1:
-        raise CliError("--population, --steps and --threads must be >= 1")
+    if args.population < 1 or args.steps < 1 or args.threads < 1 or args.repeat < 1:
+        raise CliError("--population, --steps, --threads and --repeat must be >= 1")
     if not 2 <= args.height <= 12:
         raise CliError(f"--height must be in 2..12, got {args.height}")
     try:
         res = bench(args.body, args.population, args.steps, args.threads, args.height, args.seed,
-                    args.no_fall)
+                    args.no_fall, args.repeat)
     except (ManifestError, ValueError) as exc:
         raise CliError(str(exc)) from None
     if args.json:

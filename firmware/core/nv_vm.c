@@ -120,56 +120,224 @@ nv_vm_err_t nv_vm_verify(const uint8_t *code, size_t len, uint8_t n_terminals, n
     return NV_VM_OK;
 }
 
-q16_t nv_vm_run(const uint8_t *code, size_t len, const q16_t *terminals, const q16_t *consts)
+/* ---- the interpreter ------------------------------------------------------------------
+ * Three loops compute the same function of a verified program (nv_vm.h, "Interpreter loops";
+ * docs/vm.md). All keep the top of the stack in a local (a register) and the values below it
+ * in `stack`; none checks a bound, because the verifier proved them: depth <= NV_VM_STACK_MAX
+ * after every instruction, at least one value before TEE/STEP/RELU and two before
+ * ADD/SUB/MUL, operand indices in range, every slot written before it is loaded.
+ *
+ * With the top in a local, stack[] holds depth values counting one dead one: the first push
+ * stores the (meaningless) initial top below it. That is why the stack never needs more than
+ * NV_VM_STACK_MAX entries in run_switch and run_threaded. */
+
+/* The portable loop: C11, one switch per instruction. */
+static q16_t run_switch(const uint8_t *code, size_t len, const q16_t *terminals,
+                        const q16_t *consts)
 {
     q16_t stack[NV_VM_STACK_MAX];
     q16_t slot[NV_VM_SLOTS];
-    q16_t *sp = stack; /* one past the top */
+    q16_t *sp = stack; /* one past the value below the top */
+    q16_t tos = 0;
     const uint8_t *pc = code;
     const uint8_t *const end = code + len;
     while (pc < end) {
         switch (*pc++) {
-        case NV_OP_PUSH_TERM:
-            *sp++ = terminals[*pc++];
-            break;
-        case NV_OP_PUSH_CONST:
-            *sp++ = consts[*pc++];
-            break;
-        case NV_OP_PUSH_IMM:
-            *sp++ = read_i32(pc);
-            pc += 4;
-            break;
-        case NV_OP_ADD:
-            sp--;
-            sp[-1] = nv_q16_add(sp[-1], sp[0]);
-            break;
-        case NV_OP_SUB:
-            sp--;
-            sp[-1] = nv_q16_sub(sp[-1], sp[0]);
-            break;
-        case NV_OP_MUL:
-            sp--;
-            sp[-1] = nv_q16_mul(sp[-1], sp[0]);
-            break;
-        case NV_OP_STEP:
-            sp[-1] = nv_q16_step(sp[-1]);
-            break;
-        case NV_OP_RELU:
-            sp[-1] = nv_q16_relu(sp[-1]);
-            break;
-        case NV_OP_TEE:
-            slot[*pc++] = sp[-1];
-            break;
-        case NV_OP_LOAD:
-            *sp++ = slot[*pc++];
-            break;
-        default:
-            /* unreachable for a verified program; stop rather than read garbage */
-            return 0;
+        case NV_OP_PUSH_TERM: *sp++ = tos; tos = terminals[*pc++]; break;
+        case NV_OP_PUSH_CONST: *sp++ = tos; tos = consts[*pc++]; break;
+        case NV_OP_PUSH_IMM: *sp++ = tos; tos = read_i32(pc); pc += 4; break;
+        case NV_OP_ADD: tos = nv_q16_add(*--sp, tos); break;
+        case NV_OP_SUB: tos = nv_q16_sub(*--sp, tos); break;
+        case NV_OP_MUL: tos = nv_q16_mul(*--sp, tos); break;
+        case NV_OP_STEP: tos = nv_q16_step(tos); break;
+        case NV_OP_RELU: tos = nv_q16_relu(tos); break;
+        case NV_OP_TEE: slot[*pc++] = tos; break;
+        case NV_OP_LOAD: *sp++ = tos; tos = slot[*pc++]; break;
+        default: return 0; /* unreachable for a verified program; stop rather than read garbage */
         }
     }
-    return stack[0];
+    return tos;
 }
+
+#if NV_VM_HAVE_THREADED
+/* Computed goto (a GNU C extension): every handler ends in its own indirect jump, so the
+ * branch predictor sees which instruction follows which. About twice the switch's speed on a
+ * program it has learned; no gain on a stream of different programs (docs/vm.md). The table
+ * covers opcodes below 0x30 (one range check per instruction rather than a 256-entry table:
+ * 0x30 pointers is 192 bytes of flash on a Cortex-M). */
+static q16_t run_threaded(const uint8_t *code, size_t len, const q16_t *terminals,
+                          const q16_t *consts)
+{
+    static const void *const handler[0x30] = {
+        &&bad, &&push_term, &&push_const, &&push_imm, &&bad, &&bad, &&bad, &&bad,
+        &&bad, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad,
+        &&add, &&sub, &&mul, &&step, &&relu, &&bad, &&bad, &&bad,
+        &&bad, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad,
+        &&tee, &&load, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad,
+        &&bad, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad,
+    };
+    q16_t stack[NV_VM_STACK_MAX];
+    q16_t slot[NV_VM_SLOTS];
+    q16_t *sp = stack;
+    q16_t tos = 0;
+    const uint8_t *pc = code;
+    const uint8_t *const end = code + len;
+#define NV_VM_NEXT()                                  \
+    do {                                              \
+        if (pc >= end) return tos;                    \
+        const uint8_t op_ = *pc++;                    \
+        if (op_ >= 0x30u) return 0;                   \
+        goto *handler[op_];                           \
+    } while (0)
+    NV_VM_NEXT();
+push_term: *sp++ = tos; tos = terminals[*pc++]; NV_VM_NEXT();
+push_const: *sp++ = tos; tos = consts[*pc++]; NV_VM_NEXT();
+push_imm: *sp++ = tos; tos = read_i32(pc); pc += 4; NV_VM_NEXT();
+add: tos = nv_q16_add(*--sp, tos); NV_VM_NEXT();
+sub: tos = nv_q16_sub(*--sp, tos); NV_VM_NEXT();
+mul: tos = nv_q16_mul(*--sp, tos); NV_VM_NEXT();
+step: tos = nv_q16_step(tos); NV_VM_NEXT();
+relu: tos = nv_q16_relu(tos); NV_VM_NEXT();
+tee: slot[*pc++] = tos; NV_VM_NEXT();
+load: *sp++ = tos; tos = slot[*pc++]; NV_VM_NEXT();
+bad: return 0;
+#undef NV_VM_NEXT
+}
+#endif /* NV_VM_HAVE_THREADED */
+
+#if NV_VM_HAVE_FLAT
+/* The branchless loop, for out-of-order cores running many different programs (the
+ * simulator's population). There a switch mispredicts about every other instruction: random
+ * GP trees give the predictor no pattern, and 100 controllers x 10 programs are far more than
+ * it can learn. Here every instruction computes every candidate result (the pushed value, a+b
+ * or a-b, a*b, H or Max of the top) into r[], and the opcode only picks one by index. The
+ * pick goes through memory on purpose: the load of r[sel] depends only on the store it reads,
+ * so an instruction waits for its real operands, not for every candidate, and independent
+ * subtrees still overlap. What is left to branch on is rare and predictable: PUSH_IMM, TEE,
+ * saturation. */
+enum { FLAT_SRC_ZERO, FLAT_SRC_TERM, FLAT_SRC_CONST, FLAT_SRC_SLOT };
+enum { FLAT_R_PUSH, FLAT_R_ADD, FLAT_R_MUL, FLAT_R_UN };
+typedef struct {
+    uint8_t src;        /* FLAT_SRC_*: where a push reads from */
+    uint8_t sel;        /* FLAT_R_*: which candidate becomes the top */
+    int8_t dsp;         /* stack depth change */
+    int32_t neg;        /* -1: SUB (negate b before the add), STEP (not RELU); else 0 */
+} flat_op_t;
+/* indexed by opcode & 0x3F; opcodes not listed are all-zero entries (push 0, no move),
+ * reached only by a program the verifier refused */
+static const flat_op_t flat_op[0x40] = {
+    [NV_OP_PUSH_TERM] = {FLAT_SRC_TERM, FLAT_R_PUSH, 1, 0},
+    [NV_OP_PUSH_CONST] = {FLAT_SRC_CONST, FLAT_R_PUSH, 1, 0},
+    [NV_OP_ADD] = {FLAT_SRC_ZERO, FLAT_R_ADD, -1, 0},
+    [NV_OP_SUB] = {FLAT_SRC_ZERO, FLAT_R_ADD, -1, -1},
+    [NV_OP_MUL] = {FLAT_SRC_ZERO, FLAT_R_MUL, -1, 0},
+    [NV_OP_STEP] = {FLAT_SRC_ZERO, FLAT_R_UN, 0, -1},
+    [NV_OP_RELU] = {FLAT_SRC_ZERO, FLAT_R_UN, 0, 0},
+    [NV_OP_LOAD] = {FLAT_SRC_SLOT, FLAT_R_PUSH, 1, 0},
+};
+/* what a non-push instruction "pushes": indexed by the byte after its opcode, any u8 */
+static const q16_t flat_zeros[256];
+
+static q16_t run_flat(const uint8_t *code, size_t len, const q16_t *terminals,
+                      const q16_t *consts)
+{
+    /* stack[0] is read as the value below the top before the first push (and discarded);
+     * every instruction stores the top at *sp, one entry above a full stack at most */
+    q16_t stack[NV_VM_STACK_MAX + 2];
+    q16_t slot[NV_VM_SLOTS];
+    const q16_t *const src[4] = {flat_zeros, terminals, consts, slot};
+    q16_t *sp = stack + 1;
+    q16_t tos = 0;
+    stack[0] = 0;
+    const uint8_t *pc = code;
+    const uint8_t *const end = code + len;
+    /* The two bytes after each opcode are read with it: the next opcode is one of them (after
+     * a one-byte or a two-byte instruction), so finding it is a select, not a load that waits
+     * for the new pc. The loop therefore runs while two bytes follow the opcode; the last one
+     * or two instructions (at most two bytes) go through the switch below. */
+    unsigned op = len > 0 ? code[0] : 0;
+    while (end - pc > 2) {
+        const unsigned b1 = pc[1], b2 = pc[2];
+        if (op == NV_OP_PUSH_IMM) {
+            *sp++ = tos;
+            tos = read_i32(pc + 1);
+            pc += 5;
+            op = pc < end ? *pc : 0;
+            continue;
+        }
+        if (op == NV_OP_TEE) {
+            slot[b1] = tos;
+            pc += 2;
+            op = b2;
+            continue;
+        }
+        const flat_op_t *d = &flat_op[op & 0x3Fu];
+        const int64_t a = sp[-1], b = tos;
+        q16_t r[4];
+        r[FLAT_R_PUSH] = src[d->src][b1];
+        r[FLAT_R_ADD] = nv_q16_sat64(a + ((b ^ d->neg) - d->neg));   /* a + b or a - b */
+        r[FLAT_R_MUL] = nv_q16_sat64((a * b + (int64_t)NV_Q16_HALF) >> 16); /* nv_q16_mul */
+        const int32_t nonneg = ~(int32_t)(b >> 63);                  /* -1 if b >= 0 */
+        const int32_t h = nonneg & NV_Q16_ONE, max = nonneg & (int32_t)b;
+        r[FLAT_R_UN] = max ^ ((h ^ max) & d->neg);                    /* STEP: H, RELU: Max */
+        *sp = tos;
+        tos = r[d->sel];
+        sp += d->dsp;
+        /* 0x1X: no operand; 0x0X and 0x2X: a u8 (PUSH_IMM and TEE are handled above) */
+        const unsigned one_byte = (op >> 4) & 1u;
+        pc += 2u - one_byte;
+        op = b2 ^ ((b1 ^ b2) & (0u - one_byte));
+    }
+    while (pc < end) {
+        switch (*pc++) {
+        case NV_OP_PUSH_TERM: *sp++ = tos; tos = terminals[*pc++]; break;
+        case NV_OP_PUSH_CONST: *sp++ = tos; tos = consts[*pc++]; break;
+        case NV_OP_ADD: sp--; tos = nv_q16_add(*sp, tos); break;
+        case NV_OP_SUB: sp--; tos = nv_q16_sub(*sp, tos); break;
+        case NV_OP_MUL: sp--; tos = nv_q16_mul(*sp, tos); break;
+        case NV_OP_STEP: tos = nv_q16_step(tos); break;
+        case NV_OP_RELU: tos = nv_q16_relu(tos); break;
+        case NV_OP_TEE: slot[*pc++] = tos; break;
+        case NV_OP_LOAD: *sp++ = tos; tos = slot[*pc++]; break;
+        default: return 0; /* PUSH_IMM needs 5 bytes: never here in a verified program */
+        }
+    }
+    return tos;
+}
+#endif /* NV_VM_HAVE_FLAT */
+
+q16_t nv_vm_run(const uint8_t *code, size_t len, const q16_t *terminals, const q16_t *consts)
+{
+#if NV_VM_LOOP == NV_VM_LOOP_FLAT
+    return run_flat(code, len, terminals, consts);
+#elif NV_VM_LOOP == NV_VM_LOOP_THREADED
+    return run_threaded(code, len, terminals, consts);
+#else
+    return run_switch(code, len, terminals, consts);
+#endif
+}
+
+q16_t nv_vm_run_switch(const uint8_t *code, size_t len, const q16_t *terminals,
+                       const q16_t *consts)
+{
+    return run_switch(code, len, terminals, consts);
+}
+
+#if NV_VM_HAVE_THREADED
+q16_t nv_vm_run_threaded(const uint8_t *code, size_t len, const q16_t *terminals,
+                         const q16_t *consts)
+{
+    return run_threaded(code, len, terminals, consts);
+}
+#endif
+
+#if NV_VM_HAVE_FLAT
+q16_t nv_vm_run_flat(const uint8_t *code, size_t len, const q16_t *terminals,
+                     const q16_t *consts)
+{
+    return run_flat(code, len, terminals, consts);
+}
+#endif
 
 const char *nv_vm_strerror(nv_vm_err_t err)
 {

@@ -82,6 +82,56 @@ nv_vm_err_t nv_vm_verify(const uint8_t *code, size_t len, uint8_t n_terminals, n
 /* Run a verified program. Undefined on a program nv_vm_verify did not accept. */
 q16_t nv_vm_run(const uint8_t *code, size_t len, const q16_t *terminals, const q16_t *consts);
 
+/* Interpreter loops. nv_vm_run is one of these, chosen at compile time by NV_VM_LOOP (pass
+ * -DNV_VM_LOOP=... to override); each gives the same result, bit for bit, on every verified
+ * program (firmware/tests/test_vm.c checks every loop that is built). docs/vm.md has timings.
+ *   NV_VM_LOOP_SWITCH    portable C11, a switch per instruction; always built.
+ *   NV_VM_LOOP_THREADED  computed goto (GNU C: gcc, clang, arm-none-eabi-gcc): fastest where
+ *                        the branch predictor can learn the programs (one robot's gait), and
+ *                        on microcontrollers. Default under __GNUC__ except on x86-64.
+ *   NV_VM_LOOP_FLAT      portable C11, branchless dispatch: fastest on out-of-order cores
+ *                        running many different programs (the simulator's population: random
+ *                        trees defeat the branch predictor). Default on x86-64. Slower on a
+ *                        microcontroller (it computes every operation's result each step). */
+#define NV_VM_LOOP_SWITCH   1
+#define NV_VM_LOOP_THREADED 2
+#define NV_VM_LOOP_FLAT     3
+#ifndef NV_VM_LOOP
+#if defined(__x86_64__) || defined(_M_X64)
+#define NV_VM_LOOP NV_VM_LOOP_FLAT
+#elif defined(__GNUC__)
+#define NV_VM_LOOP NV_VM_LOOP_THREADED
+#else
+#define NV_VM_LOOP NV_VM_LOOP_SWITCH
+#endif
+#endif
+/* the threaded loop needs GNU C; the flat one is built where it is the default (x86-64: the
+ * host tests cover it) or when asked for, so firmware objects do not carry it */
+#if defined(__GNUC__)
+#define NV_VM_HAVE_THREADED 1
+#else
+#define NV_VM_HAVE_THREADED 0
+#endif
+#if NV_VM_LOOP == NV_VM_LOOP_FLAT
+#define NV_VM_HAVE_FLAT 1
+#else
+#define NV_VM_HAVE_FLAT 0
+#endif
+#if NV_VM_LOOP == NV_VM_LOOP_THREADED && !NV_VM_HAVE_THREADED
+#error "NV_VM_LOOP_THREADED needs GNU C (computed goto); use NV_VM_LOOP_SWITCH"
+#endif
+
+q16_t nv_vm_run_switch(const uint8_t *code, size_t len, const q16_t *terminals,
+                       const q16_t *consts);
+#if NV_VM_HAVE_THREADED
+q16_t nv_vm_run_threaded(const uint8_t *code, size_t len, const q16_t *terminals,
+                         const q16_t *consts);
+#endif
+#if NV_VM_HAVE_FLAT
+q16_t nv_vm_run_flat(const uint8_t *code, size_t len, const q16_t *terminals,
+                     const q16_t *consts);
+#endif
+
 /* A short English text for an error code; never NULL. */
 const char *nv_vm_strerror(nv_vm_err_t err);
 

@@ -39,6 +39,31 @@ static q16_t rnd_q16(void)
     }
 }
 
+/* ---- every interpreter loop ----------------------------------------------------------
+ * nv_vm_run is one of the loops of nv_vm.h (NV_VM_LOOP); the others that are built here must
+ * give the same value on every verified program. run_all returns nv_vm_run's value and counts
+ * each loop that disagrees with it in loop_disagreements. The program is run from an exact-size
+ * heap copy, so ASan sees any read past its end (the flat loop reads two bytes after each
+ * opcode, and must hand the last one or two instructions to its switch). */
+static long loop_disagreements;
+
+static q16_t run_all(const uint8_t *code, size_t len, const q16_t *terms, const q16_t *consts)
+{
+    uint8_t *heap = malloc(len ? len : 1);
+    if (heap == NULL) abort();
+    memcpy(heap, code, len);
+    const q16_t got = nv_vm_run(heap, len, terms, consts);
+    if (nv_vm_run_switch(heap, len, terms, consts) != got) loop_disagreements++;
+#if NV_VM_HAVE_THREADED
+    if (nv_vm_run_threaded(heap, len, terms, consts) != got) loop_disagreements++;
+#endif
+#if NV_VM_HAVE_FLAT
+    if (nv_vm_run_flat(heap, len, terms, consts) != got) loop_disagreements++;
+#endif
+    free(heap);
+    return got;
+}
+
 /* ---- expression trees ---------------------------------------------------------------- */
 enum { T_TERM, T_CONST, T_IMM, T_ADD, T_SUB, T_MUL, T_STEP, T_RELU };
 typedef struct node {
@@ -153,7 +178,7 @@ static void test_against_trees(void)
             for (int i = 0; i < 40; i++) terms[i] = rnd_q16();
             for (int i = 0; i < 4; i++) consts[i] = rnd_q16();
             q16_t want = eval(root, terms, consts);
-            q16_t got = nv_vm_run(code_buf, code_len, terms, consts);
+            q16_t got = run_all(code_buf, code_len, terms, consts);
             if (want == NV_Q16_MAX || want == NV_Q16_MIN) saturated++;
             if (want != got) mismatches++;
         }
@@ -222,7 +247,7 @@ static void test_corpus(void)
     NV_CHECK_EQ_INT(info.max_depth, 32);
     NV_CHECK_EQ_INT(info.n_ops, 63);
     const q16_t consts[4] = {NV_Q16_ONE, 0, 0, 0};
-    NV_CHECK_EQ_INT(nv_vm_run(deep, n, NULL, consts), 32 * NV_Q16_ONE);
+    NV_CHECK_EQ_INT(run_all(deep, n, NULL, consts), 32 * NV_Q16_ONE);
 
     /* oversized: 4097 bytes refused, 4096 accepted (a chain of RELUs) */
     static uint8_t big[NV_VM_MAX_BYTES + 1];
@@ -250,26 +275,26 @@ static void test_examples(void)
     /* (t0 - t1) * c0 = 2.5 */
     const uint8_t p1[] = {0x01, 0, 0x01, 1, 0x11, 0x02, 0, 0x12};
     NV_CHECK_EQ_INT(nv_vm_verify(p1, sizeof p1, 3, NULL), NV_VM_OK);
-    NV_CHECK_EQ_INT(nv_vm_run(p1, sizeof p1, terms, consts), 5 * NV_Q16_HALF);
+    NV_CHECK_EQ_INT(run_all(p1, sizeof p1, terms, consts), 5 * NV_Q16_HALF);
     /* t2 + t2 saturates at MAX; then 0 - that is MIN, never INT32_MIN */
     const uint8_t p2[] = {0x03, 0, 0, 0, 0, 0x01, 2, 0x01, 2, 0x10, 0x11};
     NV_CHECK_EQ_INT(nv_vm_verify(p2, sizeof p2, 3, NULL), NV_VM_OK);
-    NV_CHECK_EQ_INT(nv_vm_run(p2, sizeof p2, terms, consts), NV_Q16_MIN);
+    NV_CHECK_EQ_INT(run_all(p2, sizeof p2, terms, consts), NV_Q16_MIN);
     /* H(t1) = 0, Max(t1) = 0, H(0) = 1 */
     const uint8_t p3[] = {0x01, 1, 0x13, 0x01, 1, 0x14, 0x10, 0x13};
     NV_CHECK_EQ_INT(nv_vm_verify(p3, sizeof p3, 3, NULL), NV_VM_OK);
-    NV_CHECK_EQ_INT(nv_vm_run(p3, sizeof p3, terms, consts), NV_Q16_ONE);
+    NV_CHECK_EQ_INT(run_all(p3, sizeof p3, terms, consts), NV_Q16_ONE);
     /* TEE/LOAD: (t0 TEE 5) * LOAD 5 = 9 */
     const uint8_t p4[] = {0x01, 0, 0x20, 5, 0x21, 5, 0x12};
     NV_CHECK_EQ_INT(nv_vm_verify(p4, sizeof p4, 3, NULL), NV_VM_OK);
-    NV_CHECK_EQ_INT(nv_vm_run(p4, sizeof p4, terms, consts), 9 * NV_Q16_ONE);
+    NV_CHECK_EQ_INT(run_all(p4, sizeof p4, terms, consts), 9 * NV_Q16_ONE);
     /* c3 * c0 = 7 * 0.5 = 3.5 -> rounds to nearest, tie toward +inf: 4 (raw units) */
     const uint8_t p5[] = {0x02, 3, 0x02, 0, 0x12};
-    NV_CHECK_EQ_INT(nv_vm_run(p5, sizeof p5, terms, consts), 4);
+    NV_CHECK_EQ_INT(run_all(p5, sizeof p5, terms, consts), 4);
     /* a negative little-endian literal: -1.5 = 0xFFFE8000 */
     const uint8_t p6[] = {0x03, 0x00, 0x80, 0xFE, 0xFF};
     NV_CHECK_EQ_INT(nv_vm_verify(p6, sizeof p6, 0, NULL), NV_VM_OK);
-    NV_CHECK_EQ_INT(nv_vm_run(p6, sizeof p6, terms, consts), -3 * NV_Q16_HALF);
+    NV_CHECK_EQ_INT(run_all(p6, sizeof p6, terms, consts), -3 * NV_Q16_HALF);
 }
 
 /* Random bytes and mutations of valid programs: the verifier must never crash, and any program
@@ -371,7 +396,7 @@ static void test_fuzz(void)
         if ((e == NV_VM_OK) != ok) disagree++;
         if (e == NV_VM_OK) {
             accepted++;
-            if (ok && nv_vm_run(heap, len, terms, consts) != want) wrong++;
+            if (ok && run_all(heap, len, terms, consts) != want) wrong++;
         } else if (info.error_offset > len) {
             wrong++;
         }
@@ -383,11 +408,79 @@ static void test_fuzz(void)
     printf("test_vm: fuzz 1000000 programs, %ld accepted\n", accepted);
 }
 
+/* Where the loops differ in shape: the end of the program (the flat loop stops two bytes
+ * early and finishes the last one or two instructions in a switch), a last TEE, PUSH_IMM as
+ * the last instruction, the deepest stack with an instruction at full depth, and every opcode
+ * directly after every other (from three values on the stack, summed at the end). */
+static void test_loop_edges(void)
+{
+    const q16_t terms[2] = {5 * NV_Q16_ONE, -NV_Q16_ONE};
+    const q16_t consts[4] = {NV_Q16_HALF, NV_Q16_ONE, -7, 3};
+    const uint8_t just_term[] = {0x01, 1};
+    NV_CHECK_EQ_INT(run_all(just_term, sizeof just_term, terms, consts), -NV_Q16_ONE);
+    const uint8_t just_imm[] = {0x03, 0x01, 0x00, 0x02, 0x00};
+    NV_CHECK_EQ_INT(run_all(just_imm, sizeof just_imm, terms, consts), 0x20001);
+    const uint8_t last_tee[] = {0x01, 0, 0x20, 15};
+    NV_CHECK_EQ_INT(run_all(last_tee, sizeof last_tee, terms, consts), 5 * NV_Q16_ONE);
+    const uint8_t last_imm[] = {0x01, 0, 0x13, 0x03, 0x00, 0x00, 0xFF, 0xFF, 0x11};
+    NV_CHECK_EQ_INT(run_all(last_imm, sizeof last_imm, terms, consts), 2 * NV_Q16_ONE);
+    for (uint8_t last = NV_OP_ADD; last <= NV_OP_RELU; last++) {
+        const uint8_t p[] = {0x01, 1, 0x02, 2, last};
+        const size_t len = last <= NV_OP_MUL ? sizeof p : sizeof p - 2;
+        uint8_t q[5];
+        memcpy(q, p, sizeof p);
+        if (len < sizeof p) q[2] = last;    /* unary: t1, op */
+        nv_vm_info_t info;
+        NV_CHECK_EQ_INT(nv_vm_verify(q, len, 2, &info), NV_VM_OK);
+        run_all(q, len, terms, consts);
+    }
+    /* 32 deep, then RELU and STEP at full depth before the sums */
+    uint8_t deep[2 * 32 + 2 + 31];
+    size_t n = 0;
+    for (int i = 0; i < 32; i++) { deep[n++] = NV_OP_PUSH_TERM; deep[n++] = (uint8_t)(i & 1); }
+    deep[n++] = NV_OP_RELU;
+    deep[n++] = NV_OP_STEP;
+    for (int i = 0; i < 31; i++) deep[n++] = (uint8_t)(NV_OP_ADD + i % 3);
+    NV_CHECK_EQ_INT(nv_vm_verify(deep, n, 2, NULL), NV_VM_OK);
+    run_all(deep, n, terms, consts);
+    /* each pair of opcodes: x OP1 ... with a prefix that makes both valid */
+    static const uint8_t ops[] = {0x01, 0x02, 0x03, 0x10, 0x11, 0x12, 0x13, 0x14, 0x20, 0x21};
+    int pairs = 0;
+    for (size_t i = 0; i < sizeof ops; i++)
+        for (size_t j = 0; j < sizeof ops; j++) {
+            uint8_t p[32];
+            size_t m = 0;
+            const uint8_t seq[2] = {ops[i], ops[j]};
+            p[m++] = 0x01; p[m++] = 0;                 /* three values, and slot 2 written */
+            p[m++] = 0x20; p[m++] = 2;
+            p[m++] = 0x02; p[m++] = 1;
+            p[m++] = 0x01; p[m++] = 1;
+            for (int k = 0; k < 2; k++) {
+                p[m++] = seq[k];
+                if (seq[k] == 0x03) { p[m++] = 0x00; p[m++] = 0x80; p[m++] = 0x01; p[m++] = 0x00; }
+                else if (seq[k] == 0x20 || seq[k] == 0x21) p[m++] = 2;
+                else if (seq[k] < 0x10) p[m++] = 1;
+            }
+            /* reduce to one value: as many ADDs as needed */
+            for (int d = 0; d < 4 && nv_vm_verify(p, m, 2, NULL) == NV_VM_ERR_RESULT; d++)
+                p[m++] = NV_OP_ADD;
+            if (nv_vm_verify(p, m, 2, NULL) != NV_VM_OK) continue;
+            run_all(p, m, terms, consts);
+            pairs++;
+        }
+    NV_CHECK_EQ_INT(pairs, (int)(sizeof ops * sizeof ops));
+}
+
 int main(void)
 {
     test_examples();
     test_corpus();
     test_against_trees();
     test_fuzz();
+    test_loop_edges();
+    /* every loop built here gave nv_vm_run's value on every program above */
+    NV_CHECK_EQ_INT(loop_disagreements, 0);
+    printf("test_vm: loops checked against nv_vm_run: switch%s%s\n",
+           NV_VM_HAVE_THREADED ? ", threaded" : "", NV_VM_HAVE_FLAT ? ", flat" : "");
     return nv_test_summary("test_vm");
 }

@@ -3,6 +3,8 @@ run, state) - thin, so these check that Python sees exactly what the C core does
 from __future__ import annotations
 
 import gc
+import os
+import time
 
 import numpy as np
 import pytest
@@ -134,3 +136,76 @@ def test_tick_batch_is_each_controller_ticked_alone():
         _nvcore.tick_batch(batch + [_nvcore.Controller(**q16_unit())], None)
     with pytest.raises(TypeError):
         _nvcore.tick_batch([object()])
+
+
+# --- CtrlBatch.tick(nthread > 1): the batch's worker pool (bind_gait.c) ---------------------
+def _random_batch_images(n: int, seed: int = 4) -> list[bytes]:
+    from nervo.sim.bench_eval import random_images
+
+    return random_images("luxo2", n, 6, seed)[0]
+
+
+def _threads_of_this_process() -> int:
+    return len(os.listdir("/proc/self/task"))
+
+
+def test_pool_ticks_repeatedly_bit_exact_with_one_thread():
+    images = _random_batch_images(24)
+    one, pooled = _nvcore.CtrlBatch(images), _nvcore.CtrlBatch(images)
+    rng = np.random.default_rng(8)
+    active = np.ones(one.n, dtype=bool)
+    drop = iter(rng.permutation(one.n))
+    moved = 0
+    for step in range(300):
+        terms = rng.integers(-2 * ONE, 2 * ONE, size=(one.n, one.n_terminals), dtype=np.int32)
+        if step % 10 == 9 and active.any():   # controllers drop out, to fewer than 4, to none
+            active[next(drop)] = False
+        nthread = (2, 3, 2, 64)[step // 75]   # a new nthread remakes the pool
+        want = one.tick(terms, active=active, nthread=1)
+        got = pooled.tick(terms, active=active, nthread=nthread)
+        assert np.array_equal(got, want)
+        assert np.array_equal(pooled.feeds(), one.feeds())
+        moved += int(np.any(want != 0))
+    assert not active.any() and moved > 100     # the targets were not all zero
+    assert np.array_equal(pooled.unit_outputs(), one.unit_outputs())
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs Linux /proc")
+def test_dealloc_joins_a_live_pool():
+    images = _random_batch_images(8)
+    terms = np.zeros((8, _nvcore.CtrlBatch(images[:1]).n_terminals), dtype=np.int32)
+    before = _threads_of_this_process()
+    batch = _nvcore.CtrlBatch(images)
+    batch.tick(terms, nthread=4)
+    assert _threads_of_this_process() == before + 3     # 3 workers sleep between ticks
+    batch.tick(terms, nthread=4)
+    assert _threads_of_this_process() == before + 3     # the same ones, not new ones
+    del batch
+    gc.collect()
+    assert _threads_of_this_process() == before
+    for _ in range(20):                                  # no thread left behind by many batches
+        _nvcore.CtrlBatch(images).tick(terms, nthread=3)
+    assert _threads_of_this_process() == before
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_pool_inherited_through_fork_is_replaced_not_waited_on():
+    images = _random_batch_images(8)
+    pooled, one = _nvcore.CtrlBatch(images), _nvcore.CtrlBatch(images)
+    terms = np.full((8, one.n_terminals), ONE // 3, dtype=np.int32)
+    assert np.array_equal(pooled.tick(terms, nthread=2), one.tick(terms))
+    pid = os.fork()
+    if pid == 0:                    # the child: its copy of the pool has no threads
+        ok = all(np.array_equal(pooled.tick(terms, nthread=2), one.tick(terms)) for _ in range(5))
+        os._exit(0 if ok else 1)
+    deadline = time.monotonic() + 30
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            break
+        if time.monotonic() > deadline:
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            pytest.fail("a tick in the forked child waited forever on the parent's workers")
+        time.sleep(0.01)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0

@@ -6,11 +6,23 @@
  * loop with the GIL released; the batch refuses a second tick from another thread meanwhile.
  * Arrays travel through the buffer protocol; outputs are numpy arrays made through numpy's
  * Python API (no numpy C API, so no build-time numpy dependency).
+ *
+ * tick(nthread > 1) runs on a worker pool owned by the batch: nthread - 1 pthreads, started at
+ * the first such tick and joined in the batch's dealloc (or when a later tick asks for another
+ * nthread). Starting threads on every tick cost tens of microseconds a step, more than a small
+ * batch's whole tick. Between ticks the workers sleep on a condition variable: they do not spin,
+ * because the physics (mujoco.batch's own threads) runs between two ticks on the same cores.
+ * The calling thread works too. Controllers are handed out in small chunks from an atomic
+ * counter, so a batch whose fallen (inactive) controllers sit in one half still splits evenly.
+ * Every controller is ticked by exactly one thread and depends on nothing else, so the result
+ * is bit-exact whatever nthread (tests/firmware/test_ctrl_binding.py).
  */
 #include "nvcore_bind.h"
 
 #include <pthread.h>
+#include <stdatomic.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "nv_ctrl.h"
 #include "nv_gait.h"
@@ -232,6 +244,153 @@ static PyObject *py_gait_strerror(PyObject *self, PyObject *args)
 }
 
 /* ---- CtrlBatch ------------------------------------------------------------------------ */
+#define NV_BATCH_MAX_THREADS 64
+
+/* One tick's work: controllers [0, n), handed out chunk by chunk through `next`. Inactive
+ * controllers (a fallen simulation, say) keep their state; their row gets the targets of that
+ * unchanged state. */
+typedef struct {
+    nv_ctrl_t *ctrl;
+    const q16_t *terminals;
+    q16_t *targets;
+    const uint8_t *active;  /* NULL: all */
+    Py_ssize_t n, nt, nj, chunk;
+    atomic_size_t next;     /* first controller not yet handed out */
+} tick_job_t;
+
+static void tick_work(tick_job_t *job)
+{
+    for (;;) {
+        const size_t begin = atomic_fetch_add_explicit(&job->next, (size_t)job->chunk,
+                                                       memory_order_relaxed);
+        if (begin >= (size_t)job->n) return;
+        const Py_ssize_t end = (Py_ssize_t)begin + job->chunk < job->n
+                                   ? (Py_ssize_t)begin + job->chunk : job->n;
+        for (Py_ssize_t k = (Py_ssize_t)begin; k < end; k++) {
+            nv_ctrl_t *c = &job->ctrl[k];
+            q16_t *y = job->targets + k * job->nj;
+            if (job->active == NULL || job->active[k]) {
+                nv_ctrl_tick(c, job->terminals + k * job->nt, y);
+            } else {
+                for (uint8_t j = 0; j < c->n_joints; j++)
+                    y[j] = nv_joint_target_rad(&c->joint[j], nv_ctrl_unit_output(c, (uint8_t)j));
+            }
+        }
+    }
+}
+
+/* The workers of one batch. `generation` counts the ticks handed to the pool. A worker that
+ * wakes for a new generation joins the tick only while it is open: the caller closes it when
+ * every chunk has been taken, and then waits only for the workers that joined. One that the
+ * scheduler wakes later (on a loaded machine that can take milliseconds) skips that tick
+ * instead of holding it up. */
+typedef struct {
+    pthread_mutex_t lock;
+    pthread_cond_t start;   /* generation changed, or stop */
+    pthread_cond_t finish;  /* the tick is closed and the last worker in it left */
+    unsigned long generation;
+    int n_workers;          /* threads started (nthread - 1, fewer if pthread_create failed) */
+    int open;               /* workers may still join this generation's tick */
+    int in_tick;            /* workers that joined it and are still ticking */
+    int stop;
+    pid_t pid;              /* the process that started the threads (see pool_of) */
+    tick_job_t *job;
+    pthread_t thread[NV_BATCH_MAX_THREADS];
+} tick_pool_t;
+
+static void *pool_worker(void *arg)
+{
+    tick_pool_t *p = arg;
+    unsigned long seen = 0;
+    pthread_mutex_lock(&p->lock);
+    for (;;) {
+        while (!p->stop && p->generation == seen) pthread_cond_wait(&p->start, &p->lock);
+        if (p->stop) break;
+        seen = p->generation;
+        if (!p->open) continue;   /* too late: the caller has taken every chunk already */
+        p->in_tick++;
+        tick_job_t *job = p->job;
+        pthread_mutex_unlock(&p->lock);
+        tick_work(job);
+        pthread_mutex_lock(&p->lock);
+        if (--p->in_tick == 0 && !p->open) pthread_cond_signal(&p->finish);
+    }
+    pthread_mutex_unlock(&p->lock);
+    return NULL;
+}
+
+/* Stop and join the workers, free the pool. In a forked child the threads do not exist (fork
+ * copies only the calling thread), so there is nothing to join or destroy: the copy of the
+ * pool is dropped as it is. */
+static void pool_free(tick_pool_t *p)
+{
+    if (p == NULL) return;
+    if (p->pid != getpid()) {
+        PyMem_RawFree(p);
+        return;
+    }
+    pthread_mutex_lock(&p->lock);
+    p->stop = 1;
+    pthread_cond_broadcast(&p->start);
+    pthread_mutex_unlock(&p->lock);
+    for (int t = 0; t < p->n_workers; t++) pthread_join(p->thread[t], NULL);
+    pthread_cond_destroy(&p->finish);
+    pthread_cond_destroy(&p->start);
+    pthread_mutex_destroy(&p->lock);
+    PyMem_RawFree(p);
+}
+
+/* A pool of up to n_workers threads, or NULL (out of memory, or no thread could start: the
+ * caller then ticks everything itself). Called with the GIL held. */
+static tick_pool_t *pool_new(int n_workers)
+{
+    tick_pool_t *p = PyMem_RawCalloc(1, sizeof *p);
+    if (p == NULL) return NULL;
+    if (pthread_mutex_init(&p->lock, NULL) != 0) {
+        PyMem_RawFree(p);
+        return NULL;
+    }
+    if (pthread_cond_init(&p->start, NULL) != 0) {
+        pthread_mutex_destroy(&p->lock);
+        PyMem_RawFree(p);
+        return NULL;
+    }
+    if (pthread_cond_init(&p->finish, NULL) != 0) {
+        pthread_cond_destroy(&p->start);
+        pthread_mutex_destroy(&p->lock);
+        PyMem_RawFree(p);
+        return NULL;
+    }
+    p->pid = getpid();
+    for (int t = 0; t < n_workers; t++) {
+        if (pthread_create(&p->thread[t], NULL, pool_worker, p) != 0) break;
+        p->n_workers = t + 1;   /* under no lock: no job is handed out before pool_new returns */
+    }
+    if (p->n_workers == 0) {
+        pool_free(p);
+        return NULL;
+    }
+    return p;
+}
+
+/* Run job on the pool and on the calling thread; returns when every controller is ticked:
+ * this thread's tick_work returns once every chunk is taken, and the chunks other threads took
+ * are done when the workers that joined have left. No worker touches job after that. */
+static void pool_run(tick_pool_t *p, tick_job_t *job)
+{
+    pthread_mutex_lock(&p->lock);
+    p->job = job;
+    p->open = 1;
+    p->generation++;
+    pthread_cond_broadcast(&p->start);
+    pthread_mutex_unlock(&p->lock);
+    tick_work(job);
+    pthread_mutex_lock(&p->lock);
+    p->open = 0;
+    while (p->in_tick > 0) pthread_cond_wait(&p->finish, &p->lock);
+    pthread_mutex_unlock(&p->lock);
+}
+
 typedef struct {
     PyObject_HEAD
     Py_ssize_t n;
@@ -239,15 +398,36 @@ typedef struct {
     int busy;               /* a tick is running with the GIL released */
     nv_ctrl_t *ctrl;        /* n controllers */
     uint8_t **image;        /* n private copies of the images; the programs point into them */
+    tick_pool_t *pool;      /* NULL until a tick with nthread > 1 */
+    int pool_nthread;       /* the nthread the pool was made for */
 } ctrl_batch_t;
 
 static void batch_dealloc(ctrl_batch_t *b)
 {
+    pool_free(b->pool);
     if (b->image != NULL)
         for (Py_ssize_t k = 0; k < b->n; k++) PyMem_Free(b->image[k]);
     PyMem_Free(b->image);
     PyMem_Free(b->ctrl);
     Py_TYPE(b)->tp_free((PyObject *)b);
+}
+
+/* The batch's pool for nthread (> 1), made or remade as needed; NULL means tick on this
+ * thread alone. A pool inherited through fork() has no threads in this process: replace it. */
+static tick_pool_t *pool_of(ctrl_batch_t *b, int nthread)
+{
+    if (b->pool != NULL && (b->pool_nthread != nthread || b->pool->pid != getpid())) {
+        tick_pool_t *old = b->pool;
+        b->pool = NULL;
+        Py_BEGIN_ALLOW_THREADS
+        pool_free(old);
+        Py_END_ALLOW_THREADS
+    }
+    if (b->pool == NULL) {
+        b->pool = pool_new(nthread - 1);
+        b->pool_nthread = nthread;
+    }
+    return b->pool;
 }
 
 static int batch_enter(ctrl_batch_t *b)
@@ -259,34 +439,6 @@ static int batch_enter(ctrl_batch_t *b)
     }
     return 0;
 }
-
-/* One contiguous range of the batch, ticked by one thread. Inactive controllers (a fallen
- * simulation, say) keep their state; their row gets the targets of that unchanged state. */
-typedef struct {
-    nv_ctrl_t *ctrl;
-    const q16_t *terminals;
-    q16_t *targets;
-    const uint8_t *active;  /* NULL: all */
-    Py_ssize_t begin, end, nt, nj;
-} tick_range_t;
-
-static void *tick_range(void *arg)
-{
-    const tick_range_t *r = arg;
-    for (Py_ssize_t k = r->begin; k < r->end; k++) {
-        nv_ctrl_t *c = &r->ctrl[k];
-        q16_t *y = r->targets + k * r->nj;
-        if (r->active == NULL || r->active[k]) {
-            nv_ctrl_tick(c, r->terminals + k * r->nt, y);
-        } else {
-            for (uint8_t j = 0; j < c->n_joints; j++)
-                y[j] = nv_joint_target_rad(&c->joint[j], nv_ctrl_unit_output(c, (uint8_t)j));
-        }
-    }
-    return NULL;
-}
-
-#define NV_BATCH_MAX_THREADS 64
 
 static PyObject *batch_tick(ctrl_batch_t *b, PyObject *args, PyObject *kwargs)
 {
@@ -334,24 +486,23 @@ static PyObject *batch_tick(ctrl_batch_t *b, PyObject *args, PyObject *kwargs)
         PyBuffer_Release(&in);
         return NULL;
     }
-    if (nthread > b->n) nthread = b->n > 0 ? (int)b->n : 1;
-    tick_range_t range[NV_BATCH_MAX_THREADS];
-    pthread_t thread[NV_BATCH_MAX_THREADS];
-    int started[NV_BATCH_MAX_THREADS] = {0};
-    for (int t = 0; t < nthread; t++) {
-        range[t] = (tick_range_t){b->ctrl, in.buf, out.buf, active, b->n * t / nthread,
-                                  b->n * (t + 1) / nthread, b->n_terminals, b->n_joints};
+    /* a few active controllers take less time than waking a worker (microseconds each) */
+    Py_ssize_t n_active = b->n;
+    if (active != NULL) {
+        n_active = 0;
+        for (Py_ssize_t k = 0; k < b->n; k++) n_active += active[k] != 0;
     }
-    b->busy = 1;
+    if (nthread > b->n) nthread = (int)b->n;
+    b->busy = 1;   /* from here: pool_of may release the GIL */
+    tick_pool_t *pool = nthread > 1 && n_active >= 4 ? pool_of(b, nthread) : NULL;
+    /* chunks of a few controllers: small enough to even out inactive and costly ones, large
+     * enough that the shared counter is touched rarely (16 chunks per thread) */
+    Py_ssize_t chunk = pool != NULL ? b->n / (16 * (Py_ssize_t)nthread) : b->n;
+    tick_job_t job = {b->ctrl, in.buf, out.buf, active, b->n, b->n_terminals, b->n_joints,
+                      chunk > 0 ? chunk : 1, 0};
     Py_BEGIN_ALLOW_THREADS
-    /* ranges 1.. on their own threads, range 0 on this one; a range whose thread cannot be
-     * started runs here too, so the result never depends on thread creation */
-    for (int t = 1; t < nthread; t++) started[t] = pthread_create(&thread[t], NULL, tick_range, &range[t]) == 0;
-    tick_range(&range[0]);
-    for (int t = 1; t < nthread; t++) {
-        if (started[t]) pthread_join(thread[t], NULL);
-        else tick_range(&range[t]);
-    }
+    if (pool != NULL) pool_run(pool, &job);
+    else tick_work(&job);
     Py_END_ALLOW_THREADS
     b->busy = 0;
     PyBuffer_Release(&out);
@@ -466,6 +617,8 @@ static PyObject *py_ctrl_batch(PyObject *self, PyObject *args, PyObject *kw)
     }
     b->n = n;
     b->busy = 0;
+    b->pool = NULL;
+    b->pool_nthread = 0;
     b->ctrl = PyMem_Calloc((size_t)n, sizeof *b->ctrl);
     b->image = PyMem_Calloc((size_t)n, sizeof *b->image);
     if (b->ctrl == NULL || b->image == NULL) {
