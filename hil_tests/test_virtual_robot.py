@@ -507,3 +507,114 @@ def test_a_gait_that_reads_the_servo_loads_runs_and_one_that_reads_the_imu_is_re
     err = capsys.readouterr().err
     assert "the firmware refused" in err and f"reads {3 * nj + 4} terminals" in err
     assert "angle, velocity and load" in err and "IMU" in err
+
+
+def _biped_imu_gait(path: Path) -> Path:
+    """A biped_xl330 gait of 2 J + 4 terminals (`nervo evolve-servo --imu` without --loads):
+    each extensor fed by one of the IMU's pitch, roll, pitch rate, roll rate (terminals
+    2J..2J+3) * 0.5, small joint gains so the biped stands and sways instead of falling."""
+    from nervo.host.gait_image import GaitImage
+
+    man, _ = load_map_body("biped_xl330")
+    nj = man.n_joints
+    n = 2 * nj
+    weights = [[2.0 if (i // 2 == j // 2 and i != j) else 0.0 for j in range(n)]
+               for i in range(n)]
+    # PUSH_TERM 2J + k, PUSH_CONST 0, MUL (docs/vm.md)
+    programs = [bytes([0x01, 2 * nj + (i // 2) % 4, 0x02, 0x00, 0x12]) if i % 2 == 0 else b""
+                for i in range(n)]
+    img = GaitImage(body_name=man.name, servo_ids=list(man.servo_ids), n_terminals=2 * nj + 4,
+                    step_us=10_000, tau_s=[0.1] * n, T_s=[0.5] * n, w=weights, b=2.5, u0=1.0,
+                    joint_lo_rad=list(man.joint_lo_rad), joint_hi_rad=list(man.joint_hi_rad),
+                    joint_gain=[0.2] * nj, consts=[0.5, -1.0, 2.0, 0.125], programs=programs)
+    path.write_bytes(img.to_bytes())
+    return path
+
+
+def test_a_biped_gait_that_reads_the_imu_runs_on_the_simulated_imu(firmware, tmp_path, capsys):
+    """IMU terminals on the firmware: a biped_xl330 gait reading the IMU (2 J + 4 terminals)
+    runs on the posix firmware, which asks the virtual robot for the IMU once per tick over
+    the clock channel (docs/hil_clock.md, protocol 2); the virtual robot answers with the
+    evaluator's registers (OnboardTerminals) of its own world. The walk through the firmware
+    is within 5 % of `nervo replay` (whose terminals come from OnboardTerminals too) and not
+    what the firmware does when its IMU reads zeros; an IMU that stops answering stops the
+    loop with reason 6; the quadruped (no IMU) refuses the gait at START, saying why."""
+    from nervo.sim.virtual_robot import VirtualRobot, drive
+
+    gait = _biped_imu_gait(tmp_path / "imu.gait")
+    capsys.readouterr()
+    assert main(["virtual-robot", "biped_xl330", "--gait", str(gait), "--seconds", "2",
+                 "--speed", "0", "--firmware-binary", str(firmware), "--compare",
+                 "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    g, cmp = rep["gait"], rep["compare"]
+    assert rep["error"] is None and rep["firmware_exit"] == 0
+    assert g["stop_reason"] == STOP_NONE and g["run_state"] == RUNNING, g
+    assert not cmp["replay_fell"] and abs(cmp["difference_pct"]) <= 5.0, cmp
+
+    def run(imu_zero: bool = False, fail_at_s: float | None = None):
+        vr = VirtualRobot("biped_xl330", firmware=str(firmware), speed=0.0)
+        vr.imu_log = []
+        if imu_zero:
+            class Zero:
+                def registers(self, sd):
+                    regs = real.registers(sd)
+                    regs.imu[:] = 0
+                    return regs
+            real, vr.imu = vr.imu, Zero()
+        if fail_at_s is not None:
+            vr.on_release(lambda v: v.at(v.now_ns + int(fail_at_s * 1e9),
+                                         lambda w: setattr(w, "imu_fail", True)))
+        vr.start()
+        err = []
+
+        def loop():
+            try:
+                vr.run()
+            except BaseException as exc:   # reported below
+                err.append(exc)
+
+        th = threading.Thread(target=loop, daemon=True)
+        th.start()
+        try:
+            out = drive(vr, gait.read_bytes(), seconds=1.0, stop=[])
+        finally:
+            vr.request_stop()
+            th.join(30)
+            vr.close()
+        assert not err, err
+        return vr, out
+
+    vr, out = run()
+    assert out["stop_reason"] == STOP_NONE and out["run_state"] == RUNNING, out
+    # one IMU read per tick, soft start included (and one at START: is there an IMU?)
+    assert out["ticks"] <= vr.imu_reads <= out["ticks"] + 3, (out["ticks"], vr.imu_reads)
+    pitch = [v[0] for _, v in vr.imu_log]
+    assert max(pitch) - min(pitch) > 16, "the torso did not tilt by a degree"
+    # the same run with the IMU reading zeros walks elsewhere: the firmware used the IMU
+    _, zero = run(imu_zero=True)
+    assert abs(zero["com_distance_m"] - out["com_distance_m"]) > \
+        0.05 * abs(out["com_distance_m"]), (zero, out)
+    # an IMU that stops answering: bus_fail_limit failed reads in a row stop the loop
+    vr, out = run(fail_at_s=0.5)
+    assert out["run_state"] == STOPPED and out["stop_reason"] == 6, out
+    assert "IMU" in out["stop_text"]
+
+    # the quadruped has no IMU (the virtual robot answers `imu <seq> none`): refused
+    man, _ = load_map_body("quadruped_xl330")
+    nj = man.n_joints
+    from nervo.host.gait_image import GaitImage
+
+    n = 2 * nj
+    img = GaitImage(body_name=man.name, servo_ids=list(man.servo_ids), n_terminals=2 * nj + 4,
+                    step_us=10_000, tau_s=[0.1] * n, T_s=[0.5] * n,
+                    w=[[0.0] * n for _ in range(n)], b=2.5, u0=1.0,
+                    joint_lo_rad=list(man.joint_lo_rad), joint_hi_rad=list(man.joint_hi_rad),
+                    joint_gain=[1.0] * nj, consts=[0.5, -1.0, 2.0, 0.125])
+    q = tmp_path / "quad_imu.gait"
+    q.write_bytes(img.to_bytes())
+    assert main(["virtual-robot", "quadruped_xl330", "--gait", str(q), "--seconds", "1",
+                 "--speed", "0", "--firmware-binary", str(firmware), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "the firmware refused" in err and f"reads {2 * nj + 4} terminals" in err
+    assert "has no IMU" in err, err

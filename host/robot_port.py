@@ -17,7 +17,7 @@ _VERSION_FIX = ("Install the nervo release that matches the firmware, or flash t
 
 STOP_REASONS = {0: "none", 1: "STOP from the host", 2: "ESTOP from the host",
                 3: "a servo set its hardware-error bit", 4: "a servo stopped answering",
-                5: "watchdog: a tick came too late"}
+                5: "watchdog: a tick came too late", 6: "the IMU stopped answering"}
 
 
 def _available_ports() -> list[str]:

@@ -179,8 +179,8 @@ class ServoManifest:
 def onboard_terminal_names(joints, *, load: bool, imu: bool) -> tuple[str, ...]:
     """The onboard set, in the firmware's order (firmware/app/nv_app_loop.c control_tick):
     angles 0..J-1, velocities J..2J-1, loads 2J..3J-1 (ours), then the IMU's pitch, roll,
-    pitch rate, roll rate (not yet in the firmware, which refuses such a gait at START). The 4
-    random constants follow (GP leaves)."""
+    pitch rate, roll rate (the firmware reads them with hal_imu_read, and refuses such a gait
+    at START on a board without an IMU). The 4 random constants follow (GP leaves)."""
     names = [f"{j}.angle" for j in joints] + [f"{j}.velocity" for j in joints]
     if load:
         names += [f"{j}.load" for j in joints]

@@ -13,7 +13,10 @@ process with three file descriptors:
 The loop, on each `wait <seq> <deadline_us>` from the firmware: the bytes it wrote to the bus go
 onto the simulated line at the present time; MuJoCo steps (the body's 1 ms physics step) and the
 bus advances to the deadline, packets acting at their own end times; the replies that have fully
-arrived go back to the firmware; then `time <seq> <deadline_us>`. Nothing depends on the wall
+arrived go back to the firmware; then `time <seq> <deadline_us>`. On each `imu <seq>` (clock
+protocol 2, a gait that reads the IMU: once per tick) the IMU's registers at the present time,
+computed as the evaluator computes them (sim/onboard_terminals.py OnboardTerminals.registers on
+this world's sensordata), or `none` for a body without an IMU. Nothing depends on the wall
 clock except the optional pacing (--speed), which only sleeps.
 
 The servos are the servo map's (nervo servo-map set --from-manifest BODY derives the same one):
@@ -42,7 +45,8 @@ from typing import IO, Callable
 
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE_REL = Path("build") / "posix" / "nervo-fw"
-CLOCK_VERSION = 1
+CLOCK_VERSION = 2            # docs/hil_clock.md: 2 adds the `imu` lines to version 1's
+CLOCK_VERSIONS = (1, 2)      # hellos served: a version-1 firmware never asks for the IMU
 START_TIME_US = 0
 
 
@@ -193,6 +197,17 @@ def build_servos(b, smap, *, overload_after_s: float = 1.0, hold_until_armed: bo
     return world, servos
 
 
+def _body_imu(b):
+    """OnboardTerminals of a servo body whose manifest declares an IMU, else None (a thesis
+    body, or a servo body without one: the firmware is told `none`)."""
+    man = getattr(b, "manifest", None)
+    if getattr(man, "imu", None) is None or not hasattr(man, "servos"):
+        return None
+    from nervo.sim.onboard_terminals import OnboardTerminals
+
+    return OnboardTerminals(b)
+
+
 # ---- the virtual robot --------------------------------------------------------------------
 
 class FirmwareExited(RuntimeError):
@@ -257,6 +272,13 @@ class VirtualRobot:
         self._wall0 = None
         self.control = None            # a sim_bus_cli.ControlChannel, polled by run()
         self.error: str | None = None
+        self.clock_version: int | None = None
+        # the IMU the firmware reads over the clock channel (protocol 2), computed with the
+        # evaluator's code (sim/onboard_terminals.py) from this world's sensordata
+        self.imu = _body_imu(self.body)
+        self.imu_fail = False          # answer `imu <seq> fail` (fault injection)
+        self.imu_reads = 0             # IMU requests answered
+        self.imu_log: list | None = None   # a list to record (t_ns, [p, r, pr, rr]) answers
 
     # -- time and hooks
     @property
@@ -310,13 +332,20 @@ class VirtualRobot:
         self._bus = bus_sim
         self._clock = clock_sim
         self._clock_file = clock_sim.makefile("rb", buffering=65536)
-        line = self._read_clock_line()
-        if line != b"nvclock 1":
-            raise FirmwareExited(f"the firmware's clock hello was {line!r}, not 'nvclock "
-                                 f"{CLOCK_VERSION}': it speaks another clock protocol "
-                                 "(docs/hil_clock.md); rebuild it with make firmware-posix")
+        self._hello(self._read_clock_line(), "rebuild it with make firmware-posix")
         self._send_time(0, self.now_ns // 1000)
         return self.link_path
+
+    def _hello(self, line: bytes, fix: str) -> None:
+        """Check the firmware's `nvclock <version>` and keep the version."""
+        parts = line.split()
+        if len(parts) == 2 and parts[0] == b"nvclock" and parts[1].isdigit() and \
+                int(parts[1]) in CLOCK_VERSIONS:
+            self.clock_version = int(parts[1])
+            return
+        served = " or ".join(f"'nvclock {v}'" for v in CLOCK_VERSIONS)
+        raise FirmwareExited(f"the firmware's clock hello was {line!r}, not {served}: it "
+                             f"speaks another clock protocol (docs/hil_clock.md); {fix}")
 
     def _read_clock_line(self) -> bytes:
         raw = self._clock_file.readline()
@@ -395,6 +424,22 @@ class VirtualRobot:
         self._send_time(seq, deadline_us)
         self.waits += 1
 
+    def serve_imu(self, seq: int) -> None:
+        """One `imu <seq>` of the firmware (protocol 2): the IMU's registers now, as the
+        evaluator computes them (OnboardTerminals.registers on this world's sensordata), or
+        `none` for a body without an IMU, or `fail` while imu_fail is set. Time does not pass."""
+        if self.imu is None:
+            self._clock.sendall(b"imu %d none\n" % seq)
+        elif self.imu_fail:
+            self._clock.sendall(b"imu %d fail\n" % seq)
+        else:
+            regs = self.imu.registers(self.world.data.sensordata[None, :]).imu[0]
+            vals = [int(v) for v in regs]
+            if self.imu_log is not None:
+                self.imu_log.append((self.now_ns, vals))
+            self._clock.sendall(b"imu %d %d %d %d %d\n" % (seq, *vals))
+        self.imu_reads += 1
+
     def run(self, *, seconds: float | None = None) -> None:
         """Serve the firmware until `seconds` of simulated time have passed (from the start
         of this call), request_stop(), or the firmware exits (FirmwareExited). Either way the
@@ -404,6 +449,13 @@ class VirtualRobot:
         while True:
             line = self._read_clock_line()
             parts = line.split()
+            if len(parts) == 2 and parts[0] == b"imu" and (self.clock_version or 0) >= 2:
+                try:
+                    seq = int(parts[1])
+                except ValueError:
+                    raise FirmwareExited(f"bad clock line from the firmware: {line!r}") from None
+                self.serve_imu(seq)
+                continue
             if len(parts) != 3 or parts[0] != b"wait":
                 raise FirmwareExited(f"unexpected clock line from the firmware: {line!r} "
                                      "(docs/hil_clock.md)")

@@ -152,11 +152,8 @@ class QemuVirtualRobot(VirtualRobot):
         self._bus, self._clock = conns["bus"], conns["clock"]
         self._clock_file = self._clock.makefile("rb", buffering=65536)
         self.link_path = self._pty_path()
-        line = self._read_clock_line()
-        if line != b"nvclock 1":
-            raise FirmwareExited(f"the QEMU firmware's clock hello was {line!r}, not 'nvclock "
-                                 "1' (docs/hil_clock.md): is it the lockstep image (make "
-                                 "firmware-qemu-lockstep)?")
+        self._hello(self._read_clock_line(), "is it the lockstep image (make "
+                    "firmware-qemu-lockstep)?")
         self._send_time(0, self.now_ns // 1000)
         return self.link_path
 

@@ -353,6 +353,7 @@ const char *nv_app_stop_text(uint8_t reason)
     case NV_STOP_SERVO_ALERT: return "a servo reported a hardware error (alert bit): read its Hardware Error Status, then reboot it";
     case NV_STOP_BUS_SILENT: return "a servo stopped answering: check its power, wiring, ID and baud rate";
     case NV_STOP_WATCHDOG: return "the control loop missed its deadline by more than the watchdog time";
+    case NV_STOP_IMU_SILENT: return "the IMU stopped answering: check its power, its I2C wiring (SDA, SCL) and address (BNO055: 0x28)";
     }
     return "unknown stop reason";
 }

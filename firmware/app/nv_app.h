@@ -7,7 +7,8 @@
  * run the control tick if it is due, send telemetry if it is due, idle until the next thing.
  * The tick runs every step_us of the loaded gait (its integration step is the control period):
  *   read the servos (Fast Sync Read, Sync Read for those that lack it; Read on Protocol 1.0)
- *   -> terminals (present angle, velocity and load, Q16 rad, rad/s and N m)
+ *   -> the IMU, if the gait reads it (hal_imu_read: pitch, roll and their rates)
+ *   -> terminals (present angle, velocity and load, Q16 rad, rad/s and N m; IMU rad, rad/s)
  *   -> soft start (move to the gait's initial pose) or nv_ctrl_tick
  *   -> clamp to the joint limits and to the max joint speed -> ticks, clamped to the tick
  *      limits -> Sync Write of the goal positions.
@@ -61,7 +62,11 @@ enum nv_stop_reason {
     NV_STOP_SERVO_ALERT = 3,  /* a servo set its hardware-error (alert) bit */
     NV_STOP_BUS_SILENT = 4,   /* a servo failed bus_fail_limit reads in a row */
     NV_STOP_WATCHDOG = 5,     /* a tick came later than watchdog_ms past its deadline */
+    NV_STOP_IMU_SILENT = 6,   /* the IMU failed bus_fail_limit reads in a row */
 };
+
+/* The IMU's 4 terminals (hal_imu_read), after the loads or the velocities. */
+#define NV_APP_IMU_TERMINALS 4u
 
 /* TELEMETRY_DATA record kinds (byte 0 of the payload). */
 #define NV_TELEM_SAMPLE 1u
@@ -126,6 +131,11 @@ typedef struct nv_app {
     q16_t terminals[NV_MAX_TERMINALS];
     uint32_t alerts_seen[NV_MAX_JOINTS];   /* the bus counters' alerts at START */
     uint16_t fail_run[NV_MAX_JOINTS];      /* failed reads in a row, per joint */
+    bool imu_used;                   /* the gait reads the IMU: terminals imu_base..+3 */
+    uint8_t imu_base;                /* 2J (no loads) or 3J (after the loads) */
+    int16_t imu_deg16[NV_APP_IMU_TERMINALS];   /* last good reading (held over a failure) */
+    uint16_t imu_fail_run;           /* failed IMU reads in a row */
+    uint32_t imu_fails;              /* failed IMU reads since START */
 
     /* telemetry */
     uint16_t telemetry_period_ms;
@@ -138,7 +148,7 @@ typedef struct nv_app {
     uint8_t rx_pos, rx_n;            /* link bytes read but not yet fed (queue was full) */
     uint8_t rx_buf[64];
     uint8_t txq[NV_APP_TXQ_BYTES];
-    char text[160];                  /* texts handed to the link server (live until the reply) */
+    char text[200];                  /* texts handed to the link server (live until the reply) */
     char stop_text[160];             /* reason text + servo, for the TELEMETRY stop record */
 } nv_app_t;
 

@@ -123,26 +123,48 @@ nv_link_err_t nv_app_start(nv_app_t *a, const char **text)
         if (a->map.joint[j].servo_id != a->body.servo_id[j])
             return refuse_joint(a, "the servo map and the gait name different servo IDs at joint ",
                                 j, text);
-    /* The onboard set (docs/firmware.md "Onboard terminal set"): 2J terminals (angles,
-     * velocities) or 3J (and loads). Anything else is a set the board does not build: the IMU
-     * terminals follow the loads, or the velocities when there are no loads, so a count
-     * between 2J and 3J is an IMU set too, and reading loads there would feed the gait the
-     * wrong sensor. */
+    /* The onboard set (docs/firmware.md "Onboard terminal set", host/servo_manifest.py
+     * onboard_terminal_names): 2J terminals (angles, velocities), 3J (and loads), then the
+     * IMU's 4 after them: 2J + 4 or 3J + 4, on a board with an IMU. Any other count is a set
+     * the board does not build, and reading it would feed the gait the wrong sensor. With 4
+     * joints 3J = 2J + 4: that count is the loads (the set without an IMU runs anywhere). */
     uint32_t n_t = a->ctrl.n_terminals;
-    if (n_t > 2u * n_j && n_t != 3u * n_j) {
+    bool loads = n_t == 3u * n_j || n_t == 3u * n_j + NV_APP_IMU_TERMINALS;
+    bool imu = !loads && n_t == 2u * n_j + NV_APP_IMU_TERMINALS;
+    imu = imu || n_t == 3u * n_j + NV_APP_IMU_TERMINALS;
+    if (n_t > 2u * n_j && !loads && !imu) {
         nv_app_text_clear(a->text);
         nv_app_text_add(a->text, sizeof a->text, "the gait reads ");
         nv_app_text_uint(a->text, sizeof a->text, n_t);
         nv_app_text_add(a->text, sizeof a->text, " terminals; this firmware reads angle, velocity "
-                        "and load per joint (");
+                        "and load per joint, then 4 IMU ones (");
         nv_app_text_uint(a->text, sizeof a->text, 2u * n_j);
-        nv_app_text_add(a->text, sizeof a->text, " or ");
+        nv_app_text_add(a->text, sizeof a->text, ", ");
         nv_app_text_uint(a->text, sizeof a->text, 3u * n_j);
-        nv_app_text_add(a->text, sizeof a->text, "), no IMU: evolve the gait without the IMU");
+        nv_app_text_add(a->text, sizeof a->text, ", ");
+        nv_app_text_uint(a->text, sizeof a->text, 2u * n_j + NV_APP_IMU_TERMINALS);
+        nv_app_text_add(a->text, sizeof a->text, " or ");
+        nv_app_text_uint(a->text, sizeof a->text, 3u * n_j + NV_APP_IMU_TERMINALS);
+        nv_app_text_add(a->text, sizeof a->text, "): evolve it for this body's set");
         *text = a->text;
         return NV_LINK_E_STATE;
     }
-    if (n_t > 2u * n_j)
+    if (imu && !hal_imu_present()) {
+        nv_app_text_clear(a->text);
+        nv_app_text_add(a->text, sizeof a->text, "the gait reads ");
+        nv_app_text_uint(a->text, sizeof a->text, n_t);
+        nv_app_text_add(a->text, sizeof a->text, " terminals, 4 of them an IMU's; this board (");
+        nv_app_text_add(a->text, sizeof a->text, hal_board_name());
+        nv_app_text_add(a->text, sizeof a->text, ") has no IMU, only angle, velocity and load "
+                        "per joint (");
+        nv_app_text_uint(a->text, sizeof a->text, 2u * n_j);
+        nv_app_text_add(a->text, sizeof a->text, " or ");
+        nv_app_text_uint(a->text, sizeof a->text, 3u * n_j);
+        nv_app_text_add(a->text, sizeof a->text, "): evolve without --imu, or fit a BNO055");
+        *text = a->text;
+        return NV_LINK_E_STATE;
+    }
+    if (loads)
         for (uint8_t j = 0; j < n_j; j++) {
             const nv_servo_model_t *mj = nv_servo_model_find(a->map.joint[j].model);
             if (mj == NULL || mj->load_unit_q32 == 0)
@@ -181,6 +203,11 @@ nv_link_err_t nv_app_start(nv_app_t *a, const char **text)
         a->fail_run[j] = 0;
     }
     memset(a->terminals, 0, sizeof a->terminals);
+    a->imu_used = imu;
+    a->imu_base = (uint8_t)(loads ? 3u * n_j : 2u * n_j);
+    memset(a->imu_deg16, 0, sizeof a->imu_deg16);   /* until the first good reading */
+    a->imu_fail_run = 0;
+    a->imu_fails = 0;
     a->armed = false;
     a->state = NV_RUN_SOFT_START;
     a->stop_reason = NV_STOP_NONE;
@@ -299,6 +326,26 @@ static bool read_servos(nv_app_t *a, bool *all_ok)
     return true;
 }
 
+/* Read the IMU once (after the servos: the reading is as fresh as theirs); a failed read keeps
+ * the last good values, bus_fail_limit failures in a row stop the loop, as for a servo. false
+ * if the loop stopped. */
+static bool read_imu(nv_app_t *a)
+{
+    int16_t r[NV_APP_IMU_TERMINALS];
+    if (hal_imu_read(r)) {
+        memcpy(a->imu_deg16, r, sizeof r);
+        a->imu_fail_run = 0;
+        return true;
+    }
+    a->imu_fails++;
+    if (a->imu_fail_run < UINT16_MAX) a->imu_fail_run++;
+    if (a->imu_fail_run >= a->map.bus_fail_limit) {
+        nv_app_stop(a, NV_STOP_IMU_SILENT, 0xFFu, 0);
+        return false;
+    }
+    return true;
+}
+
 static void control_tick(nv_app_t *a)
 {
     uint32_t t0 = hal_time_us();
@@ -306,6 +353,7 @@ static void control_tick(nv_app_t *a)
     a->tick_start_us = t0;
     bool all_ok;
     if (!read_servos(a, &all_ok)) return;
+    if (a->imu_used && !read_imu(a)) return;
     if (!a->armed) {
         /* torque goes on only once every servo's pose is known, with the goal already there */
         if (!all_ok) {
@@ -337,6 +385,11 @@ static void control_tick(nv_app_t *a)
             a->terminals[n_j + j] = a->present_rad_s[j];
             a->terminals[2u * n_j + j] = nv_servo_load_to_nm(&a->map.joint[j], a->load_raw[j]);
         }
+        /* then the IMU's pitch, roll, pitch rate, roll rate at 2J or 3J (over the loads when
+         * the gait has none), in rad and rad/s as sim/onboard_terminals.py converts them */
+        if (a->imu_used)
+            for (uint8_t k = 0; k < NV_APP_IMU_TERMINALS; k++)
+                a->terminals[a->imu_base + k] = nv_imu_deg16_to_q16(a->imu_deg16[k]);
         q16_t target[NV_MAX_JOINTS];
         nv_ctrl_tick(&a->ctrl, a->terminals, target);
         for (uint8_t j = 0; j < n_j; j++) {

@@ -217,6 +217,11 @@ q16_t nv_servo_load_to_nm(const nv_servo_joint_t *j, int32_t load_raw)
     return mul_q32_to_q16((int64_t)j->direction * load_raw, md->load_unit_q32);
 }
 
+q16_t nv_imu_deg16_to_q16(int32_t raw_deg16)
+{
+    return mul_q32_to_q16(raw_deg16, NV_IMU_DEG16_Q32);
+}
+
 /* AX-12A sign-magnitude (e-manual, Present Speed and Present Load): bits 0-9 the magnitude,
  * bit 10 the direction, 1 = clockwise, here negative. Bits 11-15 are unused and ignored. */
 static int32_t from_sign_bit10(uint16_t v)

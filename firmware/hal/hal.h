@@ -50,6 +50,22 @@ bool hal_storage_read(uint32_t offset, uint8_t *buf, size_t len);
  * the core's slot layout is built for that. Returns false on error. */
 bool hal_storage_write(uint32_t offset, const uint8_t *data, size_t len);
 
+/* --- IMU (optional: a board without one returns false from both) --- */
+
+/* True if this board has an IMU the control loop may read (decided once, e.g. a device that
+ * answered at hal_init, or the simulator saying the body carries one). Called at START, never
+ * in the tick; it may block as long as one hal_imu_read. */
+bool hal_imu_present(void);
+/* One reading, in BNO055 units (datasheet tables 3-22 and 3-29: 16 LSB per unit):
+ *   out_deg16[0] pitch, [1] roll       Euler angles, 1/16 degree
+ *   out_deg16[2] pitch rate, [3] roll rate   gyro, 1/16 degree per second
+ * with the signs and axes of the simulator's IMU (sim/onboard_terminals.py: pitch about the
+ * body's y axis, roll about its x axis, rates from the gyro's y and x). Called once per control
+ * tick after the servos are read; blocks at most 1 ms (a 12-byte I2C burst at 400 kHz takes
+ * about 0.35 ms). Returns false when there is no IMU or this read failed (bus error, no
+ * answer); out_deg16 is then unspecified and the loop holds the last good values. */
+bool hal_imu_read(int16_t out_deg16[4]);
+
 /* --- watchdog --- */
 
 /* Arm the watchdog with a timeout; a later hal_watchdog_kick must come sooner, or the board

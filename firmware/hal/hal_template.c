@@ -85,6 +85,22 @@ bool hal_storage_write(uint32_t offset, const uint8_t *data, size_t len)
     return false;
 }
 
+bool hal_imu_present(void)
+{
+    /* true only if an IMU answered at hal_init (a board without one: return false). posix
+     * HIL: asks the simulator (docs/hil_clock.md, `imu` lines). */
+    return false;
+}
+
+bool hal_imu_read(int16_t out_deg16[4])
+{
+    /* pitch, roll (1/16 degree), pitch rate, roll rate (1/16 degree/s), BNO055 units, the
+     * simulator's axes (hal.h). false on no IMU or a failed read: the loop holds the last
+     * values and stops after bus_fail_limit failures in a row (docs/firmware.md). */
+    (void)out_deg16;
+    return false;
+}
+
 void hal_watchdog_start(uint32_t timeout_ms)
 {
     /* Hardware watchdog with this timeout; posix: a deadline checked by the clock. */

@@ -29,6 +29,19 @@ void hal_wait_until_us(uint32_t deadline_us)
 void hal_watchdog_start(uint32_t timeout_ms) { (void)timeout_ms; }
 void hal_watchdog_kick(void) { watchdog_kicks++; }
 const char *hal_board_name(void) { return "test"; }
+
+/* the IMU: absent unless a test fits one; fake_imu_ok false makes every read fail */
+static bool fake_imu_fitted, fake_imu_ok = true;
+static int16_t fake_imu_deg16[4];
+static uint32_t fake_imu_reads;
+bool hal_imu_present(void) { return fake_imu_fitted; }
+bool hal_imu_read(int16_t out_deg16[4])
+{
+    fake_imu_reads++;
+    if (!fake_imu_fitted || !fake_imu_ok) return false;
+    memcpy(out_deg16, fake_imu_deg16, sizeof fake_imu_deg16);
+    return true;
+}
 uint32_t hal_storage_size(void) { return STORAGE_BYTES; }
 bool hal_storage_read(uint32_t off, uint8_t *buf, size_t len)
 {
@@ -1185,20 +1198,38 @@ static void test_a_gait_that_reads_the_loads_runs(void)
     NV_CHECK_EQ_INT(app.ctrl.feed[0], nv_q16_mul(-6955, (q16_t)q16(0.5)));
     NV_CHECK_EQ_INT(request(NV_LINK_STOP, NULL, 0, &r), 0);
 
-    /* 3J + 4 (loads and the IMU) and 2J + 4 (the IMU alone): refused with what is read */
-    const uint8_t refused[] = {10, 8, 5};
+    /* a count that is no onboard set (5, 7, 9, 11): refused with the sets there are */
+    const uint8_t refused[] = {5, 7, 9, 11};
     for (size_t k = 0; k < sizeof refused; k++) {
         g_len = build_gait_reading(g, "biped2", refused[k], 0);
+        NV_CHECK_EQ_INT(upload(g, g_len, &slot), 0);
+        NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+        NV_CHECK_EQ_INT(request(NV_LINK_START, NULL, 0, &r), NV_LINK_E_STATE);
+        char text[NV_LINK_MAX_PAYLOAD + 1], want[32];
+        memcpy(text, r.p + 2, r.n - 2u);
+        text[r.n - 2u] = '\0';
+        NV_CHECK(strstr(text, "angle, velocity and load") != NULL && strstr(text, "IMU") != NULL);
+        memcpy(want, "reads 1 terminals", 18);
+        want[6] = (char)('0' + refused[k] % 10);
+        if (refused[k] >= 10) memcpy(want, "reads 11 terminals", 19);
+        NV_CHECK(strstr(text, want) != NULL);
+        NV_CHECK(strstr(text, "(4, 6, 8 or 10)") != NULL);
+    }
+    /* 3J + 4 (loads and the IMU) and 2J + 4 (the IMU alone) on a board without an IMU:
+     * refused, saying so */
+    const uint8_t imu_sets[] = {10, 8};
+    for (size_t k = 0; k < sizeof imu_sets; k++) {
+        g_len = build_gait_reading(g, "biped2", imu_sets[k], 0);
         NV_CHECK_EQ_INT(upload(g, g_len, &slot), 0);
         NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
         NV_CHECK_EQ_INT(request(NV_LINK_START, NULL, 0, &r), NV_LINK_E_STATE);
         char text[NV_LINK_MAX_PAYLOAD + 1];
         memcpy(text, r.p + 2, r.n - 2u);
         text[r.n - 2u] = '\0';
-        NV_CHECK(strstr(text, "angle, velocity and load") != NULL && strstr(text, "IMU") != NULL);
-        NV_CHECK(strstr(text, refused[k] == 10 ? "reads 10 terminals" : refused[k] == 8 ?
-                        "reads 8 terminals" : "reads 5 terminals") != NULL);
-        NV_CHECK(strstr(text, "(4 or 6)") != NULL);
+        NV_CHECK(strstr(text, "(test) has no IMU") != NULL &&
+                 strstr(text, "angle, velocity and load") != NULL);
+        NV_CHECK(strstr(text, imu_sets[k] == 10 ? "reads 10 terminals" : "reads 8 terminals")
+                 != NULL);
     }
     /* 3J on a servo model without a load unit here (XM430-W350): refused, naming the joint */
     g_len = build_gait_reading(g, "biped2", 6, 4);
@@ -1215,6 +1246,115 @@ static void test_a_gait_that_reads_the_loads_runs(void)
     NV_CHECK_EQ_INT(upload(g, g_len, &slot), 0);
     NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
     NV_CHECK_EQ_INT(request(NV_LINK_START, NULL, 0, &r), 0);
+}
+
+/* The IMU terminals (BNO055 units, 1/16 degree and degree/s) in Q16 rad: the values of
+ * sim/onboard_terminals.py (raw * DEG16_Q32 + 2^15) >> 16, worked out by hand from
+ * DEG16_Q32 = round(pi / 180 / 16 * 2^32) = 4685083. */
+static void test_imu_conversion(void)
+{
+    NV_CHECK_EQ_INT(NV_IMU_DEG16_Q32, 4685083);
+    NV_CHECK_EQ_INT(nv_imu_deg16_to_q16(0), 0);
+    NV_CHECK_EQ_INT(nv_imu_deg16_to_q16(1), 71);
+    NV_CHECK_EQ_INT(nv_imu_deg16_to_q16(-1), -71);
+    NV_CHECK_EQ_INT(nv_imu_deg16_to_q16(160), 11438);      /* 10 degrees = 0.174533 rad */
+    NV_CHECK_EQ_INT(nv_imu_deg16_to_q16(-80), -5719);
+    NV_CHECK_EQ_INT(nv_imu_deg16_to_q16(32767), 2342470);  /* the register's ends */
+    NV_CHECK_EQ_INT(nv_imu_deg16_to_q16(-32768), -2342541);
+}
+
+static void start_gait_reading(uint8_t n_terminals, uint8_t term, int8_t dir1)
+{
+    reply_t r;
+    static uint8_t g[1024];
+    uint8_t p[NV_SERVO_MAP_MAX_BYTES];
+    size_t g_len = build_gait_reading(g, "biped2", n_terminals, term);
+    fresh_board();
+    size_t n = build_map(p, NV_STOP_HOLD, dir1);
+    NV_CHECK_EQ_INT(request(NV_LINK_SERVO_MAP_SET, p, n, &r), 0);
+    uint8_t slot = 0xFF;
+    NV_CHECK_EQ_INT(upload(g, g_len, &slot), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_START, NULL, 0, &r), 0);
+}
+
+/* Issue (IMU terminals on the firmware): nv_app_start refused every gait evolved with --imu.
+ * On a board with an IMU, 2J + 4 and 3J + 4 run: the tick reads the IMU once after the servos
+ * and puts pitch, roll, pitch rate and roll rate after the velocities (or the loads); a failed
+ * read holds the last good values, bus_fail_limit (3) failures in a row stop the loop. */
+static void test_a_gait_that_reads_the_imu_runs(void)
+{
+    fake_imu_fitted = true;
+    fake_imu_ok = true;
+    const int16_t v0[4] = {160, -80, 320, -16};
+    memcpy(fake_imu_deg16, v0, sizeof v0);
+    /* 2J + 4 = 8: neuron 0 fed by the pitch (terminal 4); joint 1 mirrored, which the IMU
+     * terminals do not see */
+    fake_imu_reads = 0;
+    start_gait_reading(8, 4, -1);
+    NV_CHECK(app.imu_used);
+    NV_CHECK_EQ_INT(app.imu_base, 4);
+    run_ms(4000);
+    NV_CHECK_EQ_INT(app.state, NV_RUN_RUNNING);
+    /* one read per tick, soft start included */
+    NV_CHECK_EQ_INT(fake_imu_reads, app.ticks);
+    NV_CHECK_EQ_INT(app.terminals[4], 11438);
+    NV_CHECK_EQ_INT(app.terminals[5], -5719);
+    NV_CHECK_EQ_INT(app.terminals[6], 22876);
+    NV_CHECK_EQ_INT(app.terminals[7], -1144);
+    NV_CHECK_EQ_INT(app.terminals[0], app.present_rad[0]);
+    NV_CHECK_EQ_INT(app.terminals[3], app.present_rad_s[1]);
+    /* the pitch reaches the network: feed 0 = pitch * c0 */
+    NV_CHECK_EQ_INT(app.ctrl.feed[0], nv_q16_mul(11438, (q16_t)q16(0.5)));
+
+    /* failed reads: the last good values stand in, and the loop runs on ... */
+    fake_imu_ok = false;
+    fake_imu_deg16[0] = 1600;
+    uint32_t t = app.ticks;
+    while (app.ticks < t + 2u && app.state == NV_RUN_RUNNING) nv_app_poll(&app);
+    NV_CHECK_EQ_INT(app.state, NV_RUN_RUNNING);
+    NV_CHECK_EQ_INT(app.imu_fail_run, 2);
+    NV_CHECK_EQ_INT(app.terminals[4], 11438);
+    /* ... a good read in between starts the count again ... */
+    fake_imu_ok = true;
+    t = app.ticks;
+    while (app.ticks < t + 1u) nv_app_poll(&app);
+    NV_CHECK_EQ_INT(app.imu_fail_run, 0);
+    NV_CHECK_EQ_INT(app.imu_fails, 2);
+    NV_CHECK_EQ_INT(app.terminals[4], nv_imu_deg16_to_q16(1600));
+    /* ... and bus_fail_limit in a row stop it, holding the pose, naming the IMU */
+    fake_imu_ok = false;
+    run_ms(100);
+    NV_CHECK_EQ_INT(app.state, NV_RUN_STOPPED);
+    NV_CHECK_EQ_INT(app.stop_reason, NV_STOP_IMU_SILENT);
+    NV_CHECK_EQ_INT(app.stop_servo_id, 0xFF);
+    NV_CHECK_EQ_INT(app.imu_fails, 5);
+    NV_CHECK(strstr(app.stop_text, "IMU") != NULL);
+    NV_CHECK_EQ_INT(servo[0].table[64], 1);
+    NV_CHECK_EQ_INT(rd32(servo[0].table + 116), rd32(servo[0].table + 132));
+    reply_t r;
+    NV_CHECK_EQ_INT(request(NV_LINK_STATUS, NULL, 0, &r), 0);
+    NV_CHECK_EQ_INT(r.p[1], NV_STOP_IMU_SILENT);
+
+    /* 3J + 4 = 10: loads at 4..5, the IMU at 6..9; neuron 0 fed by the roll rate */
+    fake_imu_ok = true;
+    memcpy(fake_imu_deg16, v0, sizeof v0);
+    start_gait_reading(10, 9, 1);
+    nv_le16(servo[0].table + 126, (uint16_t)-300);
+    run_ms(4000);
+    NV_CHECK_EQ_INT(app.state, NV_RUN_RUNNING);
+    NV_CHECK_EQ_INT(app.imu_base, 6);
+    NV_CHECK_EQ_INT(app.terminals[4], nv_servo_load_to_nm(&app.map.joint[0], -300));
+    NV_CHECK_EQ_INT(app.terminals[6], 11438);
+    NV_CHECK_EQ_INT(app.terminals[9], -1144);
+    NV_CHECK_EQ_INT(app.ctrl.feed[0], nv_q16_mul(-1144, (q16_t)q16(0.5)));
+    /* a gait without the IMU never reads it */
+    start_gait_reading(4, 0, 1);
+    uint32_t reads0 = fake_imu_reads;
+    run_ms(500);
+    NV_CHECK(!app.imu_used && app.ticks > 10u);
+    NV_CHECK_EQ_INT(fake_imu_reads, reads0);
+    fake_imu_fitted = false;
 }
 
 static void test_protocol1_ax12(void)
@@ -1292,6 +1432,8 @@ int main(void)
     test_activate_the_boot_slot_after_an_abandoned_upload();
     test_refused_activate_keeps_the_boot_slot();
     test_a_gait_that_reads_the_loads_runs();
+    test_imu_conversion();
+    test_a_gait_that_reads_the_imu_runs();
     test_protocol1_ax12();
     return nv_test_summary("test_app");
 }

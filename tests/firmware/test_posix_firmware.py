@@ -36,13 +36,17 @@ def firmware() -> Path:
 
 
 class LockstepSim(threading.Thread):
-    """The simulator side: owns the time, answers the bus before every clock reply."""
+    """The simulator side: owns the time, answers the bus before every clock reply, and the
+    IMU (protocol 2): `imu` None answers `none`, "fail" answers `fail`, 4 ints a reading."""
 
     def __init__(self, clock: socket.socket, bus: socket.socket, servos: fw_robot.FakeServos):
         super().__init__(daemon=True)
         self.clock, self.bus, self.servos = clock, bus, servos
         self.now_us = 5_000_000
         self.waits = 0
+        self.version: int | None = None
+        self.imu: tuple[int, int, int, int] | str | None = None
+        self.imu_reads = 0
         self.error: str | None = None
         self.bus.setblocking(False)
 
@@ -63,8 +67,15 @@ class LockstepSim(threading.Thread):
         for raw in f:
             line = raw.decode().split()
             self._service_bus()
-            if line == ["nvclock", "1"]:
+            if line in (["nvclock", "1"], ["nvclock", "2"]):
+                self.version = int(line[1])
                 f.write(f"time 0 {self.now_us}\n".encode())
+            elif len(line) == 2 and line[0] == "imu" and self.version == 2:
+                imu = self.imu
+                answer = "none" if imu is None else imu if isinstance(imu, str) else \
+                    " ".join(str(int(v)) for v in imu)
+                self.imu_reads += 1
+                f.write(f"imu {line[1]} {answer}\n".encode())
             elif len(line) == 3 and line[0] == "wait":
                 seq, deadline = int(line[1]), int(line[2])
                 if deadline < self.now_us:
@@ -329,3 +340,62 @@ def test_servo_map_cli_set_get_then_start_and_status(firmware, tmp_path, capsys)
         proc.terminate()
         proc.wait(timeout=10)
         os.close(master)
+
+
+def imu_gait_image() -> bytes:
+    """fw_robot.gait_image's two joints reading 2J + 4 = 8 terminals: neuron 0 fed the IMU's
+    pitch (terminal 4) * c0."""
+    from nervo.host.gait_image import GaitImage
+
+    n = 4
+    w = [[2.5 if (i // 2 == j // 2 and i != j) else 0.0 for j in range(n)] for i in range(n)]
+    return GaitImage(body_name="biped2", servo_ids=[1, 2], n_terminals=8, step_us=10000,
+                     tau_s=[0.25] * n, T_s=[3.0] * n, w=w, b=2.5, u0=1.0,
+                     joint_lo_rad=[-0.5, -0.3], joint_hi_rad=[0.5, 0.6], joint_gain=[4.0, 4.0],
+                     consts=[0.5, -1.0, 2.0, 0.125],
+                     programs=[bytes([0x01, 0x04, 0x02, 0x00, 0x12]), b"", b"", b""]).to_bytes()
+
+
+def test_lockstep_imu_gait_runs_on_a_simulated_imu_and_stops_when_it_fails(firmware, tmp_path):
+    """Issue (IMU terminals on the firmware): clock protocol 2 carries the IMU. A body without
+    one (`imu <seq> none`) refuses the IMU gait at START; with one, the gait runs, reading the
+    IMU once per tick; bus_fail_limit (5) failed reads in a row stop it with reason 6."""
+    servos = fw_robot.FakeServos({1: 2048 + 300, 2: 2048 - 200})
+    proc, client, sim, master = start_fw(firmware, tmp_path / "st.bin", lockstep=True,
+                                         servos=servos)
+    try:
+        client.servo_map_set(fw_robot.servo_map())
+        assert sim.version == 2
+        slot, _ = client.upload(imu_gait_image())
+        client.activate(slot)
+        with pytest.raises(RemoteError) as e:
+            client.start()
+        assert e.value.code == Err.STATE and "no IMU" in e.value.text, e.value.text
+        assert "reads 8 terminals" in e.value.text
+    finally:
+        stop_fw(proc, master)
+    assert sim.error is None
+
+    proc, client, sim, master = start_fw(firmware, tmp_path / "st.bin", lockstep=True,
+                                         servos=servos)
+    sim.imu = (160, -80, 320, -16)
+    try:
+        client.set_telemetry(20)
+        client.start()
+
+        def running(n):
+            client.info()
+            s = fw_robot.telemetry_samples(client.telemetry)
+            return s and s[-1]["state"] == fw_robot.RUNNING and s[-1]["ticks"] > n and s
+
+        wait_for(lambda: running(150), "150 ticks of the IMU gait")
+        st = client.status()
+        # one IMU read per tick (and the one of START asking whether there is an IMU)
+        assert st.ticks - 5 <= sim.imu_reads <= st.ticks + 5, (st.ticks, sim.imu_reads)
+        sim.imu = "fail"
+        wait_for(lambda: client.info().run_state == fw_robot.STOPPED, "the IMU stop")
+        st = client.status()
+        assert st.stop_reason == 6 and "IMU" in st.text, st.text
+        assert sim.error is None
+    finally:
+        stop_fw(proc, master)

@@ -48,6 +48,8 @@ def fw(tmp_path_factory):
     lib.nv_servo_rad_to_ticks.argtypes = [ctypes.POINTER(Joint), ctypes.c_int32]
     lib.nv_servo_load_to_nm.restype = ctypes.c_int32
     lib.nv_servo_load_to_nm.argtypes = [ctypes.POINTER(Joint), ctypes.c_int32]
+    lib.nv_imu_deg16_to_q16.restype = ctypes.c_int32
+    lib.nv_imu_deg16_to_q16.argtypes = [ctypes.c_int32]
     lib.nv_servo_decode_present.restype = None
     lib.nv_servo_decode_present.argtypes = [
         ctypes.POINTER(Joint), ctypes.c_char_p, ctypes.POINTER(ctypes.c_int32),
@@ -116,6 +118,50 @@ def test_terminals_equal_the_firmwares_conversion_bit_for_bit(fw, name):
     assert np.any(theirs[:, 2 * j:] != 0)
     # mirrored servos (direction -1) are among them, so the sign handling is exercised
     assert -1 in [s.direction for s in body.manifest.servos]
+
+
+def test_imu_terminals_equal_the_firmwares_conversion_bit_for_bit(fw):
+    """The IMU's 4 terminals (pitch, roll, pitch rate, roll rate after the velocities, or the
+    loads) against nv_imu_deg16_to_q16 (firmware/app/nv_servo_map.c, which nv_app_loop.c's
+    tick applies to hal_imu_read's values): every value of the BNO055's 16-bit registers, and
+    the registers of random biped_xl330 states, whose IMU is on the torso."""
+    from nervo.sim.onboard_terminals import DEG16_Q32
+
+    body = load_servo_body("biped_xl330")
+    t = OnboardTerminals(body)
+    j = body.manifest.n_joints
+    assert t.has_imu and t.load
+    assert DEG16_Q32 == 4685083   # NV_IMU_DEG16_Q32 in nv_servo_map.h
+    raw = np.arange(-32768, 32768, dtype=np.int64)
+    zero = np.zeros((raw.size, j), dtype=np.int64)
+    imu = np.stack([raw, raw[::-1], np.roll(raw, 7), np.roll(raw, -1000)], axis=1)
+    ours = t.q16(ServoRegisterValues(zero + 2048, zero, zero, imu))[:, 3 * j:]
+    theirs = np.array([fw.nv_imu_deg16_to_q16(int(v)) for v in raw], dtype=np.int32)
+    np.testing.assert_array_equal(ours[:, 0], theirs)
+    np.testing.assert_array_equal(ours[:, 1], theirs[::-1])
+    np.testing.assert_array_equal(ours[:, 3], np.roll(theirs, -1000))
+    # from the simulation: the torso's tilt and rates as the evaluator reads them
+    m = body.model
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(4)
+    rows = []
+    for _ in range(40):
+        # the biped's free joint: a random tilt (up to ~40 degrees) and body rates
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        axis = rng.normal(size=3)
+        half = rng.uniform(0, 0.35)
+        d.qpos[3:7] = [math.cos(half), *(math.sin(half) * axis / np.linalg.norm(axis))]
+        d.qvel[3:6] = rng.uniform(-6.0, 6.0, size=3)
+        mujoco.mj_forward(m, d)
+        rows.append(d.sensordata.copy())
+    regs = t.registers(np.array(rows))
+    ours = t.q16(regs)
+    theirs = np.array([[fw.nv_imu_deg16_to_q16(int(v)) for v in row] for row in regs.imu],
+                      dtype=np.int32)
+    np.testing.assert_array_equal(ours[:, 3 * j:3 * j + 4], theirs)
+    assert np.all(regs.imu != 0, axis=0).all() and np.abs(regs.imu[:, :2]).max() > 16 * 20
+    # one LSB is 1/16 degree
+    assert fw.nv_imu_deg16_to_q16(16 * 90) / 65536 == pytest.approx(math.pi / 2, abs=1e-4)
 
 
 def test_every_tick_of_the_range_converts_as_the_firmware_does(fw):

@@ -24,6 +24,9 @@
 #elif defined(NV_BOARD_OPENRB150)
 #include <wiring_private.h>   /* pinPeripheral */
 #endif
+#if NV_IMU_BNO055
+#include <Wire.h>
+#endif
 
 extern "C" {
 #include "hal.h"
@@ -374,6 +377,93 @@ static void wd_isr(void) { watchdog_check(micros()); }
  * hal.h
  * --------------------------------------------------------------------------------------- */
 
+/* ---------------------------------------------------------------------------------------
+ * IMU: a Bosch BNO055 over I2C (datasheet BST-BNO055-DS000-14, section 4 register map)
+ * --------------------------------------------------------------------------------------- */
+
+#if NV_IMU_BNO055
+#define BNO_CHIP_ID      0x00u   /* reads 0xA0 */
+#define BNO_GYR_DATA_X   0x14u   /* gyro X, Y, Z at 0x14..0x19, then Euler heading, roll,
+                                    pitch at 0x1A..0x1F: one 12-byte burst reads them all */
+#define BNO_UNIT_SEL     0x3Bu
+#define BNO_OPR_MODE     0x3Du
+#define BNO_MODE_CONFIG  0x00u
+#define BNO_MODE_NDOF    0x0Cu   /* fusion of accelerometer, gyro and magnetometer */
+
+static bool imu_ok;
+
+static void imu_wait_ms(uint32_t ms)
+{
+    uint32_t t0 = micros();
+    while ((uint32_t)(micros() - t0) < ms * 1000u) {
+    }
+}
+
+static bool bno_write(uint8_t reg, uint8_t v)
+{
+    Wire.beginTransmission((uint8_t)NV_BNO055_ADDR);
+    Wire.write(reg);
+    Wire.write(v);
+    return Wire.endTransmission() == 0;
+}
+
+static bool bno_read(uint8_t reg, uint8_t *buf, uint8_t n)
+{
+    Wire.beginTransmission((uint8_t)NV_BNO055_ADDR);
+    Wire.write(reg);
+    if (Wire.endTransmission(false) != 0) return false;
+    if (Wire.requestFrom((uint8_t)NV_BNO055_ADDR, n) != n) return false;
+    for (uint8_t k = 0; k < n; k++) {
+        int c = Wire.read();
+        if (c < 0) return false;
+        buf[k] = (uint8_t)c;
+    }
+    return true;
+}
+
+/* Chip ID, then CONFIG mode, units (UNIT_SEL 0: degrees, dps, Windows orientation: 16 LSB a
+ * degree and a dps, tables 3-22 and 3-29), then NDOF. Switching from CONFIG takes 7 ms, to it
+ * 19 ms (table 3-6); the chip needs 650 ms from power-on before it answers (table 0-2), which
+ * the board's own boot and USB enumeration take. */
+static bool imu_begin(void)
+{
+    Wire.begin();
+    Wire.setClock(400000u);
+    uint8_t id = 0;
+    if (!bno_read(BNO_CHIP_ID, &id, 1) || id != 0xA0u) return false;
+    if (!bno_write(BNO_OPR_MODE, BNO_MODE_CONFIG)) return false;
+    imu_wait_ms(20);
+    if (!bno_write(BNO_UNIT_SEL, 0x00u)) return false;
+    if (!bno_write(BNO_OPR_MODE, BNO_MODE_NDOF)) return false;
+    imu_wait_ms(10);
+    return true;
+}
+
+bool hal_imu_present(void) { return imu_ok; }
+
+bool hal_imu_read(int16_t out_deg16[4])
+{
+    uint8_t b[12];
+    if (!imu_ok || !bno_read(BNO_GYR_DATA_X, b, sizeof b)) return false;
+    /* little-endian signed words: gyro x, y, z, heading, roll, pitch */
+    int16_t w[6];
+    for (int k = 0; k < 6; k++) w[k] = (int16_t)(uint16_t)(b[2 * k] | (b[2 * k + 1] << 8));
+    out_deg16[0] = w[5];   /* pitch */
+    out_deg16[1] = w[4];   /* roll */
+    out_deg16[2] = w[1];   /* pitch rate: about the y axis */
+    out_deg16[3] = w[0];   /* roll rate: about the x axis */
+    return true;
+}
+#else
+bool hal_imu_present(void) { return false; }
+
+bool hal_imu_read(int16_t out_deg16[4])
+{
+    (void)out_deg16;
+    return false;
+}
+#endif
+
 bool hal_init(void)
 {
 #if defined(NV_BOARD_ESP32)
@@ -394,6 +484,9 @@ bool hal_init(void)
     bus_begin(bus_baud);
     echo_len = echo_pos = 0;
     rxq_head = rxq_n = 0;
+#if NV_IMU_BNO055
+    imu_ok = imu_begin();
+#endif
     return storage_begin();
 }
 

@@ -126,6 +126,23 @@
 #define NV_IDLE_US 500u
 #endif
 
+/* A BNO055 IMU on the board's I2C pins (Wire), read by hal_imu_read: 1 compiles the driver in
+ * (hal_arduino.cpp), 0 leaves it out and the board has no IMU. On by default on the OpenRB-150,
+ * the biped_xl330's board (docs/servo_robots.md); -DNV_IMU_BNO055=0 or =1 in platformio.ini
+ * overrides it. A board built with it and no BNO055 fitted reports no IMU (the chip ID check at
+ * hal_init fails), so a gait reading the IMU is refused at START. */
+#ifndef NV_IMU_BNO055
+#if defined(NV_BOARD_OPENRB150)
+#define NV_IMU_BNO055 1
+#else
+#define NV_IMU_BNO055 0
+#endif
+#endif
+/* Its 7-bit I2C address: 0x28 with COM3 (ADR) low, 0x29 high (datasheet section 4.6). */
+#ifndef NV_BNO055_ADDR
+#define NV_BNO055_ADDR 0x28u
+#endif
+
 /* HAL watchdog: a timeout without hal_watchdog_kick resets the board. */
 #ifndef NV_WATCHDOG_CHECK_MS
 #define NV_WATCHDOG_CHECK_MS 50u

@@ -74,3 +74,12 @@ void hal_watchdog_start(uint32_t timeout_ms)
 }
 
 void hal_watchdog_kick(void) { wd_last_kick_us = clock_us(); }
+
+/* mps2-an386 in QEMU has no IMU; the lockstep build (hal_mps2_lockstep.c) asks the simulator */
+bool hal_imu_present(void) { return false; }
+
+bool hal_imu_read(int16_t out_deg16[4])
+{
+    (void)out_deg16;
+    return false;
+}

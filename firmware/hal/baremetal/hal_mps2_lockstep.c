@@ -14,7 +14,11 @@
  *
  * A protocol error prints on UART0 and ends QEMU with exit code 4 (semihosting), as the posix
  * port exits 4; the watchdog ends it with code 3, as the posix port does, since a reset would
- * start a new clock hello that the simulator is not expecting. docs/bench_bus.md "QEMU". */
+ * start a new clock hello that the simulator is not expecting. docs/bench_bus.md "QEMU".
+ *
+ * This port speaks clock protocol 1 (no `imu` lines): hal_imu_present() is false, so the QEMU
+ * image refuses a gait that reads the IMU at START, as a board without one does. The posix port
+ * speaks protocol 2 and reads the simulated IMU (docs/hil_clock.md). */
 #include <stdio.h>
 #include <string.h>
 
@@ -161,3 +165,12 @@ void hal_watchdog_start(uint32_t timeout_ms)
 }
 
 void hal_watchdog_kick(void) { wd_last_kick_us = (uint32_t)sim_time_us; }
+
+/* protocol 1 carries no IMU (see the top of this file) */
+bool hal_imu_present(void) { return false; }
+
+bool hal_imu_read(int16_t out_deg16[4])
+{
+    (void)out_deg16;
+    return false;
+}

@@ -28,6 +28,7 @@ static char error_text[200];
 static struct timespec t0;
 static uint64_t sim_time_us;
 static uint32_t clock_seq;
+static int imu_known = -1;   /* -1 not asked yet, 0 none, 1 the simulated body has an IMU */
 
 /* watchdog, checked against this port's clock on every call that can wait */
 static uint32_t wd_timeout_us;
@@ -73,10 +74,9 @@ static void clock_send(const char *line)
     }
 }
 
-/* One line "time <seq> <now_us>" with seq == clock_seq. */
-static void clock_receive(void)
+/* One line from the simulator, without its '\n'. */
+static void clock_read_line(char *line, size_t cap)
 {
-    char line[96];
     size_t n = 0;
     for (;;) {
         char c;
@@ -92,10 +92,17 @@ static void clock_receive(void)
             exit(0);
         }
         if (c == '\n') break;
-        if (n + 1 >= sizeof line) clock_fail("line too long: expected \"time <seq> <now_us>\"");
+        if (n + 1 >= cap) clock_fail("line too long from the simulator (docs/hil_clock.md)");
         line[n++] = c;
     }
     line[n] = '\0';
+}
+
+/* One line "time <seq> <now_us>" with seq == clock_seq. */
+static void clock_receive(void)
+{
+    char line[96];
+    clock_read_line(line, sizeof line);
     unsigned long seq;
     unsigned long long now;
     char extra;
@@ -104,6 +111,40 @@ static void clock_receive(void)
     if (seq != clock_seq) clock_fail("the simulator answered another request (sequence mismatch)");
     if (now < sim_time_us) clock_fail("the simulator's time went backwards");
     sim_time_us = now;
+}
+
+/* The IMU over the clock channel (protocol 2): "imu <seq>" asks, the simulator answers
+ * "imu <seq> <pitch> <roll> <pitch_rate> <roll_rate>" (BNO055 units), "imu <seq> none" (the
+ * body has no IMU) or "imu <seq> fail" (this read failed). Time does not pass. Returns 1 for a
+ * reading, 0 for none, -1 for fail. */
+static int imu_request(int16_t out_deg16[4])
+{
+    char line[128];
+    clock_seq++;
+    snprintf(line, sizeof line, "imu %" PRIu32 "\n", clock_seq);
+    clock_send(line);
+    clock_read_line(line, sizeof line);
+    unsigned long seq;
+    long v[4];
+    char word[8], extra;
+    int k = sscanf(line, "imu %lu %ld %ld %ld %ld %c", &seq, &v[0], &v[1], &v[2], &v[3], &extra);
+    if (k == 5) {
+        if (seq != clock_seq) clock_fail("the simulator answered another request (sequence mismatch)");
+        for (int i = 0; i < 4; i++) {
+            if (v[i] < INT16_MIN || v[i] > INT16_MAX)
+                clock_fail("an IMU value from the simulator is outside -32768..32767");
+            out_deg16[i] = (int16_t)v[i];
+        }
+        return 1;
+    }
+    if (sscanf(line, "imu %lu %7s %c", &seq, word, &extra) == 2 &&
+        (strcmp(word, "none") == 0 || strcmp(word, "fail") == 0)) {
+        if (seq != clock_seq) clock_fail("the simulator answered another request (sequence mismatch)");
+        return word[0] == 'n' ? 0 : -1;
+    }
+    clock_fail("bad line from the simulator: expected \"imu <seq> <pitch> <roll> <pitch_rate> "
+               "<roll_rate>\", \"imu <seq> none\" or \"imu <seq> fail\"");
+    return -1;
 }
 
 static void watchdog_check(uint32_t now)
@@ -146,7 +187,7 @@ bool hal_init(void)
     if (cfg.link_wfd != cfg.link_rfd) set_nonblocking_raw(cfg.link_wfd);
     if (cfg.clock_fd >= 0) {
         clock_seq = 0;
-        clock_send("nvclock 1\n");
+        clock_send("nvclock 2\n");
         clock_receive();
     }
     return true;
@@ -261,6 +302,25 @@ void hal_watchdog_kick(void)
     wd_armed = false;   /* reading the clock must not fire the dog we are kicking */
     wd_last_kick_us = hal_time_us();
     wd_armed = wd_timeout_us != 0;
+}
+
+/* Without a clock channel there is no simulator, and a PC has no IMU of its own. */
+bool hal_imu_present(void)
+{
+    if (cfg.clock_fd < 0) return false;
+    if (imu_known < 0) {
+        int16_t v[4];
+        imu_known = imu_request(v) != 0;
+    }
+    return imu_known == 1;
+}
+
+bool hal_imu_read(int16_t out_deg16[4])
+{
+    if (cfg.clock_fd < 0 || imu_known == 0) return false;
+    int r = imu_request(out_deg16);
+    if (r == 0) imu_known = 0;
+    return r == 1;
 }
 
 const char *hal_board_name(void) { return "posix"; }
