@@ -47,7 +47,18 @@ def cmd_compile(args) -> int:
         raise CliError(f"unknown --target {args.target!r}: choose one of {', '.join(TARGETS)}")
     src = Path(args.gait)
     sizes = None
-    if src.is_dir():
+    if src.is_dir() and (src / gait_build.RUN_FILE).is_file():
+        # a servo run (evolve-servo): built as its evaluator builds it; --body, --step-us
+        # would only contradict the run
+        from nervo.host.manifest import ManifestError
+
+        try:
+            image = gait_build.servo_gait_from_run(src)
+        except (ManifestError, ValueError) as exc:
+            raise CliError(str(exc)) from None
+        if args.out:
+            image.save(args.out)
+    elif src.is_dir():
         if not args.body:
             raise CliError(f"{src} is a run directory: give --body BODY to build its gait image")
         from nervo.host.manifest import ManifestError, load_manifest

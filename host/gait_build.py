@@ -3,6 +3,7 @@ genome codec, joint map and servo IDs from the body's manifest, programs from th
 
     image, sizes = build_gait_image(spec, genes, consts, manifest, step_us=1000)
     image, sizes = gait_from_run("runs/humanoid", manifest)    # the run's best individual
+    image = servo_gait_from_run("runs/quad")                   # a servo run, as evolve-servo
 """
 from __future__ import annotations
 
@@ -74,6 +75,54 @@ def gait_from_run(run_dir, manifest, *, step_us: int = 1000):
     spec = gn.GenomeSpec.from_dict(meta["spec"])
     return build_gait_image(spec, arrays["best_genes"], arrays["consts"], manifest,
                             step_us=step_us)
+
+
+def scale_time_constants(image, time_scale: float):
+    """A servo gait's CPG time constants x time_scale (sim/servo_eval.py, --time-scale), in
+    place, T kept >= 4 h and tau in [max(0.1 T, 2 h), 0.5 T] with h the image's step (h/tau <=
+    0.5: the RK4 step stays accurate). Returns the image."""
+    if time_scale == 1.0:
+        return image
+    h = int(image.step_us) * 1e-6
+    T = np.maximum(np.asarray(image.T_s) * time_scale, 4.0 * h)
+    tau = np.clip(np.asarray(image.tau_s) * time_scale, np.maximum(0.1 * T, 2.0 * h), 0.5 * T)
+    image.T_s = [float(v) for v in T]
+    image.tau_s = [float(v) for v in tau]
+    return image
+
+
+RUN_FILE = "run.json"     # a servo run's settings, written by evolve-servo when it starts
+
+
+def servo_gait_from_run(run_dir):
+    """The gait image a servo run (nervo evolve-servo) would write as best.gait now: its best
+    individual (the best upright one when the best ever fell), built as the run's evaluator
+    builds it (its terminal set, control period and time scale, from RUN_FILE). ValueError
+    names what is missing."""
+    import json
+
+    from nervo.host.evolution import load_checkpoint
+    from nervo.host.servo_manifest import evolved_manifest, load_servo_manifest
+
+    p = Path(run_dir)
+    try:
+        run = json.loads((p / RUN_FILE).read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{p}: no {RUN_FILE}: not an evolve-servo run directory (or one "
+                         f"started before runs recorded their settings: use its best.gait)") \
+            from None
+    meta, arrays = load_checkpoint(p)
+    spec = gn.GenomeSpec.from_dict(meta["spec"])
+    genes = arrays["best_genes"]
+    up = p / "best_upright.npz"
+    if up.is_file():
+        with np.load(up) as z:
+            if float(z["fitness"]) < float(meta["best_fitness"]):
+                genes = z["genes"].copy()     # the best ever fell: as evolve-servo picks
+    man = evolved_manifest(load_servo_manifest(run["manifest"]), loads=bool(run["loads"]),
+                           imu=bool(run["imu"]))
+    image = build_gait_image(spec, genes, arrays["consts"], man, step_us=int(run["step_us"]))[0]
+    return scale_time_constants(image, float(run["time_scale"]))
 
 
 def load_gait(path):

@@ -189,6 +189,23 @@ def onboard_terminal_names(joints, *, load: bool, imu: bool) -> tuple[str, ...]:
     return tuple(names)
 
 
+def evolved_manifest(man: "ServoManifest", *, loads: bool, imu: bool) -> "ServoManifest":
+    """The manifest as a gait sees it: declaring only the onboard terminals it was evolved on
+    (angles and velocities, + loads, + IMU), so the genome (spec_for_body) and the gait image
+    read exactly those. ManifestError when the manifest has no loads or IMU to give."""
+    from dataclasses import replace
+
+    if loads and not man.onboard_load:
+        raise ManifestError(f"{man.name}: loads asked for, but the manifest's "
+                            f"onboard_terminals.load is false")
+    if imu and man.imu is None:
+        raise ManifestError(f"{man.name}: IMU terminals asked for, but the manifest declares "
+                            f"no imu")
+    names = onboard_terminal_names(man.joint_names, load=loads, imu=imu)
+    return replace(man, onboard_load=loads, imu=man.imu if imu else None,
+                   base=replace(man.base, terminal_names=names))
+
+
 def _fail(path, where, what) -> ManifestError:
     return ManifestError(f"{path}: {where}: {what}")
 

@@ -267,24 +267,14 @@ class ServoPopulationEvaluator:
     def _setup(self):
         if self._lazy is not None:
             return self._lazy
-        from nervo.host.manifest import ManifestError
-        from nervo.host.servo_manifest import onboard_terminal_names
+        from nervo.host.servo_manifest import evolved_manifest
         from nervo.sim.onboard_terminals import OnboardTerminals
         from nervo.sim.servo_body import ServoFallRule, load_servo_body
 
         full = load_servo_body(self.body_name, self.terrain, timestep_s=self.timestep_s)
         man = full.manifest
-        if self.loads and not man.onboard_load:
-            raise ManifestError(f"{man.name}: loads asked for, but the manifest's "
-                                f"onboard_terminals.load is false")
-        if self.imu and man.imu is None:
-            raise ManifestError(f"{man.name}: IMU terminals asked for, but the manifest "
-                                f"declares no imu")
-        names = onboard_terminal_names(man.joint_names, load=self.loads, imu=self.imu)
-        # the evolved set: a manifest that declares only the terminals we evolve on, so the
-        # genome (spec_for_body) and the gait image read exactly these
-        eman = replace(man, onboard_load=self.loads, imu=man.imu if self.imu else None,
-                       base=replace(man.base, terminal_names=names))
+        # the evolved set: the genome and the gait image read exactly these terminals
+        eman = evolved_manifest(man, loads=self.loads, imu=self.imu)
         body = replace(full, manifest=eman)
         terms = OnboardTerminals(body)
         fall = ServoFallRule(full)        # the full body: the tilt sensor is named from it
@@ -522,14 +512,7 @@ class ServoPopulationEvaluator:
         what the board runs, so its numbers, not the genome's, are the gait."""
         image = gait_build.build_gait_image(spec, genes, consts, self.manifest,
                                             step_us=self.control_period_us)[0]
-        if self.time_scale != 1.0:
-            h = self.control_period_us * 1e-6
-            T = np.maximum(np.asarray(image.T_s) * self.time_scale, 4.0 * h)
-            tau = np.clip(np.asarray(image.tau_s) * self.time_scale,
-                          np.maximum(0.1 * T, 2.0 * h), 0.5 * T)
-            image.T_s = [float(v) for v in T]
-            image.tau_s = [float(v) for v in tau]
-        return image
+        return gait_build.scale_time_constants(image, self.time_scale)
 
     def image_for(self, spec, genes, consts) -> bytes:
         return self.gait_image(spec, genes, consts).to_bytes()

@@ -215,6 +215,11 @@ def _gait_of(path, ev):
         return gait_build.load_gait(p)
     if (p / "best.gait").is_file():
         return gait_build.load_gait(p / "best.gait")
+    if (p / gait_build.RUN_FILE).is_file() and (p / evolution.CHECKPOINT).is_file():
+        try:
+            return gait_build.servo_gait_from_run(p)     # built with the run's own settings
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
     if not (p / evolution.CHECKPOINT).is_file():
         raise CliError(f"{p}: no best.gait and no {evolution.CHECKPOINT}: not a run directory")
     meta, arrays = evolution.load_checkpoint(p)
@@ -284,6 +289,14 @@ def cmd_evolve_servo(args) -> int:
                "randomization": ev.randomization.to_dict() if ev.randomization else None,
                "terminals": list(man.terminal_names), "step_us": ev.control_period_us,
                "time_scale": ev.time_scale, "fall_penalty": args.fall_penalty}
+    # the settings a gait of this run is built with, for nervo compile RUN_DIR while it runs
+    from nervo.host.gait_build import RUN_FILE
+
+    run = {"kind": "evolve-servo", "manifest": args.body, "loads": ev.loads, "imu": ev.imu,
+           "step_us": ev.control_period_us, "time_scale": ev.time_scale}
+    tmp = out / (RUN_FILE + ".tmp")
+    tmp.write_text(json.dumps(run, indent=1) + "\n")
+    tmp.replace(out / RUN_FILE)
 
     def on_generation(entry):
         if watch.records:

@@ -230,6 +230,26 @@ def test_cli_evolve_then_held_out_check(tmp_path, capsys):
     assert "reads 16 terminals" in capsys.readouterr().err
 
 
+def test_compile_of_a_servo_run_is_its_best_gait(tmp_path, capsys):
+    """`nervo compile RUN_DIR --out G` on an evolve-servo run (while it runs, or after) builds
+    the image as the run's evaluator does: its terminal set, control period and time scale
+    (run.json), so G is byte for byte the best.gait the run writes."""
+    from nervo.host import cli
+
+    run = tmp_path / "run"
+    assert cli.main(["evolve-servo", BODY, "--loads", "--out", str(run), "--population", "6",
+                     "--generations", "1", "--duration", "0.2", "--trials", "1",
+                     "--no-progress"]) == 0
+    assert (run / "run.json").is_file()
+    capsys.readouterr()
+    assert cli.main(["compile", str(run), "--out", str(tmp_path / "c.gait")]) == 0
+    assert (tmp_path / "c.gait").read_bytes() == (run / "best.gait").read_bytes()
+    # evaluate-servo of the run directory, before best.gait exists, runs that same image
+    (run / "best.gait").unlink()
+    assert cli.main(["evaluate-servo", str(run), "--body", BODY, "--loads", "--trials", "1",
+                     "--duration", "0.2"]) == 0
+
+
 def test_nervo_evolve_args_route_here(tmp_path, capsys):
     """The hook sim/evolve_cli.py can call for a servo body: its own parsed options."""
     from nervo.host import cli
