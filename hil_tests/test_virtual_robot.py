@@ -8,7 +8,6 @@ only guard against a hang (a failure says what it was waiting for).
 from __future__ import annotations
 
 import json
-import struct
 import threading
 import time
 from pathlib import Path
@@ -21,11 +20,11 @@ from nervo.host.servo_map_cli import from_manifest
 from nervo.host.servo_map_cli import load_body as load_map_body
 
 pytest.importorskip("mujoco")
+from nervo.sim.dxl_bus import sync_writes_in_log  # noqa: E402
 from nervo.sim.virtual_robot import demo_gait  # noqa: E402
 
 RUNNING, STOPPED = 2, 3
 STOP_NONE, STOP_SERVO_ALERT, STOP_BUS_SILENT = 0, 3, 4
-INST_SYNC_WRITE = 0x83
 ADDR_GOAL_POSITION = 116
 WALL_GUARD_S = 120.0        # per wait: only a hang gets anywhere near it
 
@@ -108,26 +107,6 @@ class Host:
         return self.exit_code
 
 
-def sync_write_goals(log_path: Path) -> list[tuple[float, int, int]]:
-    """(t_s, servo id, goal ticks) of every Goal Position in a Sync Write on the bus log."""
-    from nervo import _nvcore
-
-    out = []
-    for line in log_path.read_text().splitlines():
-        rec = json.loads(line)
-        if rec.get("from") != "host" or rec.get("inst") != INST_SYNC_WRITE:
-            continue
-        frames, _ = _nvcore.dxl_parse(bytes.fromhex(rec["bytes"]))
-        for f in frames:
-            p = f["params"]
-            addr, n = struct.unpack_from("<HH", p)
-            if addr != ADDR_GOAL_POSITION:
-                continue
-            for off in range(4, len(p) - n + 1, n + 1):
-                out.append((rec["t_s"], p[off], struct.unpack_from("<i", p, off + 1)[0]))
-    return out
-
-
 def setup_robot(h: Host) -> bytes:
     """The servo map (nervo servo-map set --from-manifest), a gait (nervo upload), START
     (nervo robot start): the commands a user runs, on the virtual robot's link."""
@@ -186,7 +165,7 @@ def test_gait_runs_goals_stay_in_limits_and_a_corrupt_upload_is_refused(firmware
     # every goal on the wire lies inside the servo map's tick limits
     man, fields = load_map_body(body)
     limits = {j.servo_id: (j.min_ticks, j.max_ticks) for j in from_manifest(man, fields).joints}
-    goals = sync_write_goals(h.log_path)
+    goals = sync_writes_in_log(h.log_path, ADDR_GOAL_POSITION)
     assert len(goals) > 8 * 200
     outside = [(t, i, g) for t, i, g in goals if not limits[i][0] <= g <= limits[i][1]]
     assert not outside, f"goals outside the tick limits: {outside[:5]}"

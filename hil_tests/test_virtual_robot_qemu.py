@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import struct
 import threading
 import time
 from pathlib import Path
@@ -19,11 +18,11 @@ from nervo.host.servo_map_cli import from_manifest
 from nervo.host.servo_map_cli import load_body as load_map_body
 
 pytest.importorskip("mujoco")
+from nervo.sim.dxl_bus import sync_writes_in_log  # noqa: E402
 from nervo.sim.virtual_robot import demo_gait  # noqa: E402
 
 RUNNING = 2
 STOP_NONE = 0
-INST_SYNC_WRITE = 0x83
 INST_FAST_SYNC_READ = 0x8A
 ADDR_GOAL_POSITION = 116
 WALL_GUARD_S = 300.0
@@ -42,25 +41,6 @@ def elf():
         return find_qemu_firmware()
     except CliError as exc:
         pytest.skip(f"no QEMU lockstep firmware: {exc}")
-
-
-def goals_on_bus(log_path: Path) -> list[tuple[float, int, int]]:
-    """(t_s, servo id, goal ticks) of every Goal Position in a Sync Write on the bus log."""
-    from nervo import _nvcore
-
-    out = []
-    for line in log_path.read_text().splitlines():
-        rec = json.loads(line)
-        if rec.get("from") != "host" or rec.get("inst") != INST_SYNC_WRITE:
-            continue
-        frames, _ = _nvcore.dxl_parse(bytes.fromhex(rec["bytes"]))
-        for f in frames:
-            p = f["params"]
-            addr, n = struct.unpack_from("<HH", p)
-            if addr == ADDR_GOAL_POSITION:
-                for off in range(4, len(p) - n + 1, n + 1):
-                    out.append((rec["t_s"], p[off], struct.unpack_from("<i", p, off + 1)[0]))
-    return out
 
 
 def test_qemu_firmware_runs_a_gait_in_lockstep(elf, tmp_path):
@@ -133,7 +113,7 @@ def test_qemu_firmware_runs_a_gait_in_lockstep(elf, tmp_path):
 
     man, fields = load_map_body(BODY)
     limits = {j.servo_id: (j.min_ticks, j.max_ticks) for j in from_manifest(man, fields).joints}
-    goals = goals_on_bus(log_path)
+    goals = sync_writes_in_log(log_path, ADDR_GOAL_POSITION)
     assert len(goals) > 8 * 100
     outside = [(t, i, g) for t, i, g in goals if not limits[i][0] <= g <= limits[i][1]]
     assert not outside, f"goals outside the tick limits: {outside[:5]}"

@@ -672,3 +672,27 @@ class DxlBus:
         self.host_write(data, line_baud=line_baud)
         self.advance_s(wait_s)
         return self.host_read()
+
+
+def sync_writes_in_log(path, addr: int) -> list[tuple[float, int, int]]:
+    """(t_s, servo id, value) of every value a host's Protocol 2.0 Sync Write put at `addr`,
+    read from a bus log (--bus-log): e.g. addr 116, Goal Position of the X series, gives
+    every goal the firmware sent. Values are little-endian signed, of the write's length."""
+    from pathlib import Path
+
+    out = []
+    for line in Path(path).read_text().splitlines():
+        rec = json.loads(line)
+        if rec.get("from") != "host" or rec.get("proto") != 2 or \
+                rec.get("inst") != INST_SYNC_WRITE:
+            continue
+        frames, _ = nvc.dxl_parse(bytes.fromhex(rec["bytes"]))
+        for f in frames:
+            p = bytes(f["params"])
+            if len(p) < 4 or int.from_bytes(p[0:2], "little") != addr:
+                continue
+            n = int.from_bytes(p[2:4], "little")
+            for off in range(4, len(p) - n + 1, n + 1):
+                out.append((rec["t_s"], p[off],
+                            int.from_bytes(p[off + 1:off + 1 + n], "little", signed=True)))
+    return out

@@ -445,3 +445,24 @@ def test_a_late_reply_does_not_hold_back_the_hosts_next_packet():
     assert bus.host_read() == b""
     bus.advance_s(0.05)
     assert [f["id"] for f in c.dxl_parse(bus.host_read(), 2)[0]] == [1, 2]
+
+
+def test_sync_writes_in_log_reads_back_the_goals_a_host_sent(tmp_path):
+    """The bus log helper the HIL tests use: every (id, value) of a Sync Write at one address,
+    with its time; other addresses and other instructions are left out."""
+    import json
+
+    from nervo import _nvcore
+    from nervo.sim.dxl_bus import sync_writes_in_log
+
+    goals = _nvcore.dxl_sync_write(2, 116, 4, bytes([1, 2]), (2048).to_bytes(4, "little") +
+                                   (-5).to_bytes(4, "little", signed=True))
+    other = _nvcore.dxl_sync_write(2, 64, 1, bytes([1, 2]), b"\x01\x01")
+    log = tmp_path / "bus.jsonl"
+    log.write_text("\n".join(json.dumps(r) for r in (
+        {"t_s": 0.5, "from": "host", "proto": 2, "id": 254, "bytes": goals.hex(), "inst": 0x83},
+        {"t_s": 0.6, "from": "host", "proto": 2, "id": 254, "bytes": other.hex(), "inst": 0x83},
+        {"t_s": 0.7, "from": "servo", "proto": 2, "id": 1, "bytes": goals.hex()},
+        {"t_s": 0.8, "event": "brownout", "duration_s": 0.1})) + "\n")
+    assert sync_writes_in_log(log, 116) == [(0.5, 1, 2048), (0.5, 2, -5)]
+    assert sync_writes_in_log(log, 64) == [(0.6, 1, 1), (0.6, 2, 1)]
