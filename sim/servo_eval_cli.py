@@ -173,6 +173,8 @@ def cmd_evaluate(args) -> int:
     trials = args.trials or 20
     if trials < 1:
         raise CliError("--trials must be >= 1")
+    if not (args.loads or args.imu):
+        _terminal_set_from(args)
     ev = make_evaluator(args, args.body, trials)
     image = _gait_of(args.gait, ev)
     man = ev.manifest
@@ -202,6 +204,24 @@ def cmd_evaluate(args) -> int:
         print(f"worst {out['worst_m']:.3f} m, median {out['median_m']:.3f} m "
               f"({out['worst_body_lengths']:.2f} body lengths of {ev.body.size_m:.3f} m worst)")
     return 0
+
+
+def _terminal_set_from(args) -> None:
+    """Neither --loads nor --imu: take the terminal set the gait was evolved on, from a run
+    directory's run.json or from how many terminals the image reads (terminal_set_of)."""
+    from nervo.host import gait_build
+    from nervo.sim.servo_eval import terminal_set_of
+
+    p = Path(args.gait)
+    try:
+        if p.is_dir():
+            run = json.loads((p / gait_build.RUN_FILE).read_text())
+            args.loads, args.imu = bool(run["loads"]), bool(run["imu"])
+        else:
+            n = gait_build.load_gait(p).n_terminals
+            args.loads, args.imu = terminal_set_of(int(n), args.body)
+    except (OSError, ValueError, KeyError):
+        pass    # as asked: the check below says what does not fit
 
 
 def _gait_of(path, ev):

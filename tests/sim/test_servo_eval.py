@@ -234,6 +234,8 @@ def test_compile_of_a_servo_run_is_its_best_gait(tmp_path, capsys):
     """`nervo compile RUN_DIR --out G` on an evolve-servo run (while it runs, or after) builds
     the image as the run's evaluator does: its terminal set, control period and time scale
     (run.json), so G is byte for byte the best.gait the run writes."""
+    import json
+
     from nervo.host import cli
 
     run = tmp_path / "run"
@@ -244,10 +246,15 @@ def test_compile_of_a_servo_run_is_its_best_gait(tmp_path, capsys):
     capsys.readouterr()
     assert cli.main(["compile", str(run), "--out", str(tmp_path / "c.gait")]) == 0
     assert (tmp_path / "c.gait").read_bytes() == (run / "best.gait").read_bytes()
-    # evaluate-servo of the run directory, before best.gait exists, runs that same image
+    # evaluate-servo finds the terminal set by itself: from the image's terminal count, and
+    # for the run directory (before best.gait exists) from run.json
+    assert cli.main(["evaluate-servo", str(run / "best.gait"), "--body", BODY, "--trials", "1",
+                     "--duration", "0.2", "--json"]) == 0
     (run / "best.gait").unlink()
-    assert cli.main(["evaluate-servo", str(run), "--body", BODY, "--loads", "--trials", "1",
-                     "--duration", "0.2"]) == 0
+    assert cli.main(["evaluate-servo", str(run), "--body", BODY, "--trials", "1",
+                     "--duration", "0.2", "--json"]) == 0
+    a, b = (json.loads(line) for line in capsys.readouterr().out.strip().splitlines()[-2:])
+    assert a["distance_m"] == b["distance_m"]
 
 
 def test_nervo_evolve_args_route_here(tmp_path, capsys):
