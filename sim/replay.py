@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from nervo.sim import servo_eval_cli as sec   # the servo options' defaults (no heavy imports)
+
 FPS = 25
 
 
@@ -131,9 +133,10 @@ class GaitRefused(ValueError):
 
 
 def servo_evaluator(body: str, terrain: str = "flat", seconds: float = 10.0, *,
-                    timestep_ms: float = 2.0, max_speed_rad_s: float = 4.0,
-                    soft_start_speed_rad_s: float = 0.5, loads: bool = False,
-                    imu: bool = False, slope_deg: float | None = None):
+                    timestep_ms: float = sec.SERVO_TIMESTEP_MS,
+                    max_speed_rad_s: float = sec.SERVO_MAX_SPEED_RAD_S,
+                    soft_start_speed_rad_s: float = sec.SERVO_SOFT_START_RAD_S,
+                    loads: bool = False, imu: bool = False, slope_deg: float | None = None):
     """The ServoPopulationEvaluator of a replay: one nominal trial, one thread, `seconds` long.
 
     slope_deg: the terrain built as load_servo_body builds it by name (the ramp starting a
@@ -362,7 +365,6 @@ def _rerun(args, gl: str) -> int:
 def _refuse_servo_options(args, body: str) -> None:
     """The servo options on a thesis body: refused, not silently ignored."""
     from nervo.host.cli import CliError
-    from nervo.sim import servo_eval_cli as sec
 
     given = [flag for flag, on in (
         ("--timestep-ms", args.timestep_ms != sec.SERVO_TIMESTEP_MS),

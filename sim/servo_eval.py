@@ -44,9 +44,8 @@ simulation fields (Batch.expand: body_mass, body_inertia, geom_friction, actuato
 actuator_biasprm; then set_const), never through copies of a model file.
 
 The terminal set: by default angles and velocities only (2 x joints terminals); loads=True
-adds the manifest's loads (3 x joints), which the firmware builds too (nv_app_loop.c
-control_tick); imu=True adds the IMU terminals, for a firmware that reads them (today's refuses
-such a gait at START).
+adds the manifest's loads (3 x joints), imu=True the IMU's 4 (a manifest with an imu). The
+firmware builds all of them (nv_app_loop.c control_tick), the IMU where the board has one.
 
 The evaluator is picklable (names and options only); the model and Batch are built lazily.
 """
@@ -60,10 +59,9 @@ import numpy as np
 
 from nervo.host import gait_build
 from nervo.host.fixed import ONE
-from nervo.sim.episode import EpisodeStops
-
 from nervo.host.servo_map_cli import DEFAULT_MAX_SPEED_RAD_S as MAX_SPEED_RAD_S
 from nervo.host.servo_map_cli import DEFAULT_SOFT_START_RAD_S as SOFT_START_RAD_S
+from nervo.sim.episode import EpisodeStops
 
 DURATION_S = 10.0
 TIMESTEP_S = 0.002                 # physics step; implicitfast is stable here (FIELD_NOTES)
@@ -216,7 +214,7 @@ class ServoPopulationEvaluator:
       energy_weight: fitness -= weight x energy (J).
       fall_penalty: body lengths charged to a trial that falls (0: a fall only ends it).
       randomization: a Randomization, or None for none (nominal).
-      loads, imu: add the manifest's load / IMU terminals (off: today's firmware's set).
+      loads, imu: add the manifest's load / IMU terminals (off: angles and velocities).
       max_speed_rad_s: the servo map's max joint speed (firmware goal rate limit).
       soft_start_speed_rad_s: the servo map's soft start speed (the start, module doc).
       time_scale: multiplies the genome's CPG time constants in the image (1: as decoded).
