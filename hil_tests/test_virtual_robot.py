@@ -597,3 +597,23 @@ def test_a_biped_gait_that_reads_the_imu_runs_on_the_simulated_imu(firmware, tmp
     err = capsys.readouterr().err
     assert "the firmware refused" in err and f"reads {2 * nj + 4} terminals" in err
     assert "has no IMU" in err, err
+
+
+BIPED_IMU_GAIT = Path(__file__).resolve().parent.parent / "docs" / "results" / "biped_xl330" / \
+    "best.gait"
+
+
+def test_the_shipped_imu_biped_gait_walks_through_the_firmware(firmware, capsys):
+    """The biped gait evolved with the IMU (docs/results/biped_xl330) on the posix firmware,
+    its IMU served over the lockstep clock: it runs 10 s without a stop and walks forward,
+    inside the spread of the randomized trials evolution trained against (a gait that leans on
+    its IMU diverges from the nominal replay the way two trials do: docs/try_without_hardware.md
+    "How close to expect")."""
+    assert main(["virtual-robot", "biped_xl330", "--gait", str(BIPED_IMU_GAIT), "--seconds",
+                 "10", "--speed", "0", "--firmware-binary", str(firmware), "--json",
+                 "--compare"]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    g, r = rep["gait"], rep["compare"]["randomized"]
+    assert rep["error"] is None and g["stop_reason"] == STOP_NONE and g["run_state"] == RUNNING
+    assert g["com_distance_m"] > 0.189, g        # more than a body length (0.189 m)
+    assert r["min_m"] <= g["com_distance_m"] <= r["max_m"], (g["com_distance_m"], r)
