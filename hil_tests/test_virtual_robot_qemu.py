@@ -147,7 +147,7 @@ def test_qemu_lockstep_clock_refuses_a_wrong_sequence(elf, tmp_path):
         clock = socks["clock"].accept()[0]
         clock.settimeout(60)
         f = clock.makefile("rb")
-        assert f.readline() == b"nvclock 1\n"
+        assert f.readline() == b"nvclock 2\n"
         clock.sendall(b"time 0 5000000\n")
         parts = f.readline().split()
         assert parts[:2] == [b"wait", b"1"] and int(parts[2]) > 5_000_000, parts
@@ -189,3 +189,24 @@ def test_the_evolved_gait_on_qemu_walks_as_native_and_replay_do(elf, tmp_path, c
     assert sim_m > 0.1, f"replay walked {sim_m} m in {QEMU_SECONDS} s: nothing to compare"
     assert abs(qemu_m - sim_m) <= 0.05 * sim_m, (qemu_m, sim_m)
     assert qemu_m == pytest.approx(runs["native"]["com_distance_m"], abs=1e-3), runs
+
+
+def test_the_qemu_image_reads_the_imu_as_the_posix_build_does(elf, capsys):
+    """Clock protocol 2 on the Cortex-M4 image too: the shipped IMU biped gait
+    (docs/results/biped_xl330) runs 1 s of simulated time, asking for the IMU every tick over
+    UART3, and walks as the posix build does (one C source, one lockstep clock)."""
+    from nervo.host.cli import main
+
+    gait = Path(__file__).resolve().parent.parent / "docs/results/biped_xl330/best.gait"
+    runs = {}
+    for fw in ("qemu", "native"):
+        capsys.readouterr()
+        assert main(["virtual-robot", "biped_xl330", "--firmware", fw, "--gait", str(gait),
+                     "--seconds", "1", "--speed", "0", "--json"]) == 0
+        rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert rep["error"] is None and rep["gait"]["stop_reason"] == STOP_NONE, rep
+        assert rep["gait"]["run_state"] == RUNNING, rep
+        runs[fw] = rep["gait"]
+    assert runs["qemu"]["com_distance_m"] == pytest.approx(runs["native"]["com_distance_m"],
+                                                           abs=1e-3), runs
+    assert abs(runs["qemu"]["com_distance_m"]) > 0.005

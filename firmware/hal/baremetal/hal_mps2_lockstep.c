@@ -16,9 +16,9 @@
  * port exits 4; the watchdog ends it with code 3, as the posix port does, since a reset would
  * start a new clock hello that the simulator is not expecting. docs/bench_bus.md "QEMU".
  *
- * This port speaks clock protocol 1 (no `imu` lines): hal_imu_present() is false, so the QEMU
- * image refuses a gait that reads the IMU at START, as a board without one does. The posix port
- * speaks protocol 2 and reads the simulated IMU (docs/hil_clock.md). */
+ * Clock protocol 2, as the posix port: the IMU is asked for with `imu <seq>` on the same
+ * channel and answered with its four values, `none` (the simulated body has none: START then
+ * refuses an IMU gait, as a board without one does) or `fail` (docs/hil_clock.md). */
 #include <stdio.h>
 #include <string.h>
 
@@ -39,6 +39,7 @@ void nv_semihost_exit(int code);   /* startup_mps2.c */
 
 static uint64_t sim_time_us;
 static uint32_t clock_seq;
+static int imu_known = -1;   /* -1 not asked yet, 0 none, 1 the simulated body has an IMU */
 static uint32_t wd_timeout_us, wd_last_kick_us;
 static bool wd_armed;
 
@@ -88,20 +89,39 @@ static bool parse_u64(const char **p, uint64_t *out)
     return true;
 }
 
-/* Blocks for one line "time <seq> <now_us>" answering clock_seq, draining the other UARTs. */
-static void clock_receive(void)
+/* Blocks for one line from the simulator (without its '\n'), draining the other UARTs. */
+static void clock_read_line(char *line, size_t cap)
 {
-    char line[64];
     size_t n = 0;
     for (;;) {
         uint8_t c;
         mps2_drain_uarts();
         if (!nv_uart_getc(CLOCK_UART, &c)) continue;
         if (c == '\n') break;
-        if (n + 1 >= sizeof line) clock_fail("line too long: expected \"time <seq> <now_us>\"");
+        if (n + 1 >= cap) clock_fail("line too long from the simulator (docs/hil_clock.md)");
         line[n++] = (char)c;
     }
     line[n] = '\0';
+}
+
+/* One signed decimal field at *p (an optional '-'), then one space or the end. */
+static bool parse_i64(const char **p, int64_t *out)
+{
+    const char *s = *p;
+    bool neg = *s == '-';
+    if (neg) s++;
+    uint64_t v;
+    if (!parse_u64(&s, &v) || v > (uint64_t)INT64_MAX) return false;
+    *p = s;
+    *out = neg ? -(int64_t)v : (int64_t)v;
+    return true;
+}
+
+/* Blocks for one line "time <seq> <now_us>" answering clock_seq, draining the other UARTs. */
+static void clock_receive(void)
+{
+    char line[64];
+    clock_read_line(line, sizeof line);
     uint64_t seq, now;
     const char *p = line + 5;
     if (strncmp(line, "time ", 5) != 0 || !parse_u64(&p, &seq) || !parse_u64(&p, &now) ||
@@ -127,7 +147,7 @@ bool hal_init(void)
     mps2_io_init();
     nv_uart_init(CLOCK_UART, CLOCK_BAUD);
     clock_seq = 0;
-    clock_send("nvclock 1\n");
+    clock_send("nvclock 2\n");
     clock_receive();
     return true;
 }
@@ -166,11 +186,50 @@ void hal_watchdog_start(uint32_t timeout_ms)
 
 void hal_watchdog_kick(void) { wd_last_kick_us = (uint32_t)sim_time_us; }
 
-/* protocol 1 carries no IMU (see the top of this file) */
-bool hal_imu_present(void) { return false; }
+/* "imu <seq>" and its answer (top of this file; docs/hil_clock.md). Time does not pass.
+ * Returns 1 for a reading, 0 for none, -1 for fail. */
+static int imu_request(int16_t out_deg16[4])
+{
+    char line[96], num[24];
+    clock_seq++;
+    strcpy(line, "imu ");
+    strcat(line, u64_text(num + sizeof num, clock_seq));
+    strcat(line, "\n");
+    clock_send(line);
+    clock_read_line(line, sizeof line);
+    const char *p = line + 4;
+    uint64_t seq;
+    if (strncmp(line, "imu ", 4) != 0 || !parse_u64(&p, &seq) || p[-1] != ' ')
+        clock_fail("bad line from the simulator: expected \"imu <seq> ...\"");
+    if (seq != clock_seq) clock_fail("the simulator answered another request (sequence mismatch)");
+    if (strcmp(p, "none") == 0) return 0;
+    if (strcmp(p, "fail") == 0) return -1;
+    for (int k = 0; k < 4; k++) {
+        int64_t v = 0;
+        if (!parse_i64(&p, &v) || (k < 3 && p[-1] != ' '))
+            clock_fail("bad line from the simulator: expected \"imu <seq> <pitch> <roll> "
+                       "<pitch_rate> <roll_rate>\"");
+        if (v < INT16_MIN || v > INT16_MAX)
+            clock_fail("an IMU value from the simulator is outside -32768..32767");
+        out_deg16[k] = (int16_t)v;
+    }
+    if (*p != '\0' || p[-1] == ' ') clock_fail("bad line from the simulator: extra after the IMU values");
+    return 1;
+}
+
+bool hal_imu_present(void)
+{
+    if (imu_known < 0) {
+        int16_t v[4];
+        imu_known = imu_request(v) != 0;
+    }
+    return imu_known == 1;
+}
 
 bool hal_imu_read(int16_t out_deg16[4])
 {
-    (void)out_deg16;
-    return false;
+    if (imu_known == 0) return false;
+    int r = imu_request(out_deg16);
+    if (r == 0) imu_known = 0;
+    return r == 1;
 }
