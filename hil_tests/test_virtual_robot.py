@@ -617,3 +617,41 @@ def test_the_shipped_imu_biped_gait_walks_through_the_firmware(firmware, capsys)
     assert rep["error"] is None and g["stop_reason"] == STOP_NONE and g["run_state"] == RUNNING
     assert g["com_distance_m"] > 0.189, g        # more than a body length (0.189 m)
     assert r["min_m"] <= g["com_distance_m"] <= r["max_m"], (g["com_distance_m"], r)
+
+
+def test_telemetry_shows_what_the_firmware_reads_of_the_imu(firmware, tmp_path, capsys):
+    """`nervo robot telemetry` on an IMU gait: after each sample an IMU record with the raw
+    BNO055 values the gait reads (the bench check of a real IMU's axes and signs reads these)
+    and the failed-read counts; the plot gets an IMU panel. The values are the virtual robot's
+    own answers (vr.imu_log)."""
+    h = Host("biped_xl330", tmp_path, firmware)
+    h.vr.imu_log = []
+    try:
+        h.ser.close()
+        assert main(["servo-map", "set", "--port", h.path, "--from-manifest", h.body,
+                     "--json"]) == 0
+        assert main(["upload", str(BIPED_IMU_GAIT), "--port", h.path, "--json"]) == 0
+        assert main(["robot", "start", "--port", h.path, "--json"]) == 0
+        h.ser = link.open_serial(h.path)
+        h.client = link.LinkClient(h.ser, timeout_s=2.0, retries=3)
+        h.wait_status(lambda s: s.run_state == RUNNING and s.ticks > 100, "100 ticks running")
+        h.ser.close()
+        capsys.readouterr()
+        png = tmp_path / "imu.png"
+        assert main(["robot", "telemetry", "--port", h.path, "--json", "--seconds", "1",
+                     "--period-ms", "20", "--plot", str(png)]) == 0
+        recs = [json.loads(ln) for ln in capsys.readouterr().out.splitlines()
+                if ln.startswith("{")]
+        h.ser = link.open_serial(h.path)
+        h.client = link.LinkClient(h.ser, timeout_s=2.0, retries=3)
+    finally:
+        assert h.close() == 0
+    imu = [r for r in recs if r["kind"] == "imu"]
+    samples = {r["tick"] for r in recs if r["kind"] == "sample"}
+    assert len(imu) >= 5 and all(r["tick"] in samples for r in imu)
+    assert all(r["imu_fails"] == 0 and r["imu_fails_in_a_row"] == 0 for r in imu)
+    answered = {tuple(v) for _, v in h.vr.imu_log}
+    assert all(tuple(r["raw_deg16"]) in answered for r in imu)
+    assert len({r["raw_deg16"][0] for r in imu}) > 1                # the pitch moves
+    assert imu[0]["pitch_deg"] == imu[0]["raw_deg16"][0] / 16
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

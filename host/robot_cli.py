@@ -23,9 +23,12 @@ from nervo.host.fixed import from_q16
 
 TELEM_SAMPLE = 1
 TELEM_STOP = 2
+TELEM_IMU = 3
 SAMPLE_HEADER = struct.Struct("<BBBBIIHHIIHH")   # 28 bytes
 SAMPLE_JOINT = struct.Struct("<iiih")             # 14 bytes
 STOP_HEADER = struct.Struct("<BBBBI")             # 8 bytes
+IMU_RECORD = struct.Struct("<BBxxIhhhhIH")        # 22 bytes (docs/firmware.md "Telemetry")
+DEG16 = 16.0                                      # BNO055 units: 1/16 degree (per second)
 
 
 def _state_name(s: int) -> str:
@@ -66,12 +69,26 @@ def parse_telemetry(p: bytes) -> dict:
                 "stop_reason": robot_port.STOP_REASONS.get(reason, f"reason {reason}"),
                 "servo_id": None if servo == 0xFF else servo,
                 "text": p[STOP_HEADER.size:].decode("ascii", "replace")}
+    if p[0] == TELEM_IMU:
+        if len(p) != IMU_RECORD.size:
+            raise ValueError(f"telemetry IMU record of {len(p)} bytes, expected {IMU_RECORD.size}")
+        _, state, ticks, pitch, roll, pitch_rate, roll_rate, fails, fail_run = \
+            IMU_RECORD.unpack(p)
+        return {"kind": "imu", "tick": ticks, "state": _state_name(state),
+                "pitch_deg": pitch / DEG16, "roll_deg": roll / DEG16,
+                "pitch_rate_dps": pitch_rate / DEG16, "roll_rate_dps": roll_rate / DEG16,
+                "raw_deg16": [pitch, roll, pitch_rate, roll_rate],
+                "imu_fails": fails, "imu_fails_in_a_row": fail_run}
     raise ValueError(f"unknown telemetry record kind {p[0]}")
 
 
 def _row(rec: dict) -> str:
     if rec["kind"] == "stop":
         return f"-- stopped at tick {rec['tick']}: {rec['text'] or rec['stop_reason']}"
+    if rec["kind"] == "imu":
+        return (f"{'':>8s} {'':>9s} {'imu':>10s} pitch {rec['pitch_deg']:+7.2f} deg, roll "
+                f"{rec['roll_deg']:+7.2f} deg, rates {rec['pitch_rate_dps']:+8.2f} / "
+                f"{rec['roll_rate_dps']:+8.2f} deg/s; {rec['imu_fails']} failed reads")
     b = rec["bus"]
     joints = "  ".join(f"{g:+.3f}/{x:+.3f}" for g, x in zip(rec["goal_rad"], rec["present_rad"]))
     return (f"{rec['tick']:>8d} {rec['time_us'] / 1e6:>9.3f} {rec['state']:>10s} "
@@ -98,7 +115,19 @@ def plot_telemetry(records: list[dict], path: str) -> None:
     t0 = samples[0]["time_us"]
     t = [((r["time_us"] - t0) & 0xFFFFFFFF) / 1e6 for r in samples]
     nj = len(samples[0]["goal_rad"])
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    # an IMU record follows its sample: put it at that sample's time
+    time_of_tick = {r["tick"]: tt for r, tt in zip(samples, t)}
+    imu = [(time_of_tick[r["tick"]], r) for r in records
+           if r["kind"] == "imu" and r["tick"] in time_of_tick]
+    if imu:
+        fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+        ti = [x for x, _ in imu]
+        ax3.plot(ti, [r["pitch_deg"] for _, r in imu], label="pitch")
+        ax3.plot(ti, [r["roll_deg"] for _, r in imu], label="roll")
+        ax3.set_ylabel("IMU (deg)")
+        ax3.legend(loc="upper right", fontsize="small")
+    else:
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for j in range(nj):
         color = f"C{j % 10}"
         ax1.plot(t, [r["goal_rad"][j] for r in samples], color=color, label=f"joint {j}")
@@ -107,7 +136,7 @@ def plot_telemetry(records: list[dict], path: str) -> None:
     ax1.set_ylabel("position (rad)\ngoal solid, present dashed")
     ax1.legend(loc="upper right", fontsize="small", ncol=min(nj, 4))
     ax2.set_ylabel("oscillator output\ny_ext - y_flex")
-    ax2.set_xlabel("time (s)")
+    (ax3 if imu else ax2).set_xlabel("time (s)")
     for r in records:
         if r["kind"] == "stop":
             ax1.set_title(f"stopped at tick {r['tick']}: {r['text'] or r['stop_reason']}")

@@ -71,6 +71,8 @@ enum nv_stop_reason {
 /* TELEMETRY_DATA record kinds (byte 0 of the payload). */
 #define NV_TELEM_SAMPLE 1u
 #define NV_TELEM_STOP   2u
+#define NV_TELEM_IMU    3u        /* after each sample while the gait reads the IMU */
+#define NV_TELEM_IMU_BYTES 22u
 #define NV_TELEM_SAMPLE_HEADER 28u
 #define NV_TELEM_SAMPLE_JOINT  14u
 

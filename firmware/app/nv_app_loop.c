@@ -489,4 +489,17 @@ void nv_app_telemetry(nv_app_t *a, uint32_t now_us)
         nv_le16(q + 12, (uint16_t)a->load_raw[j]);
     }
     send_telemetry(a, p, NV_TELEM_SAMPLE_HEADER + (size_t)n_j * NV_TELEM_SAMPLE_JOINT);
+    if (a->imu_used) {
+        /* what the gait reads of the IMU, raw (a bench check of the axes and signs reads
+         * these), and how its reads fare (docs/firmware.md "Telemetry") */
+        memset(p, 0, NV_TELEM_IMU_BYTES);
+        p[0] = NV_TELEM_IMU;
+        p[1] = a->state;
+        nv_le32(p + 4, a->ticks);
+        for (uint8_t k = 0; k < NV_APP_IMU_TERMINALS; k++)
+            nv_le16(p + 8 + 2u * k, (uint16_t)a->imu_deg16[k]);
+        nv_le32(p + 16, a->imu_fails);
+        nv_le16(p + 20, a->imu_fail_run);
+        send_telemetry(a, p, NV_TELEM_IMU_BYTES);
+    }
 }

@@ -1322,13 +1322,37 @@ static void test_a_gait_that_reads_the_imu_runs(void)
     NV_CHECK_EQ_INT(app.imu_fail_run, 0);
     NV_CHECK_EQ_INT(app.imu_fails, 2);
     NV_CHECK_EQ_INT(app.terminals[4], nv_imu_deg16_to_q16(1600));
-    /* ... and bus_fail_limit in a row stop it, holding the pose, naming the IMU */
+    /* the telemetry carries the IMU record after each sample: the held reading and the counts */
+    reply_t tr;
+    n_telem = 0;
+    NV_CHECK_EQ_INT(request(NV_LINK_TELEMETRY, (const uint8_t[]){20, 0}, 2, &tr), 0);
     fake_imu_ok = false;
+    t = app.ticks;
+    while (app.ticks < t + 1u) nv_app_poll(&app);
+    poll_n(20);
+    drain_telemetry();
+    NV_CHECK_EQ_INT(request(NV_LINK_TELEMETRY, (const uint8_t[]){0, 0}, 2, &tr), 0);
+    size_t imu_rec = 64;
+    for (size_t i = 0; i < n_telem; i++)
+        if (telem[i][0] == NV_TELEM_IMU) imu_rec = i;
+    NV_CHECK(imu_rec < n_telem && imu_rec > 0 && telem[imu_rec - 1][0] == NV_TELEM_SAMPLE);
+    if (imu_rec < n_telem) {
+        const uint8_t *q = telem[imu_rec];
+        NV_CHECK_EQ_INT(telem_n[imu_rec], NV_TELEM_IMU_BYTES);
+        NV_CHECK_EQ_INT((int16_t)nv_rd16(q + 8), 1600);
+        NV_CHECK_EQ_INT((int16_t)nv_rd16(q + 10), -80);
+        NV_CHECK_EQ_INT((int16_t)nv_rd16(q + 14), -16);
+        /* the failures since START: the 2 earlier ones, then this run */
+        NV_CHECK(nv_rd16(q + 20) >= 1);
+        NV_CHECK_EQ_INT(nv_rd32(q + 16), 2u + nv_rd16(q + 20));
+    }
+    /* ... and bus_fail_limit in a row stop it, holding the pose, naming the IMU */
     run_ms(100);
     NV_CHECK_EQ_INT(app.state, NV_RUN_STOPPED);
     NV_CHECK_EQ_INT(app.stop_reason, NV_STOP_IMU_SILENT);
     NV_CHECK_EQ_INT(app.stop_servo_id, 0xFF);
     NV_CHECK_EQ_INT(app.imu_fails, 5);
+    n_telem = 0;
     NV_CHECK(strstr(app.stop_text, "IMU") != NULL);
     NV_CHECK_EQ_INT(servo[0].table[64], 1);
     NV_CHECK_EQ_INT(rd32(servo[0].table + 116), rd32(servo[0].table + 132));
