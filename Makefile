@@ -107,6 +107,9 @@ core-rules: cross
 	@bad=$$(arm-none-eabi-nm -u $(BUILD)/arm/cortex-m0plus/*.o | grep -E '__aeabi_[fd]|__aeabi_[if]2[fd]|\b(malloc|calloc|realloc|free)\b' || true); \
 	if [ -n "$$bad" ]; then echo "error: firmware/core uses floating point or the heap:"; echo "$$bad"; exit 1; fi; \
 	echo "firmware/core: no floating point, no heap (checked in the cortex-m0plus objects)"
+	@# the words too, comments included: a reader of the core should never meet them
+	@bad=$$(grep -n -w -E 'malloc|calloc|realloc|free' firmware/core/*.c firmware/core/*.h || true); \
+	if [ -n "$$bad" ]; then echo "error: firmware/core mentions dynamic allocation:"; echo "$$bad"; exit 1; fi
 
 firmware-size: cross
 	@for cpu in $(ARM_CPUS); do \

@@ -539,7 +539,7 @@ static void account(nv_dxl_bus_t *bus, uint8_t id, nv_dxl_result_t r, const nv_d
 /* Put tx[0..len) on the line and return the time its first byte starts on the wire: now, or
  * when the bytes written before it have left if the port has not sent them yet (its write
  * returned early; nv_dxl_bus_t.tx_end_us). A board whose write blocks until the last stop bit
- * (hal.h) finds the line free at every call, so the start is simply now. */
+ * (hal.h) finds the line idle at every call, so the start is simply now. */
 static uint32_t send(nv_dxl_bus_t *bus, size_t len)
 {
     nv_dxl_rx_clear(&bus->rx);  /* whatever came before our request is stale */
