@@ -42,7 +42,7 @@ import numpy as np
 
 from nervo.host import gait_build
 from nervo.host.fixed import ONE
-from nervo.sim.episode import EpisodeStops
+from nervo.sim.episode import EpisodeStops, LoopTimes
 
 THESIS_STEPS = 10_000          # thesis table 5.1: 10,000 steps of h = 1 ms
 TRIAL_JOINT_NOISE_RAD = 0.02   # start-pose jitter of trials k >= 1 (default preset: 3 trials)
@@ -180,7 +180,7 @@ class PopulationEvaluator:
         prev = ctrl.copy()
         scale = 1.0 / ONE
         clock = time.perf_counter
-        t_sense = t_tick = t_phys = 0.0
+        times = LoopTimes()
         for k in range(steps):
             t0 = clock()
             stops.fall(fall.fell(sd, qpos), sd[:, cog_x], stop=self.stop_on_fall)
@@ -200,15 +200,11 @@ class PopulationEvaluator:
             stops.step(sd[:, cog_x], stage=mujoco.mjtStage.mjSTAGE_VEL)
             active = stops.active
             t4 = clock()
-            t_sense += (t1 - t0) + (t3 - t2)
-            t_tick += t2 - t1
-            t_phys += t4 - t3
+            times.add(t0, t1, t2, t3, t4)
             done_steps[active] += 1
             if record is not None:
                 record(k, qpos, active)
-        if profile is not None:
-            for key, v in (("sense", t_sense), ("tick", t_tick), ("physics", t_phys)):
-                profile[key] = profile.get(key, 0.0) + v
+        times.into(profile)
         # the survivors: their state after the last step; a last fall check at that state
         stops.finish(fall.fell(sd, qpos), sd[:, cog_x])
         return Episode(stops.distance_m, stops.fell, done_steps, energy, stops.x_start,

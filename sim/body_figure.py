@@ -28,13 +28,21 @@ def render_start_pose(name: str, width: int = 320, height: int = 320) -> np.ndar
                 m, mujoco.mjtObj.mjOBJ_GEOM, g) in b.manifest.feet else (0.3, 0.45, 0.75, 1.0)
     m.vis.headlight.ambient[:] = (0.5, 0.5, 0.5)
     m.vis.headlight.diffuse[:] = (0.6, 0.6, 0.6)
+    xs = d.geom_xpos[m.geom_bodyid > 0, 0]
+    # looking along +y (azimuth 90): x to the right, z up
+    return render_view(m, d, (0.5 * (xs.min() + xs.max()), 0.0, 0.5 * b.extent_z_m),
+                       1.6 * b.size_m + 0.5, 90.0, -5.0, width, height)
+
+
+def render_view(m, d, lookat, distance: float, azimuth_deg: float, elevation_deg: float,
+                width: int, height: int) -> np.ndarray:
+    """(height, width, 3) uint8 still of (m, d) from a free camera (both figure scripts)."""
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    xs = d.geom_xpos[m.geom_bodyid > 0, 0]
-    cam.lookat[:] = (0.5 * (xs.min() + xs.max()), 0.0, 0.5 * b.extent_z_m)
-    cam.distance = 1.6 * b.size_m + 0.5
-    cam.azimuth = 90.0      # looking along +y: x to the right, z up
-    cam.elevation = -5.0
+    cam.lookat[:] = lookat
+    cam.distance = distance
+    cam.azimuth = azimuth_deg
+    cam.elevation = elevation_deg
     r = mujoco.Renderer(m, height, width)
     try:
         r.update_scene(d, cam)

@@ -111,4 +111,25 @@ class EpisodeStops:
             self.x_end[last] = np.asarray(x_now)[last]
 
 
-__all__ = ["EpisodeStops"]
+class LoopTimes:
+    """Wall seconds spent in an evaluation loop's parts: "sense" (terminals, fall rule, ctrl
+    write), "tick" (CtrlBatch.tick) and "physics" (Batch.step); `nervo bench eval` reads
+    them through the evaluators' profile= dict."""
+
+    def __init__(self) -> None:
+        self.sense = self.tick = self.physics = 0.0
+
+    def add(self, t0: float, t1: float, t2: float, t3: float, t4: float) -> None:
+        """One step: sense from t0 to t1 and t2 to t3, the tick t1..t2, physics t3..t4."""
+        self.sense += (t1 - t0) + (t3 - t2)
+        self.tick += t2 - t1
+        self.physics += t4 - t3
+
+    def into(self, profile: dict | None) -> None:
+        """Add the seconds to profile's "sense", "tick" and "physics" (None: nothing)."""
+        if profile is not None:
+            for key in ("sense", "tick", "physics"):
+                profile[key] = profile.get(key, 0.0) + getattr(self, key)
+
+
+__all__ = ["EpisodeStops", "LoopTimes"]

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import sys
 
-import mujoco
 import numpy as np
 
+from nervo.sim.body_figure import render_view
 from nervo.sim.servo_body import load_servo_body
 
 ROWS = ("quadruped_xl330", "biped_xl330")
@@ -26,18 +26,9 @@ def render(name: str, width: int = 320, height: int = 280) -> np.ndarray:
     d = b.make_data()
     m.vis.headlight.ambient[:] = (0.45, 0.45, 0.45)
     m.vis.headlight.diffuse[:] = (0.6, 0.6, 0.6)
-    cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    cam.lookat[:] = (d.subtree_com[1][0], d.subtree_com[1][1], 0.07)
-    cam.distance = 0.55
-    cam.azimuth = 135.0
-    cam.elevation = -35.0
-    r = mujoco.Renderer(m, height, width)
-    try:
-        r.update_scene(d, cam)
-        return r.render().copy()
-    finally:
-        r.close()
+    # a three-quarter view from the front left, the same distance for every panel
+    return render_view(m, d, (d.subtree_com[1][0], d.subtree_com[1][1], 0.07), 0.55, 135.0,
+                       -35.0, width, height)
 
 
 def main(argv=None) -> int:

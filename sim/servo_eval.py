@@ -61,7 +61,7 @@ from nervo.host import gait_build
 from nervo.host.fixed import ONE
 from nervo.host.servo_map_cli import DEFAULT_MAX_SPEED_RAD_S as MAX_SPEED_RAD_S
 from nervo.host.servo_map_cli import DEFAULT_SOFT_START_RAD_S as SOFT_START_RAD_S
-from nervo.sim.episode import EpisodeStops
+from nervo.sim.episode import EpisodeStops, LoopTimes
 
 DURATION_S = 10.0
 TIMESTEP_S = 0.002                 # physics step; implicitfast is stable here (FIELD_NOTES)
@@ -441,7 +441,7 @@ class ServoPopulationEvaluator:
         done = np.zeros(n, dtype=np.int64)
         energy = np.zeros(n)
         clock = time.perf_counter
-        t_sense = t_tick = t_phys = 0.0
+        times = LoopTimes()
         for k in range(self.ticks):
             t0 = clock()
             bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
@@ -489,15 +489,11 @@ class ServoPopulationEvaluator:
             stops.step(sd[:, cog_x], nstep=nstep, stage=mujoco.mjtStage.mjSTAGE_VEL)
             active = stops.active
             t4 = clock()
-            t_sense += (t1 - t0) + (t3 - t2)
-            t_tick += t2 - t1
-            t_phys += t4 - t3
+            times.add(t0, t1, t2, t3, t4)
             done[active] += 1
             if record is not None:
                 record(k, qpos, active)
-        if profile is not None:
-            for key, v in (("sense", t_sense), ("tick", t_tick), ("physics", t_phys)):
-                profile[key] = profile.get(key, 0.0) + v
+        times.into(profile)
         stops.finish(fall.fell(sd, qpos), sd[:, cog_x])
         dist = np.where(refused, np.nan, stops.distance_m)
         return ServoEpisode(dist, stops.fell, done, energy, stops.diverged)
