@@ -8,7 +8,6 @@ only guard against a hang (a failure says what it was waiting for).
 from __future__ import annotations
 
 import json
-import threading
 import time
 from pathlib import Path
 
@@ -54,22 +53,14 @@ class Host:
         self.vr = VirtualRobot(body, firmware=str(firmware), bus_log=self._log, speed=0.0,
                                firmware_stderr=self._fw_err)
         self.path = self.vr.start()
-        self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
+        self.vr.run_in_background()
         self.ser = link.open_serial(self.path)
         self.client = link.LinkClient(self.ser, timeout_s=2.0, retries=3)
         self.exit_code = None
 
-    def _run(self) -> None:
-        try:
-            self.vr.run()
-        except BaseException as exc:   # reported by wait_* and close
-            self.error = exc
-
     def _check(self) -> None:
-        if self.error is not None:
-            raise AssertionError(f"the virtual robot stopped: {self.error}; firmware stderr: "
+        if self.vr.loop_error is not None:
+            raise AssertionError(f"the virtual robot stopped: {self.vr.loop_error}; firmware stderr: "
                                  f"{(self.tmp / 'firmware.stderr').read_text()}")
 
     def wait_sim(self, t_ns: int, what: str) -> None:
@@ -99,8 +90,7 @@ class Host:
             self.ser.close()
         except OSError:
             pass
-        self.vr.request_stop()
-        self.thread.join(30)
+        self.vr.stop_background()
         self.exit_code = self.vr.close()
         self._log.close()
         self._fw_err.close()
@@ -545,23 +535,13 @@ def test_a_biped_gait_that_reads_the_imu_runs_on_the_simulated_imu(firmware, tmp
             vr.on_release(lambda v: v.at(v.now_ns + int(fail_at_s * 1e9),
                                          lambda w: setattr(w, "imu_fail", True)))
         vr.start()
-        err = []
-
-        def loop():
-            try:
-                vr.run()
-            except BaseException as exc:   # reported below
-                err.append(exc)
-
-        th = threading.Thread(target=loop, daemon=True)
-        th.start()
+        vr.run_in_background()
         try:
             out = drive(vr, gait.read_bytes(), seconds=1.0, stop=[])
         finally:
-            vr.request_stop()
-            th.join(30)
+            vr.stop_background()
             vr.close()
-        assert not err, err
+        assert vr.loop_error is None, vr.loop_error
         return vr, out
 
     vr, out = run()

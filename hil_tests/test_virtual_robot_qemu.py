@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import threading
 import time
 from pathlib import Path
 
@@ -49,27 +48,19 @@ def test_qemu_firmware_runs_a_gait_in_lockstep(elf, tmp_path):
     log_path = tmp_path / "bus.jsonl"
     log = open(log_path, "w")
     vr = QemuVirtualRobot(BODY, elf=elf, bus_log=log, speed=0.0)
-    errors: list[BaseException] = []
-
-    def loop() -> None:
-        try:
-            vr.run()
-        except BaseException as exc:   # reported below
-            errors.append(exc)
-
     def wait_sim(t_ns: int, what: str) -> None:
         end = time.monotonic() + WALL_GUARD_S
         while vr.now_ns < t_ns:
-            assert not errors, f"the virtual robot stopped: {errors[0]}; UART0: {vr.uart0_text()}"
+            assert vr.loop_error is None, \
+                f"the virtual robot stopped: {vr.loop_error}; UART0: {vr.uart0_text()}"
             assert time.monotonic() < end, f"timed out waiting for {what}"
             time.sleep(0.01)
 
     ser = None
     banner = ""
-    th = threading.Thread(target=loop, daemon=True)
     try:
         path = vr.start()
-        th.start()
+        vr.run_in_background()
         ser = link.open_serial(path)
         client = link.LinkClient(ser, timeout_s=5.0, retries=3)
         info = client.info()
@@ -103,9 +94,7 @@ def test_qemu_firmware_runs_a_gait_in_lockstep(elf, tmp_path):
     finally:
         if ser is not None:
             ser.close()
-        vr.request_stop()
-        if th.is_alive():
-            th.join(60)
+        vr.stop_background(60)
         banner = vr.uart0_text()
         vr.close()
         log.close()

@@ -37,7 +37,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import threading
 import time
 from dataclasses import replace
 
@@ -245,17 +244,8 @@ def run_case(body: str, n_servos: int, *, baud: int, seconds: float, settle_s: f
         by = v.bus.counters.by_inst
         marks.append({"t_ns": v.now_ns, "sw": by.get(INST_SYNC_WRITE, 0)})
 
-    errors: list[BaseException] = []
-
-    def loop() -> None:
-        try:
-            vr.run()
-        except BaseException as exc:     # reported below
-            errors.append(exc)
-
     vr.start()
-    th = threading.Thread(target=loop, daemon=True)
-    th.start()
+    vr.run_in_background()
     st = None
     try:
         ser = link.open_serial(vr.link_path)
@@ -269,22 +259,22 @@ def run_case(body: str, n_servos: int, *, baud: int, seconds: float, settle_s: f
             vr.at(t0 + int(settle_s * 1e9), mark)
             vr.at(t0 + int((settle_s + seconds) * 1e9), mark)
             guard = time.monotonic() + WALL_GUARD_S
-            while len(marks) < 2 and not errors:
+            while len(marks) < 2 and vr.loop_error is None:
                 if time.monotonic() > guard:
                     raise CliError(f"bench bus: {n_servos} servos: the virtual robot reached "
                                    f"only {vr.sim_seconds:.3f} s of simulated time in "
                                    f"{WALL_GUARD_S:.0f} s wall; is the machine overloaded?")
                 time.sleep(0.01)
-            if not errors:
+            if vr.loop_error is None:
                 st = client.status()
         finally:
             ser.close()
     finally:
-        vr.request_stop()
-        th.join(60)
+        vr.stop_background(60)
         vr.close()
-    if errors:
-        raise CliError(f"bench bus: {n_servos} servos: the virtual robot stopped: {errors[0]}")
+    if vr.loop_error is not None:
+        raise CliError(f"bench bus: {n_servos} servos: the virtual robot stopped: "
+                       f"{vr.loop_error}")
     a, b = marks
     sw = b["sw"] - a["sw"]
     if len(rec.ticks) < 2 or abs(sw - len(rec.ticks)) > 1 or len(rec.reads) != 1:

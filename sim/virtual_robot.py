@@ -72,10 +72,13 @@ class RunSummary:
 
 # ---- the firmware binary ------------------------------------------------------------------
 
-def _newest_source_mtime(root: Path) -> float:
+def newest_source_mtime(root: Path, port: str = "firmware/hal/posix",
+                        pattern: str = "*.[ch]") -> float:
+    """The newest mtime of the firmware's sources for a port (core, app and the port's HAL):
+    a built binary older than that is stale."""
     newest = 0.0
-    for sub in ("firmware/core", "firmware/app", "firmware/hal/posix"):
-        for p in (root / sub).glob("*.[ch]"):
+    for sub in ("firmware/core", "firmware/app", port):
+        for p in (root / sub).glob(pattern):
             newest = max(newest, p.stat().st_mtime)
     return newest
 
@@ -97,7 +100,7 @@ def find_firmware(path: str | os.PathLike | None = None, *, build: bool = True,
     fw = root / FIRMWARE_REL
     makefile = root / "Makefile"
     stale = not fw.is_file() or (makefile.is_file() and
-                                 _newest_source_mtime(root) > fw.stat().st_mtime)
+                                 newest_source_mtime(root) > fw.stat().st_mtime)
     if stale and build:
         if not makefile.is_file():
             raise CliError(f"no posix firmware at {fw} and no Makefile in {root} to build it: "
@@ -272,6 +275,8 @@ class VirtualRobot:
         self._wall0 = None
         self.control = None            # a sim_bus_cli.ControlChannel, polled by run()
         self.error: str | None = None
+        self.loop_error: BaseException | None = None   # what ended run_in_background's loop
+        self._thread: threading.Thread | None = None
         self.clock_version: int | None = None
         # the IMU the firmware reads over the clock channel (protocol 2), computed with the
         # evaluator's code (sim/onboard_terminals.py) from this world's sensordata
@@ -480,6 +485,30 @@ class VirtualRobot:
                 if ready:
                     self.control.handle(ready)
 
+    def run_in_background(self) -> threading.Thread:
+        """run() on a daemon thread, while this thread is the host on the link. What ends the
+        loop with an exception is kept in `loop_error` (and a FirmwareExited's text in
+        `error`); stop_background() ends it."""
+        self.loop_error = None
+
+        def loop() -> None:
+            try:
+                self.run()
+            except BaseException as exc:      # kept for the caller, which reports it
+                self.loop_error = exc
+                if isinstance(exc, FirmwareExited):
+                    self.error = str(exc)
+
+        self._thread = threading.Thread(target=loop, daemon=True)
+        self._thread.start()
+        return self._thread
+
+    def stop_background(self, timeout_s: float = 30.0) -> None:
+        """End the loop run_in_background() started (request_stop, then join)."""
+        self.request_stop()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+
     def close(self, timeout_s: float = 10.0) -> int | None:
         """Close the clock (the firmware then exits 0), wait for it, remove temporary files;
         the firmware's exit code."""
@@ -587,7 +616,8 @@ def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list,
             raise CliError(f"the firmware refused: {exc}") from None
         except link.LinkTimeout as exc:
             raise CliError(f"the firmware did not answer on its link: {exc}") from None
-        while not stop and vr.error is None and not ended.wait(0.01):
+        while not stop and vr.error is None and vr.loop_error is None \
+                and not ended.wait(0.01):
             pass
         if "t1_ns" not in marks:
             # a signal, an error, or no --seconds: what the world shows now (the loop may
@@ -819,20 +849,14 @@ def cmd_virtual_robot(args) -> int:
             except FirmwareExited as exc:
                 vr.error = str(exc)
         else:
-            def loop():
-                try:
-                    vr.run()
-                except FirmwareExited as exc:
-                    vr.error = str(exc)
-
-            th = threading.Thread(target=loop, daemon=True)
-            th.start()
+            vr.run_in_background()
             try:
                 driven = drive(vr, gait, seconds=args.seconds, stop=stop,
                                sample_every_s=_gait_step_s(gait) if args.plot else None)
             finally:
-                vr.request_stop()
-                th.join(30)
+                vr.stop_background()
+            if vr.loop_error is not None and vr.error is None:
+                raise vr.loop_error
     finally:
         for s, h in old.items():
             signal.signal(s, h)

@@ -35,20 +35,12 @@ import termios
 import time
 from pathlib import Path
 
-from nervo.sim.virtual_robot import ROOT, FirmwareExited, VirtualRobot
+from nervo.sim.virtual_robot import ROOT, FirmwareExited, VirtualRobot, newest_source_mtime
 
 QEMU = "qemu-system-arm"
 ELF_REL = Path("build") / "mps2" / "nervo-fw-lockstep.elf"
 START_GUARD_S = 60.0        # QEMU start and the clock hello; only a hang comes near it
 DRAIN_GUARD_S = 60.0        # the board taking the bus bytes
-
-
-def _newest_source_mtime(root: Path) -> float:
-    newest = 0.0
-    for sub in ("firmware/core", "firmware/app", "firmware/hal/baremetal"):
-        for p in (root / sub).glob("*.[chs]"):
-            newest = max(newest, p.stat().st_mtime)
-    return newest
 
 
 def find_qemu_firmware(path: str | os.PathLike | None = None, *, root: Path = ROOT) -> Path:
@@ -69,7 +61,7 @@ def find_qemu_firmware(path: str | os.PathLike | None = None, *, root: Path = RO
                            "firmware-qemu-lockstep` (build/mps2/nervo-fw-lockstep.elf)")
         return p
     elf = root / ELF_REL
-    stale = not elf.is_file() or _newest_source_mtime(root) > elf.stat().st_mtime
+    stale = not elf.is_file() or newest_source_mtime(root, "firmware/hal/baremetal", "*.[chs]") > elf.stat().st_mtime
     if stale and (root / "Makefile").is_file():
         if shutil.which("arm-none-eabi-gcc") is None and not elf.is_file():
             raise CliError("building the QEMU firmware needs arm-none-eabi-gcc: install it "
