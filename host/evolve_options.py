@@ -36,22 +36,31 @@ def preset_from_args(args):
     return preset
 
 
+def executor_from_args(args, executor: str | None = None):
+    """The executor --executor names (or `executor`): Ray at --address, else serial or local
+    processes with --workers; CliError when Ray cannot start."""
+    from nervo.host import executors
+    from nervo.host.cli import CliError
+
+    kind = executor or args.executor
+    if kind == "ray":
+        try:
+            return executors.RayExecutor(args.address)
+        except RuntimeError as exc:
+            raise CliError(str(exc)) from None
+    return executors.make_executor(kind, workers=args.workers)
+
+
 def run_from_args(args, evaluator, manifest, on_generation=None):
     """run_evolution with the options above; CliError for inconsistent options."""
-    from nervo.host import evolution, executors, genome
+    from nervo.host import evolution, genome
     from nervo.host.cli import CliError
 
     if args.resume and args.out and args.resume != args.out:
         raise CliError("--resume DIR continues DIR: drop --out, or give the same directory")
     preset = preset_from_args(args)
     spec = genome.spec_for_body(manifest, preset.height)
-    if args.executor == "ray":
-        try:
-            executor = executors.RayExecutor(args.address)
-        except RuntimeError as exc:
-            raise CliError(str(exc)) from None
-    else:
-        executor = executors.make_executor(args.executor, workers=args.workers)
+    executor = executor_from_args(args)
     try:
         return evolution.run_evolution(evaluator, spec, preset, generations=args.generations,
                                        seed=args.seed, out_dir=args.resume or args.out,

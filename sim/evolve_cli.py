@@ -219,7 +219,8 @@ def plot_fitness(history: list[dict], path: Path, title: str) -> None:
 
 
 def cmd_evolve(args) -> int:
-    from nervo.host import evolution, executors, genome
+    from nervo.host import evolution, genome
+    from nervo.host.evolve_options import executor_from_args
     from nervo.host.cli import CliError
     from nervo.host.manifest import ManifestError
     from nervo.sim.batch_eval import PopulationEvaluator
@@ -258,13 +259,7 @@ def cmd_evolve(args) -> int:
         executor = watch = _GaitWatch(body.size_m, t0, out)
     else:
         watch = None
-        if args.executor == "ray":
-            try:
-                executor = executors.RayExecutor(args.address)
-            except RuntimeError as exc:
-                raise CliError(str(exc)) from None
-        else:
-            executor = executors.make_executor("local", workers=args.workers)
+        executor = executor_from_args(args, "ray" if args.executor == "ray" else "local")
     prior = []
     if args.resume and (out / evolution.CHECKPOINT).exists():
         prior = evolution.load_checkpoint(out)[0]["history"]
