@@ -43,33 +43,13 @@ IMU_SITE = "imu"
 
 
 @dataclass(frozen=True)
-class ServoBody:
-    """A compiled servo body on a terrain. Actuator k drives manifest joint k."""
+class ServoBody(thesis_body.Body):
+    """A compiled servo body on a terrain (sim/body.py's Body: name, size_m, make_data). Actuator
+    k drives manifest joint k. root_qpos_adr is the free joint's 7 qpos indices, x y z qw qx qy
+    qz ([0] is x, as in Body); manifest is a ServoManifest."""
 
-    manifest: ServoManifest
-    terrain: Terrain
-    model: mujoco.MjModel
-    xml: str
     actuators: ServoActuators
-    qpos_start: np.ndarray          # (nq,) keyframe 0
-    joint_qpos_adr: np.ndarray      # (J,)
-    joint_dof_adr: np.ndarray       # (J,)
-    root_qpos_adr: np.ndarray       # (7,) the free joint's qpos indices: x y z qw qx qy qz
-    #                                 ([0] is x, as in sim/body.py's Body)
-    body_ids: np.ndarray            # (b,) model body ids of the manifest's bodies
-    sensor_adr: dict                # sensor name -> (address, dimension)
-    extent_x_m: float
-    extent_z_m: float
     total_mass_kg: float
-
-    @property
-    def name(self) -> str:
-        return self.manifest.name
-
-    @property
-    def size_m(self) -> float:
-        """One body length: the start pose's larger extent (x or z), as sim/body.py's Body."""
-        return max(self.extent_x_m, self.extent_z_m)
 
     @property
     def control_period_s(self) -> float:
@@ -78,12 +58,6 @@ class ServoBody:
     @property
     def physics_steps_per_tick(self) -> int:
         return int(round(self.control_period_s / self.model.opt.timestep))
-
-    def make_data(self) -> mujoco.MjData:
-        d = mujoco.MjData(self.model)
-        mujoco.mj_resetDataKeyframe(self.model, d, 0)
-        mujoco.mj_forward(self.model, d)
-        return d
 
 
 def _fail(path, element, what) -> BodyError:
