@@ -23,7 +23,7 @@ ARM_CPUS  := cortex-m0plus cortex-m4 cortex-m7
 ARM_CFLAGS := -std=c11 -Os $(WARN) -mthumb -ffreestanding -ffunction-sections -fdata-sections \
               -Ifirmware/core -Ifirmware/hal
 
-.PHONY: core-rules check-arm-toolchain check-qemu qemu-test help venv ext native ctest cross firmware-size pytest test demo clean
+.PHONY: system-deps lock core-rules check-arm-toolchain check-qemu qemu-test help venv ext native ctest cross firmware-size pytest test demo clean
 
 help:
 	@echo "make demo           run the demo on the built-in simulated robot"
@@ -31,14 +31,30 @@ help:
 	@echo "make qemu-test      the C unit tests on a Cortex-M4 under qemu-system-arm"
 	@echo "make arduino-pio-check  the Arduino port against a mock API, Unity tests natively"
 	@echo "make firmware-size  text/data/bss of the core for each Cortex-M target"
+	@echo "make lock           refresh requirements.lock from pyproject.toml and requirements.in"
 	@echo "make clean          remove build products (keeps the venv)"
 
-# --- Python: venv, dependencies, editable install, extension -----------------------------
-$(VENV)/.stamp: pyproject.toml setup.py
+# --- Debian packages: installed when run as root, else the one apt-get line to run --------
+# tools/debian-packages.txt is the one list (.ci/run goes through it too).
+system-deps:
+	@tools/system-deps
+
+# --- Python: venv, locked dependencies, editable install, extension -----------------------
+# requirements.lock pins every package with its hashes (docs/install.md); pyproject.toml keeps
+# the compatible ranges for people who use nervo as a library. `make lock` refreshes the lock.
+$(VENV)/.stamp: requirements.lock pyproject.toml setup.py | system-deps
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip "setuptools>=68" wheel
-	$(VPY) -m pip install -q --no-build-isolation -e '.[test,ray]'
+	$(VPY) -m pip install -q --require-hashes -r requirements.lock
+	$(VPY) -m pip install -q --no-deps --no-build-isolation -e .
 	touch $@
+
+UV_VERSION := 0.13.15
+lock: $(VENV)/.stamp
+	$(VPY) -m pip install -q "uv==$(UV_VERSION)"
+	$(VENV)/bin/uv pip compile pyproject.toml requirements.in --extra test --extra ray \
+	    --universal --python-version 3.11 --generate-hashes -q -o requirements.lock
+	@echo "wrote requirements.lock; run make venv (or make test) to install from it"
 
 venv: $(VENV)/.stamp
 
@@ -122,13 +138,13 @@ firmware-size: cross
 pytest: ext
 	$(VPY) -m pytest
 
-test: ctest core-rules qemu-test firmware-builds arduino-pio-check pytest
+test: system-deps ctest core-rules qemu-test firmware-builds arduino-pio-check pytest
 
 # The main job on the built-in simulated robot, in two minutes or so (out/ is git-ignored):
 # evolve a gait for the virtual Dynamixel quadruped, compile it, upload it over the host link to
 # the real firmware driving the simulated servos, and compare its walk with the simulation's.
 DEMO := out/demo/quadruped_xl330
-demo: ext firmware-posix
+demo: system-deps ext firmware-posix
 	@mkdir -p $(DEMO)
 	@echo "== 1/6 one Matsuoka oscillator unit through the fixed-point C core"
 	$(NERVO) cpg --tau 1 --T 12 --b 2.5 --u0 1 --w 2 --h 0.01 --seconds 400 --csv out/cpg.csv --plot out/cpg.png
