@@ -14,7 +14,9 @@ written to a temporary file, fsynced, renamed over the old one, then the directo
 killed at any instant (SIGKILL during a write included) resumes from the last complete
 checkpoint and redoes at most one generation, reaching exactly the uninterrupted run's result.
 The JSON-lines log DIR/log.jsonl is rewritten from the checkpoint's history on resume, so it
-never holds a generation twice.
+never holds a generation twice. Its first line is a header, {"header": true, "versions": ...}:
+the versions the run started with (nervo.host.versions), and those of any resume that ran with
+others; `read_log` splits the two.
 
 API for `nervo evolve` (sim side):
 
@@ -40,6 +42,7 @@ from nervo.host import operators as ops
 from nervo.host.executors import SerialExecutor
 from nervo.host.genome import GenomeSpec
 from nervo.host.presets import Preset
+from nervo.host.versions import versions as run_versions
 
 CHECKPOINT = "checkpoint.npz"
 LOG = "log.jsonl"
@@ -100,6 +103,7 @@ class RunResult:
     best_generation: int
     consts: np.ndarray
     history: list[dict] = field(default_factory=list)
+    versions: dict = field(default_factory=dict)    # the versions the run started with
 
 
 @dataclass
@@ -114,6 +118,8 @@ class _State:
     best_generation: int
     evaluations: int
     history: list[dict]
+    versions: dict = field(default_factory=dict)     # those the run started with
+    resumed_with: list = field(default_factory=list)  # a resume's, when they differ
 
 
 def program_sizes(spec: GenomeSpec, population: np.ndarray) -> np.ndarray:
@@ -192,6 +198,8 @@ def _save(out_dir: Path, state: _State, spec: GenomeSpec, preset: Preset, seed: 
         "best_generation": state.best_generation,
         "evaluations": state.evaluations,
         "history": state.history,
+        "versions": state.versions,
+        "resumed_with": state.resumed_with,
     }
     buf = io.BytesIO()
     np.savez(buf, meta=np.array(json.dumps(meta)), population=state.population,
@@ -228,12 +236,37 @@ def _restore(out_dir: Path, spec: GenomeSpec, preset: Preset, seed: int) -> _Sta
     rng.bit_generator.state = meta["rng"]
     return _State(meta["generation"], arr["population"], arr["fitness"], rng, arr["consts"],
                   arr["best_genes"], float(meta["best_fitness"]), int(meta["best_generation"]),
-                  int(meta["evaluations"]), list(meta["history"]))
+                  int(meta["evaluations"]), list(meta["history"]),
+                  dict(meta.get("versions") or {}), list(meta.get("resumed_with") or []))
 
 
-def _write_log(out_dir: Path, history: list[dict]) -> None:
-    text = "".join(json.dumps(h) + "\n" for h in history)
+def _log_header(state_versions: dict, resumed_with: list) -> dict:
+    head = {"header": True, "versions": state_versions}
+    if resumed_with:
+        head["resumed_with"] = resumed_with
+    return head
+
+
+def _write_log(out_dir: Path, header: dict, history: list[dict]) -> None:
+    text = "".join(json.dumps(h) + "\n" for h in [header] + list(history))
     _atomic_write(out_dir / LOG, text.encode())
+
+
+def read_log(path) -> tuple[dict | None, list[dict]]:
+    """(header, entries) of a log.jsonl: the header line (None in a log written before headers
+    existed) and the per-generation entries. A torn last line (a kill during an append) is
+    skipped."""
+    header, entries = None, []
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        try:
+            doc = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(doc, dict) and doc.get("header") is True:
+            header = doc
+        elif isinstance(doc, dict):
+            entries.append(doc)
+    return header, entries
 
 
 def _append_log(out_dir: Path, entry: dict) -> None:
@@ -282,11 +315,18 @@ def run_evolution(evaluator: Any, spec: GenomeSpec, preset: Preset, *, generatio
             raise ValueError("resume needs out_dir")
         if (out / CHECKPOINT).exists():
             state = _restore(out, spec, preset, seed)
-            _write_log(out, state.history)
+            now = run_versions()
+            if now != state.versions and now not in state.resumed_with:
+                state.resumed_with.append(now)
+            _write_log(out, _log_header(state.versions, state.resumed_with), state.history)
     elif out is not None and (out / CHECKPOINT).exists():
         raise RunDirError(f"{out} already holds a run: pass --resume to continue it, or choose "
                          f"another directory")
 
+    started_with = state.versions if state is not None else run_versions()
+    resumed_with = state.resumed_with if state is not None else []
+    if out is not None and state is None:
+        _write_log(out, _log_header(started_with, resumed_with), [])
     executor.start(evaluator)
     try:
         while state is None or state.generation < generations:
@@ -315,7 +355,8 @@ def run_evolution(evaluator: Any, spec: GenomeSpec, preset: Preset, *, generatio
                      "wall_s": round(time.perf_counter() - t0, 6)}
             history = history + [entry]
             state = _State(gen + 1, population, np.asarray(fitness, dtype=np.float64), rng,
-                           consts, best_genes, best_f, best_gen, evals, history)
+                           consts, best_genes, best_f, best_gen, evals, history, started_with,
+                           resumed_with)
             if out is not None:
                 _save(out, state, spec, preset, seed)
                 _append_log(out, entry)
@@ -324,4 +365,5 @@ def run_evolution(evaluator: Any, spec: GenomeSpec, preset: Preset, *, generatio
     finally:
         executor.close()
     return RunResult(state.generation, state.population, state.fitness, state.best_genes,
-                     state.best_fitness, state.best_generation, state.consts, state.history)
+                     state.best_fitness, state.best_generation, state.consts, state.history,
+                     state.versions)

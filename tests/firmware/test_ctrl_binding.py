@@ -149,6 +149,20 @@ def _threads_of_this_process() -> int:
     return len(os.listdir("/proc/self/task"))
 
 
+def _threads_once_reaped(expected: int) -> int:
+    """The thread count, waiting (up to 5 s) for it to fall to expected: pthread_join returns
+    when the kernel clears the thread's tid, a moment before the task leaves /proc/self/task,
+    and on a loaded machine that moment shows (this test saw 3 threads for 2 once)."""
+    import time
+
+    deadline = time.monotonic() + 5.0
+    n = _threads_of_this_process()
+    while n > expected and time.monotonic() < deadline:
+        time.sleep(0.01)
+        n = _threads_of_this_process()
+    return n
+
+
 def test_pool_ticks_repeatedly_bit_exact_with_one_thread():
     images = _random_batch_images(24)
     one, pooled = _nvcore.CtrlBatch(images), _nvcore.CtrlBatch(images)
@@ -182,10 +196,10 @@ def test_dealloc_joins_a_live_pool():
     assert _threads_of_this_process() == before + 3     # the same ones, not new ones
     del batch
     gc.collect()
-    assert _threads_of_this_process() == before
+    assert _threads_once_reaped(before) == before
     for _ in range(20):                                  # no thread left behind by many batches
         _nvcore.CtrlBatch(images).tick(terms, nthread=3)
-    assert _threads_of_this_process() == before
+    assert _threads_once_reaped(before) == before
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from nervo.host import evolution, executors, genome, presets
+from nervo.host import evolution, executors, genome, presets, versions
 from nervo.host.toy_evaluator import ToyEvaluator
 
 SPEC = genome.GenomeSpec(2, 6, 4)
@@ -56,7 +56,9 @@ def test_checkpoint_resume_and_log(tmp_path):
     assert res.generation == 8
     assert np.array_equal(res.population, ref.population)
     assert np.array_equal(res.best_genes, ref.best_genes) and res.best_fitness == ref.best_fitness
-    lines = [json.loads(s) for s in (tmp_path / "log.jsonl").read_text().splitlines()]
+    header, lines = evolution.read_log(tmp_path / "log.jsonl")
+    assert header["versions"] == versions.versions()   # the run's versions, kept by the resume
+    assert "resumed_with" not in header                 # the resume ran with the same ones
     assert [e["generation"] for e in lines] == list(range(8))
     for e in lines:
         assert set(e) >= {"generation", "best", "mean", "evaluations", "wall_s"}
@@ -115,8 +117,8 @@ def test_sigkill_at_random_instants_then_resume_equals_uninterrupted(tmp_path, p
     assert np.array_equal(arrays["fitness"], ref.fitness)
     assert np.array_equal(arrays["best_genes"], ref.best_genes)
     assert meta["best_fitness"] == ref.best_fitness
-    lines = (tmp_path / "log.jsonl").read_text().splitlines()
-    assert [json.loads(s)["generation"] for s in lines] == list(range(gens))
+    header, lines = evolution.read_log(tmp_path / "log.jsonl")
+    assert header is not None and [e["generation"] for e in lines] == list(range(gens))
     assert not list(tmp_path.glob("*.tmp-*"))
 
 
@@ -176,3 +178,19 @@ def test_shared_evolution_options_run_and_resume(tmp_path):
     args = parser.parse_args(["--preset", "thesis", "--population", "6", "--generations", "3",
                               "--executor", "serial", "--resume", str(tmp_path)])
     assert run_from_args(args, ev, body).generation == 3
+
+
+def test_a_resume_with_other_versions_is_recorded_in_the_log_header(tmp_path, monkeypatch):
+    ev = ToyEvaluator(SPEC)
+    preset = presets.DEFAULT.with_(population=10, height=SPEC.height, trials=1)
+    evolution.run_evolution(ev, SPEC, preset, generations=2, seed=3, out_dir=tmp_path)
+    started = evolution.read_log(tmp_path / "log.jsonl")[0]["versions"]
+    other = dict(started, mujoco="0.0-other")
+    monkeypatch.setattr(evolution, "run_versions", lambda: other)
+    evolution.run_evolution(ev, SPEC, preset, generations=3, seed=3, out_dir=tmp_path,
+                            resume=True)
+    header, lines = evolution.read_log(tmp_path / "log.jsonl")
+    assert header["versions"] == started and header["resumed_with"] == [other]
+    assert [e["generation"] for e in lines] == [0, 1, 2]
+    meta, _ = evolution.load_checkpoint(tmp_path)
+    assert meta["versions"] == started and meta["resumed_with"] == [other]
