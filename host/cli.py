@@ -29,6 +29,8 @@ COMMAND_MODULES: list[str] = [
     "nervo.sim.replay",
     "nervo.sim.virtual_robot",
     "nervo.sim.servo_eval_cli",
+    "nervo.sim.evaluate_cli",
+    "nervo.sim.results_cli",
 ]
 
 

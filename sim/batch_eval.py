@@ -20,10 +20,14 @@ fall_penalty, charges a fall some body lengths; not the thesis, off by default).
 energy term (THESIS_NOTES section 5, "future work"): fitness -= energy_weight * sum over steps
 and joints of |ctrl change| (rad), which charges jumpy gaits; 0 by default.
 
-Trials (the default preset asks for 3): trial k starts from the start pose with every joint
-moved by a small offset drawn from (batch.trial_seed, k) -- the same offsets for every
-individual of the batch -- and the fitness is the trials' mean. Trial 0 of a 1-trial batch
-starts exactly at the start pose (the thesis: one deterministic evaluation).
+Trials (the default preset asks for 3): trial k is perturbed by a Perturbation drawn from
+(batch.trial_seed, k) alone -- the same trials for every individual of the batch --, and the
+fitness is the trials' mean. A perturbed trial moves every joint of the start pose and gives it
+a small start velocity, and scales every body's mass (and inertia) and every geom's sliding
+friction by a few per cent (docs/evaluate.md says why these ranges). Trial 0 of a 1-trial batch
+is not perturbed: the start pose exactly, the nominal model (the thesis: one deterministic
+evaluation). Masses and frictions go through mujoco.batch's per-simulation fields
+(Batch.expand, then set_const), never through copies of the model.
 
 Bit-exactness: each simulation's result depends only on its own gait and trial. Batch computes
 every simulation as a loop over one MjData would (mujoco/batch.py), CtrlBatch.tick is the same
@@ -45,7 +49,51 @@ from nervo.host.fixed import ONE
 from nervo.sim.episode import EpisodeStops, LoopTimes
 
 THESIS_STEPS = 10_000          # thesis table 5.1: 10,000 steps of h = 1 ms
-TRIAL_JOINT_NOISE_RAD = 0.02   # start-pose jitter of trials k >= 1 (default preset: 3 trials)
+_TRIAL_TAG = 0x7E1A            # mixed into the trial seed: thesis-body trials
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """The ranges a perturbed trial of a thesis body is drawn from (docs/evaluate.md).
+
+    joint_rad: each joint of the start pose moved by U(-a, a) rad (inside its limits).
+    joint_velocity_rad_s: each joint starts with a velocity U(-a, a) rad/s.
+    mass_scale: every body's mass, and its inertia, x U(lo, hi), per body.
+    friction_scale: every geom's sliding friction x U(lo, hi), one factor per trial (MuJoCo
+        takes the larger of two geoms' frictions, so a factor per geom would be masked).
+    """
+
+    joint_rad: float = 0.02
+    joint_velocity_rad_s: float = 0.05
+    mass_scale: tuple[float, float] = (0.97, 1.03)
+    friction_scale: tuple[float, float] = (0.95, 1.05)
+
+    def __post_init__(self):
+        import math
+
+        if not (math.isfinite(self.joint_rad) and self.joint_rad >= 0 and
+                math.isfinite(self.joint_velocity_rad_s) and self.joint_velocity_rad_s >= 0):
+            raise ValueError("joint_rad and joint_velocity_rad_s must be finite and >= 0")
+        for name in ("mass_scale", "friction_scale"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+                raise ValueError(f"perturbation {name} must be a range 0 < lo <= hi, got "
+                                 f"({lo}, {hi})")
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+
+@dataclass
+class Trials:
+    """K perturbed trials' parameters, as drawn (arrays with K rows)."""
+
+    joint_rad: np.ndarray             # (K, J) start-pose offsets
+    joint_velocity_rad_s: np.ndarray  # (K, J) start velocities
+    mass_scale: np.ndarray            # (K, nbody), the world body's 1
+    friction_scale: np.ndarray        # (K,)
 
 
 @dataclass
@@ -72,11 +120,14 @@ class PopulationEvaluator:
       trials: None uses batch.trials (the preset's); an int overrides it.
       fall_penalty: body lengths charged to an individual that falls (0: the thesis's S = D,
         a fall only ends the evaluation). Not the thesis: an option for the default preset.
+      perturbation: the ranges of a perturbed trial (batches of 2 or more trials); None keeps
+        every trial nominal.
     """
 
     def __init__(self, body: str, terrain: str = "flat", *, steps: int = THESIS_STEPS,
                  nthread: int = 2, energy_weight: float = 0.0, trials: int | None = None,
-                 fall_penalty: float = 0.0, stop_on_fall: bool = True):
+                 fall_penalty: float = 0.0, stop_on_fall: bool = True,
+                 perturbation: Perturbation | None = Perturbation()):
         if steps < 1:
             raise ValueError(f"steps must be >= 1, got {steps}")
         if nthread < 1:
@@ -89,6 +140,7 @@ class PopulationEvaluator:
         self.trials = trials
         self.fall_penalty = float(fall_penalty)
         self.stop_on_fall = bool(stop_on_fall)
+        self.perturbation = perturbation
         self._lazy = None
 
     # picklable: drop the MuJoCo objects, rebuild them where evaluate() runs
@@ -104,8 +156,12 @@ class PopulationEvaluator:
             from nervo.sim.terminals import ThesisTerminals
 
             body = load_body(self.body_name, self.terrain)
+            m = body.model
             self._lazy = {"body": body, "terminals": ThesisTerminals(body),
-                          "fall": FallRule(body), "batches": {}}
+                          "fall": FallRule(body), "batches": {},
+                          "nominal": {"body_mass": m.body_mass.copy(),
+                                      "body_inertia": m.body_inertia.copy(),
+                                      "geom_friction": m.geom_friction.copy()}}
         return self._lazy
 
     @property
@@ -130,14 +186,34 @@ class PopulationEvaluator:
         return cache[nsim]
 
     # --- the core loop -------------------------------------------------------------------
-    def run_images(self, images: list[bytes], joint_offsets_rad: np.ndarray | None = None,
-                   steps: int | None = None, record=None,
+    def apply_trials(self, b, trials: "Trials | None", trial_of) -> None:
+        """Each simulation's masses and frictions: its trial's (trial_of[s] of trials), or the
+        nominal model's when trials is None (a cached Batch may hold an earlier call's)."""
+        nom = self._setup()["nominal"]
+        if trials is None:
+            if b.expanded("body_mass") is None:
+                return                      # never perturbed: the shared model's fields
+            ms = np.ones((b.nsim, nom["body_mass"].shape[0]))
+            fs = np.ones(b.nsim)
+        else:
+            ms = trials.mass_scale[trial_of]
+            fs = trials.friction_scale[trial_of]
+        b.expand("body_mass")[:] = nom["body_mass"][None] * ms
+        b.expand("body_inertia")[:] = nom["body_inertia"][None] * ms[:, :, None]
+        fr = b.expand("geom_friction")
+        fr[:] = nom["geom_friction"][None]
+        fr[:, :, 0] = nom["geom_friction"][None, :, 0] * fs[:, None]
+        b.set_const()
+
+    def run_images(self, images: list[bytes], trials: "Trials | None" = None,
+                   trial_of=None, steps: int | None = None, record=None,
                    profile: dict | None = None) -> Episode:
         """Simulate one gait image per simulation, all together.
 
         Args:
           images: gait image bytes, one per simulation.
-          joint_offsets_rad: (n_sims, n_joints) start-pose joint offsets, or None.
+          trials: perturbed trials (draw_trials), or None for the nominal start and model.
+          trial_of: (n_sims,) the trial of each simulation (with trials).
           steps: overrides self.steps.
           record: optional callable(step, qpos (n_sims, nq) view, active) called after
             each step (replay uses it for frames; None in evolution).
@@ -159,15 +235,20 @@ class PopulationEvaluator:
         man = body.manifest
         ctrl_batch = _nvcore.CtrlBatch(list(images), expect_body=man)
         b = self._batch(n)
+        if trials is not None:
+            trial_of = np.asarray(trial_of, dtype=np.int64).reshape(n)
+        self.apply_trials(b, trials, trial_of)
         b.reset(keyframe=np.zeros(n, dtype=np.int32), stage=mujoco.mjtStage.mjSTAGE_NONE)
         qpos, ctrl = b.bind("qpos"), b.bind("ctrl")
-        if joint_offsets_rad is not None:
-            off = np.asarray(joint_offsets_rad, dtype=np.float64).reshape(n, man.n_joints)
-            lo = np.asarray(man.joint_lo_rad)
-            hi = np.asarray(man.joint_hi_rad)
-            q = np.clip(qpos[:, body.joint_qpos_adr] + off, lo, hi)
-            qpos[:, body.joint_qpos_adr] = q
-            ctrl[:, :] = q
+        # the start pose inside the joint limits, the actuators holding it (a trial's offsets
+        # and start velocities on top)
+        q = qpos[:, body.joint_qpos_adr]
+        if trials is not None:
+            q = q + trials.joint_rad[trial_of]
+            b.bind("qvel")[:, body.joint_dof_adr] = trials.joint_velocity_rad_s[trial_of]
+        q = np.clip(q, np.asarray(man.joint_lo_rad), np.asarray(man.joint_hi_rad))
+        qpos[:, body.joint_qpos_adr] = q
+        ctrl[:, :] = q
         b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
         sd = b.bind("sensordata")
         cog_x = body.sensor_adr["cog.pos"][0]
@@ -211,18 +292,33 @@ class PopulationEvaluator:
                        stops.x_end)
 
     # --- the evaluator protocol ------------------------------------------------------------
-    def images_for(self, batch) -> list[bytes]:
-        man = self.manifest
-        return [gait_build.build_gait_image(batch.spec, batch.genes[k], batch.consts, man)[0]
-                .to_bytes() for k in range(len(batch))]
+    def image_for(self, spec, genes, consts) -> bytes:
+        return gait_build.build_gait_image(spec, genes, consts, self.manifest)[0].to_bytes()
 
-    def trial_offsets(self, trial_seed: int, trials: int) -> np.ndarray:
-        """(trials, n_joints) start-pose joint offsets: zero for trial 0 of a single trial."""
+    def images_for(self, batch) -> list[bytes]:
+        return [self.image_for(batch.spec, batch.genes[k], batch.consts)
+                for k in range(len(batch))]
+
+    def draw_trials(self, trial_seed: int, trials: int) -> Trials | None:
+        """K perturbed trials from (trial_seed, k) alone; None for a single trial or no
+        perturbation (the thesis: one deterministic evaluation)."""
+        p = self.perturbation
+        if trials == 1 or p is None:
+            return None
+        m = self.body.model
         nj = self.manifest.n_joints
-        if trials == 1:
-            return np.zeros((1, nj))
-        rng = np.random.default_rng([int(trial_seed), 0x7E1A])
-        return rng.uniform(-TRIAL_JOINT_NOISE_RAD, TRIAL_JOINT_NOISE_RAD, size=(trials, nj))
+        out = {k: [] for k in ("q", "v", "m", "f")}
+        for k in range(trials):
+            rng = np.random.default_rng([int(trial_seed) & 0xFFFFFFFFFFFFFFFF, _TRIAL_TAG, k])
+            out["q"].append(rng.uniform(-p.joint_rad, p.joint_rad, size=nj))
+            out["v"].append(rng.uniform(-p.joint_velocity_rad_s, p.joint_velocity_rad_s,
+                                        size=nj))
+            ms = rng.uniform(*p.mass_scale, size=m.nbody)
+            ms[0] = 1.0
+            out["m"].append(ms)
+            out["f"].append(rng.uniform(*p.friction_scale))
+        return Trials(np.array(out["q"]), np.array(out["v"]), np.array(out["m"]),
+                      np.array(out["f"]))
 
     def fitness_of(self, ep: Episode) -> np.ndarray:
         f = ep.distance_m - self.energy_weight * ep.energy_rad
@@ -230,20 +326,21 @@ class PopulationEvaluator:
             f = f - self.fall_penalty * self.body.size_m * ep.fell
         return np.where(np.isfinite(f), f, np.nan)
 
+    def evaluate_images(self, images: list[bytes], trial_seed: int, trials: int):
+        """Per-trial results of images: (fitness, distance_m, fell), each (trials, len)."""
+        k = len(images)
+        drawn = self.draw_trials(trial_seed, trials)
+        sims = [img for _ in range(trials) for img in images]   # sim = trial * k + individual
+        ep = self.run_images(sims, drawn, np.repeat(np.arange(trials), k))
+        return (self.fitness_of(ep).reshape(trials, k), ep.distance_m.reshape(trials, k),
+                ep.fell.reshape(trials, k))
+
     def evaluate_info(self, batch):
         """(fitness, fell, distance_m), each (len(batch),): fitness as evaluate(); fell if any
         trial fell; distance the trials' mean distance."""
         trials = int(self.trials or batch.trials or 1)
-        images = self.images_for(batch)
-        k = len(images)
-        offsets = self.trial_offsets(batch.trial_seed, trials)
-        # simulation s = trial * k + individual
-        sims = [img for _ in range(trials) for img in images]
-        off = np.repeat(offsets, k, axis=0)
-        ep = self.run_images(sims, off)
-        fitness = self.fitness_of(ep).reshape(trials, k).mean(axis=0)
-        return (fitness, ep.fell.reshape(trials, k).any(axis=0),
-                ep.distance_m.reshape(trials, k).mean(axis=0))
+        f, dist, fell = self.evaluate_images(self.images_for(batch), batch.trial_seed, trials)
+        return f.mean(axis=0), fell.any(axis=0), dist.mean(axis=0)
 
     def evaluate(self, batch) -> np.ndarray:
         return self.evaluate_info(batch)[0]
@@ -251,4 +348,4 @@ class PopulationEvaluator:
     __call__ = evaluate
 
 
-__all__ = ["Episode", "PopulationEvaluator", "THESIS_STEPS"]
+__all__ = ["Episode", "Perturbation", "PopulationEvaluator", "THESIS_STEPS", "Trials"]

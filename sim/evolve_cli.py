@@ -56,6 +56,7 @@ def add_parser(subparsers) -> None:
                         f"height {QUICK['height']} (not with --preset thesis; each unless "
                         f"given)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_selection_arguments(p)
     add_evolution_arguments(p)
     # one process, the Batch's threads do the parallel work (FIELD_NOTES: 2 threads here);
     # --workers K sets those threads (serial) or the worker processes (--executor local)
@@ -178,11 +179,13 @@ def _formulas(spec, genes, consts, manifest) -> list[str]:
 def write_best(out: Path, spec, genes, consts, manifest, info: dict) -> None:
     """best.gait and best.json of one chromosome."""
     from nervo.host import gait_build, genome
+    from nervo.host.versions import versions
 
     image, sizes = gait_build.build_gait_image(spec, genes, consts, manifest)
     image.save(out / "best.gait")
     d = genome.decode(spec, genes)
     doc = dict(info)
+    doc["versions"] = info.get("versions") or versions()   # the run's (nervo.host.versions)
     doc.update({
         "body": manifest.name,
         "neurons": [f"joint {j} {manifest.joint_names[j]} {'extensor' if i % 2 == 0 else 'flexor'}"
@@ -195,6 +198,14 @@ def write_best(out: Path, spec, genes, consts, manifest, info: dict) -> None:
         "program_bytes": [int(s.bytes) for s in sizes],
     })
     (out / "best.json").write_text(json.dumps(doc, indent=1) + "\n")
+
+
+def held_out_brief(held_out: dict | None) -> dict | None:
+    """The summary line's share of the held-out figures (not every candidate's)."""
+    if held_out is None:
+        return None
+    return {k: held_out[k] for k in ("trials", "falls", "worst_m", "median_m")
+            if k in held_out}
 
 
 def plot_fitness(history: list[dict], path: Path, title: str) -> None:
@@ -216,6 +227,81 @@ def plot_fitness(history: list[dict], path: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+SELECT_SEED = 20_261_213       # held-out trials that choose best.gait (not evaluate's seed)
+
+
+def add_selection_arguments(p) -> None:
+    g = p.add_argument_group("choosing best.gait by held-out perturbed trials")
+    g.add_argument("--select-trials", type=int, default=None, metavar="K",
+                   help="perturbed trials each candidate runs before one is shipped as "
+                        "best.gait (default 10, --quick 4; 0: ship the best by training "
+                        "fitness)")
+    g.add_argument("--select-top", type=int, default=None, metavar="N",
+                   help="candidates: the best ever, the best upright and the final "
+                        "generation's N best (default 8, --quick 4)")
+
+
+def select_by_held_out(ev, spec, consts, candidates: list[tuple[str, np.ndarray]],
+                       trials: int, seed: int = SELECT_SEED):
+    """The candidate to ship: each of them (label, genes) runs the same `trials` perturbed
+    trials, drawn from a seed that neither training nor `nervo evaluate` uses; the one with the
+    fewest falls wins, then the best worst trial, then the best median. Returns (label, genes,
+    the winner's figures, every candidate's figures)."""
+    from nervo.sim.evaluate_cli import summary
+
+    images = [ev.image_for(spec, g, consts) for _, g in candidates]
+    _, dist, fell = ev.evaluate_images(images, seed, trials)
+    table = []
+    for k, (label, _) in enumerate(candidates):
+        ok = np.isfinite(dist[:, k]).all()
+        fig = summary(dist[:, k], fell[:, k], ev.body.size_m) if ok else None
+        table.append({"candidate": label, **(fig or {"trials": trials, "falls": trials})})
+    def key(k):
+        f = table[k]
+        return (-f["falls"], f.get("worst_m", -np.inf), f.get("median_m", -np.inf))
+    win = max(range(len(candidates)), key=key)
+    return candidates[win][0], candidates[win][1], table[win], table
+
+
+def candidates_of(result, watch, top: int) -> list[tuple[str, np.ndarray]]:
+    """(label, genes): the best ever, the best upright so far, and the last generation's `top`
+    best by fitness, each once."""
+    from nervo.host import operators as ops
+
+    out = [("best ever", result.best_genes)]
+    if watch is not None and watch.best_upright is not None:
+        out.append(("best upright", watch.best_upright[1]))
+    order = np.argsort(-ops.clean_fitness(result.fitness), kind="stable")[:top]
+    out += [(f"last generation #{r + 1}", result.population[i]) for r, i in enumerate(order)]
+    seen, unique = set(), []
+    for label, g in out:
+        key = np.asarray(g).tobytes()
+        if key not in seen:
+            seen.add(key)
+            unique.append((label, np.asarray(g)))
+    return unique
+
+
+def choose_best(args, ev, spec, result, watch):
+    """(genes, which, held_out figures or None): best.gait's chromosome. With --select-trials
+    0, the best by training fitness (the best upright one when the best ever fell)."""
+    quick = bool(getattr(args, "quick", False))
+    trials = args.select_trials if args.select_trials is not None else (4 if quick else 10)
+    top = args.select_top if args.select_top is not None else (4 if quick else 8)
+    if trials > 0:
+        label, genes, fig, table = select_by_held_out(ev, spec, result.consts,
+                                                      candidates_of(result, watch, top),
+                                                      trials)
+        return genes, f"{label}, chosen by {trials} held-out perturbed trials", \
+            {"seed": SELECT_SEED, **fig, "candidates": table}
+    genes, which = result.best_genes, "best ever"
+    if watch is not None and watch.best_upright is not None and \
+            watch.best_upright[0] < result.best_fitness:
+        # the best ever fell (else it would be the best upright): ship the best upright one
+        genes, which = watch.best_upright[1], "best upright (the best ever fell)"
+    return genes, which, None
 
 
 def cmd_evolve(args) -> int:
@@ -300,21 +386,17 @@ def cmd_evolve(args) -> int:
             bar.close()
     wall = time.perf_counter() - t0
 
-    genes, which = result.best_genes, "best ever"
-    if watch is not None and watch.best_upright is not None and \
-            watch.best_upright[0] < result.best_fitness:
-        # the best ever fell (else it would be the best upright): ship the best upright one
-        genes, which = watch.best_upright[1], "best upright (the best ever fell)"
+    genes, which, held_out = choose_best(args, evaluator, spec, result, watch)
     info = {"selected": which, "best_fitness": result.best_fitness,
             "best_generation": result.best_generation, "generations": result.generation,
-            "options": options}
+            "options": options, "versions": result.versions, "held_out": held_out}
     write_best(out, spec, genes, result.consts, manifest, info)
     plot_fitness(result.history, out / "fitness.png",
                  f"{manifest.name}, preset {preset.name}, seed {args.seed}")
     gens_here = result.generation - len(prior)
     summary = {"out": str(out), "generations": result.generation,
                "best_fitness": result.best_fitness, "best_generation": result.best_generation,
-               "selected": which, "wall_s": round(wall, 2),
+               "selected": which, "held_out": held_out_brief(held_out), "wall_s": round(wall, 2),
                "s_per_generation": round(wall / max(gens_here, 1), 3),
                "first_gait": watch.first if watch is not None else None}
     print(json.dumps(summary))

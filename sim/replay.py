@@ -472,8 +472,13 @@ def cmd_replay(args) -> int:
     from nervo.host.manifest import ManifestError
     from nervo.sim.servo_eval import is_servo_body
 
+    from nervo.host.versions import mujoco_mismatch
+
     image = gait_build.load_gait(args.gait)
     body = args.body or body_of_image(image.body_name)
+    warning = mujoco_mismatch(args.gait)
+    if warning:
+        print(warning, file=sys.stderr)
     if not args.seconds > 0:
         raise CliError("--seconds must be > 0")
     try:

@@ -1,15 +1,12 @@
-"""`nervo evaluate-servo` and `nervo evolve-servo`: servo bodies with domain randomization
-(issue 5, items 5-7; docs/servo_evolution.md).
+"""`nervo evolve-servo`, and the servo bodies' options that `nervo evaluate` and `nervo replay`
+share: domain randomization and the servo model (docs/servo_evolution.md).
 
     nervo evolve-servo quadruped_xl330 --out runs/quad --generations 60
-    nervo evaluate-servo runs/quad/best.gait --body quadruped_xl330 --trials 20 --json
-    nervo evaluate-servo runs/quad/best.gait --body quadruped_xl330 --terrain ramp --trials 20
+    nervo evaluate runs/quad/best.gait --trials 20 --json        # sim/evaluate_cli.py
 
 evolve-servo is `nervo evolve` (sim/evolve_cli.py: the same options, run directory and files)
 with the servo evaluator (sim/servo_eval.py): the controller at the board's rate, the firmware's
-terminals, latency, goal clamps, and K randomized trials per individual. evaluate-servo is the
-held-out check: fresh randomized trials (a seed never used in training), per-trial distances,
-the worst and the median.
+terminals, latency, goal clamps, and K randomized trials per individual.
 """
 from __future__ import annotations
 
@@ -138,20 +135,6 @@ def make_evaluator(args, body: str, trials=None):
 def add_parser(subparsers) -> None:
     from nervo.host.evolve_options import add_evolution_arguments
 
-    p = subparsers.add_parser(
-        "evaluate-servo", help="held-out randomized check of a gait on a servo body",
-        description="Run a gait image on a servo body in K fresh randomized trials and print "
-                    "the per-trial distances, the worst and the median (docs/servo_evolution.md).")
-    p.add_argument("gait", help="gait image file (best.gait of a run), or a run directory of "
-                                "evolve-servo (its best.gait, or while it runs its best upright "
-                                "individual so far)")
-    p.add_argument("--body", required=True, help="servo body name or manifest path")
-    p.add_argument("--seed", type=int, default=HELD_OUT_SEED,
-                   help=f"trial seed (default {HELD_OUT_SEED}, never a training seed)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    add_randomization_arguments(p)
-    p.set_defaults(func=cmd_evaluate)
-
     q = subparsers.add_parser(
         "evolve-servo", help="evolve a gait for a servo body, randomized (as nervo evolve)",
         description="nervo evolve for a servo body: the board's control rate, the firmware's "
@@ -161,52 +144,15 @@ def add_parser(subparsers) -> None:
     q.add_argument("--height", type=int, default=None,
                    help="program tree height (default: the manifest's board.program_height)")
     q.add_argument("--no-progress", action="store_true")
+    from nervo.sim.evolve_cli import add_selection_arguments
+
+    add_selection_arguments(q)
     add_randomization_arguments(q)
     add_evolution_arguments(q)
     q.set_defaults(executor="serial", func=cmd_evolve_servo)
 
 
-def cmd_evaluate(args) -> int:
-    from nervo.host import gait_build
-    from nervo.host.cli import CliError
-
-    trials = args.trials or 20
-    if trials < 1:
-        raise CliError("--trials must be >= 1")
-    if not (args.loads or args.imu):
-        _terminal_set_from(args)
-    ev = make_evaluator(args, args.body, trials)
-    image = _gait_of(args.gait, ev)
-    man = ev.manifest
-    if image.n_terminals != len(man.terminal_names):
-        raise CliError(f"{args.gait} reads {image.n_terminals} terminals; {man.name} evaluated "
-                       f"with {len(man.terminal_names)} (add or drop --loads / --imu)")
-    if int(image.step_us) != ev.control_period_us:
-        print(f"warning: the gait's CPG step is {image.step_us} us, the board's control period "
-              f"{ev.control_period_us} us", file=sys.stderr)
-    t = time.perf_counter()
-    f, dist, fell = ev.evaluate_images([image.to_bytes()], args.seed, trials)
-    d = dist[:, 0]
-    out = {"gait": str(args.gait), "body": man.name, "terrain": args.terrain,
-           "trials": trials, "seed": args.seed,
-           "randomization": ev.randomization.to_dict() if ev.randomization else None,
-           "distance_m": [round(float(v), 4) for v in d],
-           "fell": [bool(v) for v in fell[:, 0]],
-           "worst_m": float(d.min()), "median_m": float(np.median(d)), "mean_m": float(d.mean()),
-           "body_length_m": ev.body.size_m,
-           "worst_body_lengths": float(d.min() / ev.body.size_m),
-           "wall_s": round(time.perf_counter() - t, 2)}
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, (v, fl) in enumerate(zip(d, fell[:, 0])):
-            print(f"trial {k:2d}: {v:+.3f} m{'  fell' if fl else ''}")
-        print(f"worst {out['worst_m']:.3f} m, median {out['median_m']:.3f} m "
-              f"({out['worst_body_lengths']:.2f} body lengths of {ev.body.size_m:.3f} m worst)")
-    return 0
-
-
-def _terminal_set_from(args) -> None:
+def terminal_set_from(args) -> None:
     """Neither --loads nor --imu: take the terminal set the gait was evolved on, from a run
     directory's run.json or from how many terminals the image reads (terminal_set_of)."""
     from nervo.host import gait_build
@@ -224,7 +170,7 @@ def _terminal_set_from(args) -> None:
         pass    # as asked: the check below says what does not fit
 
 
-def _gait_of(path, ev):
+def gait_of(path, ev):
     """A gait image file, or a run directory's best.gait or (running) best upright so far."""
     from nervo.host import evolution, gait_build
     from nervo.host import genome as gn
@@ -311,9 +257,16 @@ def cmd_evolve_servo(args) -> int:
                "time_scale": ev.time_scale, "fall_penalty": args.fall_penalty}
     # the settings a gait of this run is built with, for nervo compile RUN_DIR while it runs
     from nervo.host.gait_build import RUN_FILE
+    from nervo.host.versions import versions
 
     run = {"kind": "evolve-servo", "manifest": args.body, "loads": ev.loads, "imu": ev.imu,
-           "step_us": ev.control_period_us, "time_scale": ev.time_scale}
+           "step_us": ev.control_period_us, "time_scale": ev.time_scale,
+           "versions": versions()}
+    if args.resume and (out / RUN_FILE).is_file():     # a resume keeps the start's versions
+        try:
+            run["versions"] = json.loads((out / RUN_FILE).read_text())["versions"]
+        except (OSError, ValueError, KeyError):
+            pass
     tmp = out / (RUN_FILE + ".tmp")
     tmp.write_text(json.dumps(run, indent=1) + "\n")
     tmp.replace(out / RUN_FILE)
@@ -333,17 +286,16 @@ def cmd_evolve_servo(args) -> int:
                                          executor=watch, on_generation=on_generation)
     except evolution.RunDirError as exc:
         raise CliError(str(exc)) from None
-    genes, which = result.best_genes, "best ever"
-    if watch.best_upright is not None and watch.best_upright[0] < result.best_fitness:
-        genes, which = watch.best_upright[1], "best upright (the best ever fell)"
+    genes, which, held_out = evolve_cli.choose_best(args, ev, spec, result, watch)
     info = {"selected": which, "best_fitness": result.best_fitness,
             "best_generation": result.best_generation, "generations": result.generation,
-            "options": options}
+            "options": options, "versions": result.versions, "held_out": held_out}
     write_best_servo(out, ev, spec, genes, result.consts, info)
     evolve_cli.plot_fitness(result.history, out / "fitness.png",
                             f"{man.name}, preset {preset.name}, seed {args.seed}, randomized")
     print(json.dumps({"out": str(out), "generations": result.generation,
                       "best_fitness": result.best_fitness, "selected": which,
+                      "held_out": evolve_cli.held_out_brief(held_out),
                       "wall_s": round(time.perf_counter() - t0, 1),
                       "first_gait": watch.first}))
     return 0

@@ -90,10 +90,10 @@ def test_trials_average_and_pickle():
     batch = _batch("luxo2", 3, trials=2)
     ev = PopulationEvaluator("luxo2", steps=200, nthread=2)
     f = ev.evaluate(batch)
-    # trials start from jittered poses, the same for every individual: rebuild by hand
-    off = ev.trial_offsets(batch.trial_seed, 2)
+    # trials are perturbed the same way for every individual: rebuild them one by one
+    drawn = ev.draw_trials(batch.trial_seed, 2)
     images = ev.images_for(batch)
-    per_trial = [ev.run_images(images, np.tile(off[t], (3, 1))).distance_m for t in range(2)]
+    per_trial = [ev.run_images(images, drawn, [t] * 3).distance_m for t in range(2)]
     assert np.array_equal(f, np.mean(per_trial, axis=0))
     assert not np.array_equal(per_trial[0], per_trial[1])
     clone = pickle.loads(pickle.dumps(ev))          # the Batch is rebuilt lazily
@@ -139,3 +139,36 @@ def test_a_diverged_simulation_counts_as_a_fall_at_its_last_good_state():
     assert ep.fell.tolist() == [False, True, False]
     assert ep.steps[1] < 300 and np.isfinite(ep.distance_m[1])
     assert np.array_equal(ep.distance_m[[0, 2]], clean.distance_m[[0, 2]])
+
+
+def test_a_perturbed_trial_is_the_same_alone_in_a_batch_and_after_one():
+    """Each simulation gets its own trial's masses and friction through the Batch's
+    per-simulation fields: one trial run alone equals it inside a batch of others, and a
+    nominal run on a Batch that held perturbed trials is the nominal model again."""
+    batch = _batch("frog", 2, seed=5)
+    ev = PopulationEvaluator("frog", steps=400, nthread=2)
+    images = ev.images_for(batch)
+    nominal = ev.run_images(images).distance_m
+    drawn = ev.draw_trials(batch.trial_seed, 3)
+    assert (drawn.mass_scale[:, 1:] != 1).all() and (drawn.friction_scale != 1).all()
+    together = ev.run_images(images * 3, drawn, np.repeat(np.arange(3), 2)).distance_m
+    for t in range(3):
+        alone = ev.run_images(images, drawn, [t, t]).distance_m
+        assert np.array_equal(alone, together[2 * t:2 * t + 2])
+    assert not np.array_equal(together[:2], nominal)        # a perturbation changes the walk
+    assert np.array_equal(ev.run_images(images).distance_m, nominal)   # the same Batch, reset
+
+
+def test_masses_and_friction_of_a_trial_reach_the_physics():
+    """Only the model's masses (or only its friction) perturbed: the walk changes, so both
+    reach the simulation and not just the start pose."""
+    from nervo.sim.batch_eval import Perturbation
+
+    batch = _batch("frog", 1, seed=5)
+    for p in (Perturbation(joint_rad=0, joint_velocity_rad_s=0, friction_scale=(1, 1)),
+              Perturbation(joint_rad=0, joint_velocity_rad_s=0, mass_scale=(1, 1))):
+        ev = PopulationEvaluator("frog", steps=400, nthread=2, perturbation=p)
+        images = ev.images_for(batch)
+        drawn = ev.draw_trials(7, 2)
+        assert not np.array_equal(ev.run_images(images, drawn, [0]).distance_m,
+                                  ev.run_images(images).distance_m)

@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 
-from nervo.host import evolution, gait_image
+from nervo.host import evolution, gait_image, versions
 from nervo.host.cli import main
 from nervo.sim.replay import replay
 
@@ -16,7 +16,8 @@ def test_short_evolution_improves_and_writes_files(tmp_path, capsys):
                "--no-progress"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    header, log = evolution.read_log(out / "log.jsonl")
+    assert header["versions"]["mujoco"] == versions.versions()["mujoco"]
     assert [e["generation"] for e in log] == [0, 1, 2, 3]
     # elitism keeps the best: best ever rises above generation 0's best on this budget
     assert log[-1]["best_ever"] > log[0]["best"]
@@ -29,12 +30,27 @@ def test_short_evolution_improves_and_writes_files(tmp_path, capsys):
     assert (out / "fitness.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     img = gait_image.GaitImage.load(out / "best.gait")
     assert img.body_name == "luxo2"
+    # best.gait is the candidate that did best in held-out perturbed trials, and its recorded
+    # figures are what those trials give it
+    held = doc["held_out"]
+    table = held["candidates"]
+    assert held["trials"] == 10 and len(table) >= 3
+    rank = lambda f: (-f["falls"], f.get("worst_m", float("-inf")), f.get("median_m", 0))
+    assert rank(held) == max(rank(f) for f in table)
+    from nervo.sim.batch_eval import PopulationEvaluator
+    from nervo.sim.evolve_cli import SELECT_SEED
+
+    ev = PopulationEvaluator("luxo2", steps=250)
+    _, dist, _ = ev.evaluate_images([img.to_bytes()], SELECT_SEED, 10)
+    assert [round(float(v), 6) for v in dist[:, 0]] == held["distance_m"]
+    assert summary["held_out"]["worst_m"] == held["worst_m"]
 
 
 def test_thesis_gait_replays_to_its_fitness(tmp_path, capsys):
     out = tmp_path / "t"
     assert main(["evolve", "luxo2", "--preset", "thesis", "--population", "4", "--generations",
-                 "1", "--steps", "300", "--out", str(out), "--no-progress"]) == 0
+                 "1", "--steps", "300", "--out", str(out), "--no-progress",
+                 "--select-trials", "0"]) == 0      # the best by training fitness
     meta, arrays = evolution.load_checkpoint(out)
     best = float(np.max(arrays["fitness"]))
     res, _, _ = replay((out / "best.gait").read_bytes(), "luxo2", seconds=0.3)
