@@ -24,7 +24,7 @@ RUNNING = 2
 STOP_NONE = 0
 INST_FAST_SYNC_READ = 0x8A
 ADDR_GOAL_POSITION = 116
-WALL_GUARD_S = 300.0
+WALL_GUARD_S = 900.0      # per wait: only a hang gets near it (a loaded 2-core machine took 300)
 BODY = "quadruped_xl330"
 
 

@@ -128,7 +128,7 @@ def find_firmware(path: str | os.PathLike | None = None, *, build: bool = True,
 
 # ---- the body and its servos --------------------------------------------------------------
 
-def load_world_body(body: str, terrain: str = "flat"):
+def load_world_body(body: str, terrain: str = "flat", timestep_s: float | None = None):
     """(compiled body, its servo map) for a thesis body (sim/body.py) or a servo body
     (sim/servo_body.py). The map is what `nervo servo-map set --from-manifest BODY` sends."""
     from nervo.host.cli import CliError
@@ -155,7 +155,8 @@ def load_world_body(body: str, terrain: str = "flat"):
             from nervo.sim.servo_body import load_servo_body
 
             variant = body.split(":", 1)[1] if ":" in body and not Path(body).exists() else None
-            b = load_servo_body(name, terrain, variant=variant)
+            kw = {} if timestep_s is None else {"timestep_s": timestep_s}
+            b = load_servo_body(name, terrain, variant=variant, **kw)
         else:
             from nervo.sim.body import load_body
 
@@ -234,17 +235,28 @@ class VirtualRobot:
     def __init__(self, body: str, *, terrain: str = "flat", firmware: str | None = None,
                  storage: str | None = None, bus_log: IO[str] | None = None,
                  speed: float = 0.0, overload_after_s: float = 1.0,
-                 firmware_stderr: IO | int | None = None, limp_start: bool = False) -> None:
+                 firmware_stderr: IO | int | None = None, limp_start: bool = False,
+                 trial=None) -> None:
         from nervo.sim.dxl_bus import DxlBus, SimClock
 
         if not speed >= 0.0 or not math.isfinite(speed):
             raise ValueError(f"speed must be >= 0 (0: as fast as possible), got {speed}")
         self.body_name = body
         self.terrain = terrain
-        self.body, self.servo_map = load_world_body(body, terrain)
+        self.body, self.servo_map = load_world_body(
+            body, terrain, None if trial is None else trial.timestep_s)
+        # trial: a MatchedTrial (sim/matched_trial.py), the evaluator's randomized trial k
+        self.trial = trial
+        if trial is not None:
+            trial.apply_model(self.body)
         self.world, self.servos = build_servos(self.body, self.servo_map,
                                                overload_after_s=overload_after_s,
                                                hold_until_armed=not limp_start)
+        if trial is not None:
+            from nervo.host.servo_map_cli import MODELS as MAP_MODELS
+
+            trial.wrap(self.world, self.servos,
+                       [MAP_MODELS[j.model].ticks_per_rad for j in self.servo_map.joints])
         self.limp_start = bool(limp_start)
         self._release_fns: list = []
         protocol = self.servos[0].protocol
@@ -281,6 +293,8 @@ class VirtualRobot:
         # the IMU the firmware reads over the clock channel (protocol 2), computed with the
         # evaluator's code (sim/onboard_terminals.py) from this world's sensordata
         self.imu = _body_imu(self.body)
+        if trial is not None:
+            self.imu = trial.delayed_imu(self.imu)
         self.imu_fail = False          # answer `imu <seq> fail` (fault injection)
         self.imu_reads = 0             # IMU requests answered
         self.imu_log: list | None = None   # a list to record (t_ns, [p, r, pr, rr]) answers
@@ -794,6 +808,10 @@ def cmd_virtual_robot(args) -> int:
         from nervo.host.export_cli import read_checked_image
 
         gait, _ = read_checked_image(args.gait)
+    if args.matched_trials and (gait is None or args.seconds is None or
+                                args.matched_trials < 2 or args.firmware == "qemu"):
+        raise CliError("--matched-trials K needs --gait G, --seconds S, K >= 2 and the posix "
+                       "firmware")
     if (args.compare or args.plot) and (gait is None or args.seconds is None):
         raise CliError("--compare and --plot need --gait G and --seconds S: they replay G for "
                        "S seconds beside the firmware's run")
@@ -877,6 +895,13 @@ def cmd_virtual_robot(args) -> int:
             plot_comparison(args.plot, vr.body, cmp, driven["samples"],
                             f"{vr.body.name}, {Path(args.gait).name}, {args.seconds:g} s on "
                             f"{args.terrain}")
+    matched = None
+    if driven is not None and args.matched_trials and vr.error is None:
+        from nervo.sim.matched_trial import compare_matched_trials
+
+        matched = compare_matched_trials(args.body, gait, trials=args.matched_trials,
+                                         seconds=args.seconds, terrain=args.terrain,
+                                         firmware=args.firmware_binary)
     if driven is not None:
         driven.pop("samples", None)
     c = vr.bus.counters
@@ -889,6 +914,8 @@ def cmd_virtual_robot(args) -> int:
         extra = {}
         if cmp is not None:
             extra["compare"] = {k: v for k, v in cmp.items() if k != "replay"}
+        if matched is not None:
+            extra["matched_trials"] = matched
         print(json.dumps({**summary.to_dict(), "error": vr.error, "gait": driven, **extra}))
     else:
         print(f"virtual-robot: {summary.body} walked {summary.distance_m:+.4f} m (root x) in "
@@ -916,6 +943,15 @@ def cmd_virtual_robot(args) -> int:
                 print(f"virtual-robot: replay saw a fall at {cmp['replay_s']:.2f} s and ended "
                       "there, as evolution ends a trial; the firmware has no fall rule and "
                       "walked on, so the two distances do not compare")
+        if matched is not None:
+            m = matched
+            print(f"virtual-robot: {m['trials']} matched randomized trials, median: evaluator "
+                  f"{m['evaluator_median_m']:+.4f} m | firmware {m['firmware_median_m']:+.4f} m "
+                  f"| {m['median_gap_pct']:+.1f} %; evaluator spread "
+                  f"{m['evaluator_min_m']:+.4f} .. {m['evaluator_max_m']:+.4f} m, every firmware "
+                  f"trial inside it: {'yes' if m['firmware_inside_spread'] else 'no'}")
+            for k, (e, f) in enumerate(zip(m["evaluator_m"], m["firmware_m"])):
+                print(f"  trial {k:2d}: evaluator {e:+.4f} m, firmware {f:+.4f} m")
     if args.plot and cmp is not None:
         print(f"virtual-robot: wrote {args.plot}", file=sys.stderr)
     if vr.error:
@@ -968,6 +1004,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--plot", metavar="PNG", default=None,
                    help="with --gait and --seconds: draw root x and joint angles over time, "
                         "replay against the firmware (implies --compare)")
+    p.add_argument("--matched-trials", type=int, default=0, metavar="K",
+                   help="with --gait and --seconds: also run the evaluator's K randomized "
+                        "trials and the firmware under each one's masses, friction, gains, "
+                        "latency, noise and play (sim/matched_trial.py), trial for trial")
     p.add_argument("--limp-start", action="store_true",
                    help="power the servos up limp on the floor: the body sags until the "
                         "firmware arms it (default: held at its start pose until then, so "
