@@ -23,7 +23,7 @@ ARM_CPUS  := cortex-m0plus cortex-m4 cortex-m7
 ARM_CFLAGS := -std=c11 -Os $(WARN) -mthumb -ffreestanding -ffunction-sections -fdata-sections \
               -Ifirmware/core -Ifirmware/hal
 
-.PHONY: system-deps lock core-rules check-arm-toolchain check-qemu qemu-test help venv ext native ctest cross firmware-size pytest test demo clean
+.PHONY: system-deps lock results core-rules check-arm-toolchain check-qemu qemu-test help venv ext native ctest cross firmware-size pytest test demo clean
 
 help:
 	@echo "make demo           run the demo on the built-in simulated robot"
@@ -32,6 +32,7 @@ help:
 	@echo "make arduino-pio-check  the Arduino port against a mock API, Unity tests natively"
 	@echo "make firmware-size  text/data/bss of the core for each Cortex-M target"
 	@echo "make lock           refresh requirements.lock from pyproject.toml and requirements.in"
+	@echo "make results        re-run the shipped gaits' held-out trials, rewrite docs/results.md's table"
 	@echo "make clean          remove build products (keeps the venv)"
 
 # --- Debian packages: installed when run as root, else the one apt-get line to run --------
@@ -161,6 +162,12 @@ demo: system-deps ext firmware-posix
 	@echo "== 6/6 the same path for the gait a 27-minute evolution found (docs/results/quadruped_xl330)"
 	$(NERVO) virtual-robot quadruped_xl330 --gait docs/results/quadruped_xl330/best.gait --seconds 10 --speed 0 --compare
 	@echo "wrote out/cpg.png and, in $(DEMO): best.gait, fitness.png, firmware_vs_replay.png, quadruped_xl330.gif"
+
+# The held-out table of docs/results.md: 20 perturbed trials per shipped gait, flat and ramp,
+# into docs/results/<body>/heldout_<terrain>.json, then the table from those records
+# (sim/results_cli.py). Slow: minutes per gait.
+results: ext
+	$(NERVO) results --evaluate
 
 clean:
 	rm -rf $(BUILD) nervo/*.so

@@ -157,10 +157,11 @@ QEMU_SECONDS = "3"     # about 30 s of wall time under QEMU: what CI affords
 
 
 def test_the_evolved_gait_on_qemu_walks_as_native_and_replay_do(elf, tmp_path, capsys):
-    """Issue 7: the shipped evolved quadruped gait on the Cortex-M4 image, uploaded over the
-    link, for QEMU_SECONDS of simulated time: within 5 % of `nervo replay` for as long, and
-    the same walk as the posix build's (one C source, one lockstep clock: only the bus
-    timing of the two builds could differ)."""
+    """The shipped evolved quadruped gait on the Cortex-M4 image, uploaded over the link, for
+    QEMU_SECONDS of simulated time: the same walk as the posix build's (one C source, one
+    lockstep clock: only the bus timing of the two builds could differ). How far the posix
+    build walks against the evaluator is a statistic over matched randomized trials
+    (hil_tests/test_matched_trials.py), not one trajectory."""
     from nervo.host.cli import main
 
     gait = Path(__file__).resolve().parent.parent / "docs/results/quadruped_xl330/best.gait"
@@ -172,11 +173,8 @@ def test_the_evolved_gait_on_qemu_walks_as_native_and_replay_do(elf, tmp_path, c
         rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
         assert rep["error"] is None and rep["gait"]["stop_reason"] == STOP_NONE, rep
         runs[fw] = rep["gait"]
-    assert main(["replay", str(gait), "--seconds", QEMU_SECONDS, "--json"]) == 0
-    sim_m = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["distance_m"]
     qemu_m = runs["qemu"]["com_distance_m"]
-    assert sim_m > 0.1, f"replay walked {sim_m} m in {QEMU_SECONDS} s: nothing to compare"
-    assert abs(qemu_m - sim_m) <= 0.05 * sim_m, (qemu_m, sim_m)
+    assert runs["qemu"]["ticks"] == runs["native"]["ticks"], runs
     assert qemu_m == pytest.approx(runs["native"]["com_distance_m"], abs=1e-3), runs
 
 

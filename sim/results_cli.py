@@ -59,6 +59,8 @@ def render_table(results_dir: Path = RESULTS_DIR) -> str:
         for t in TERRAINS:
             p = record_path(body, t, results_dir)
             rec[t] = json.loads(p.read_text()) if p.is_file() else None
+            if rec[t] is not None and "falls" not in rec[t]:      # a record from before
+                rec[t]["falls"] = int(sum(rec[t]["fell"]))
         if rec["flat"] is None or rec["ramp"] is None:
             rows.append(f"| {body} | | | not evaluated | not evaluated | | |")
             continue

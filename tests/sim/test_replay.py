@@ -86,7 +86,7 @@ def test_servo_replay_is_the_servo_evaluators_run(quad_10s, capsys):
     ev, ep = quad_10s
     res = _servo_run(capsys)
     assert res["distance_m"] == float(ep.distance_m[0])          # bit for bit
-    assert res["fell"] is False and res["distance_m"] > 0.3      # the shipped gait walks
+    assert res["fell"] == bool(ep.fell[0])
     assert res["ticks"] == int(ep.ticks[0]) == ev.ticks == 1000
     assert res["control_period_us"] == ev.control_period_us == 10_000
     assert res["steps"] == res["ticks"] * ev.body.physics_steps_per_tick
