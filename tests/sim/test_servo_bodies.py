@@ -15,7 +15,7 @@ from nervo.sim.body import BodyError
 from nervo.sim.servo_body import ServoFallRule, load_servo_body
 from nervo.sim.servo_model import servo_type
 
-BODIES = ["quadruped_xl330", "biped_xl330"]
+BODIES = ["quadruped_xl330", "biped_xl330", "biped10_xl330"]
 VARIANTS = ["", "xl430", "ax12a"]
 # docs/servo_robots.md bill of materials, kg
 BOM_KG = {
@@ -25,6 +25,9 @@ BOM_KG = {
     # servos, frame, board, battery, UBEC, IMU, cables, 4 brackets, 2 soles
     "biped_xl330": 6 * 0.018 + 0.018 + 0.015 + 0.029 + 0.008 + 0.003 + 0.010 + 4 * 0.005
     + 2 * 0.010,
+    # servos, frame, board, battery, UBEC, IMU, cables, 2 pelvis + 4 leg brackets, 2 soles
+    "biped10_xl330": 10 * 0.018 + 0.018 + 0.015 + 0.029 + 0.008 + 0.003 + 0.014
+    + 2 * 0.004 + 4 * 0.005 + 2 * 0.010,
 }
 SERVO_KG = {"": 0.018, "xl430": 0.0572, "ax12a": 0.0546}
 MODEL = {"": "XL330-M288", "xl430": "XL430-W250", "ax12a": "AX-12A"}
