@@ -22,6 +22,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from nervo.host import link, robot_port
+from nervo.host.control_table import KNOWN_MODELS
 
 FORMAT = 1
 HEADER = struct.Struct("<BBBBiiHHHH")     # 20 bytes
@@ -43,16 +44,9 @@ class Model:
     center_ticks: int        # the middle of the position range: the default zero offset
 
 
-_X_TICKS = 4096 / (2 * math.pi)            # X series: 4096 ticks a turn
-_AX_TICKS = 1024 / math.radians(300)       # AX-12A: 1024 ticks over 300 degrees
-MODELS = {m.number: m for m in (
-    Model(1020, "XM430-W350", 2, _X_TICKS, 2048),
-    Model(1030, "XM430-W210", 2, _X_TICKS, 2048),
-    Model(1060, "XL430-W250", 2, _X_TICKS, 2048),
-    Model(1190, "XL330-M077", 2, _X_TICKS, 2048),
-    Model(1200, "XL330-M288", 2, _X_TICKS, 2048),
-    Model(12, "AX-12A", 1, _AX_TICKS, 512),
-)}
+# The models the firmware drives, from the one control table (host/control_table.py)
+MODELS = {k.number: Model(k.number, k.name, k.protocol, k.ticks_per_rad, k.center_count)
+          for k in KNOWN_MODELS.values()}
 
 # Defaults of a map derived from a manifest (docs/servo_map.md says why each).
 DEFAULT_MODEL = 1200                  # XL330-M288

@@ -1,13 +1,22 @@
 """`nervo servo ...`: bring-up tools for DYNAMIXEL servos, through dynamixel_sdk.
 
   scan              try every baud and both protocols; list ID, model and firmware
+  table             the whole control table of a servo: names, raw values, units, ranges
+  get / set         read or write control-table items by name (ranges and access checked)
+  torque / led      switch a servo's torque or LED
+  goal              jog a servo to a position, in degrees or ticks, inside its limits
+  reboot            restart a servo (Protocol 2.0): clears a latched hardware error
+  factory-reset     every EEPROM item back to its initial value (needs --yes)
+  monitor           a live table of chosen items at a stated rate, and a plot of them
   set-id            change a servo's ID
   set-baud          change a servo's baud (then check it answers at the new one)
   set-return-delay  change Return Delay Time (2 us units on the wire; given here in us)
   calibrate         record each joint's zero count and direction into a copy of a manifest
   latency           check the USB serial latency timer (Linux), which makes sync reads time out
 
-They run the same against real servos and against `nervo sim-bus` (docs/sim_bus.md).
+They run the same against real servos and against `nervo sim-bus` (docs/sim_bus.md). The
+control-table facts come from host/control_table.py, the table the simulator reads too
+(docs/dynamixel.md "nervo servo").
 EEPROM items (ID, baud, return delay) cannot be written while torque is on (X series, e-manual
 "Control Table"); the tools refuse rather than switch a robot's torque off, unless --torque-off.
 """
@@ -15,9 +24,12 @@ from __future__ import annotations
 
 import json
 import os
+import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from nervo.host import control_table as ct
 from nervo.host.cli import CliError
 
 # Bauds a PC serial port (and dynamixel_sdk's PortHandler) can be set to.
@@ -26,20 +38,13 @@ from nervo.host.cli import CliError
 # 9600 (X value 0) is left out of the default 2.0 scan: its broadcast ping alone takes 4.5 s.
 SCAN_BAUDS = {2: (57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000),
               1: (1_000_000, 500_000, 115200, 57600, 19200, 9600)}
-X_BAUD_VALUES = {9600: 0, 57600: 1, 115200: 2, 1_000_000: 3, 2_000_000: 4, 3_000_000: 5,
-                 4_000_000: 6, 4_500_000: 7}
+# X series Baud Rate register values (the XL430's, the widest set)
+X_BAUD_VALUES = {bps: v for v, bps in ct.XL430_W250.baud_values.items()}
 
-# Addresses shared by a protocol's servo families (e-manual control tables): X series for 2.0,
-# AX/MX(1.0) for 1.0. sim/dxl_control_table.py holds the full tables; the tools need only these.
-ADDR = {
-    2: {"model": 0, "firmware": 6, "id": 7, "baud": 8, "return_delay": 9, "drive_mode": 10,
-        "torque": 64, "present_position": 132, "present_position_size": 4},
-    1: {"model": 0, "firmware": 2, "id": 3, "baud": 4, "return_delay": 5, "torque": 24,
-        "present_position": 36, "present_position_size": 2},
-}
-MODEL_NAMES = {1200: "XL330-M288-T", 1060: "XL430-W250-T", 1020: "XM430-W350", 12: "AX-12A",
-               18: "AX-18A", 300: "AX-12W", 29: "MX-28", 1190: "XL330-M077-T", 1090: "2XL430-W250"}
-CENTER_COUNT = {2: 2048, 1: 512}
+# What every model of a protocol has at the same address (before the model is known)
+COMMON = ct.COMMON
+MODEL_NAMES = ct.MODEL_NAMES
+CENTER_COUNT = {2: ct.XL330_M288.center_count, 1: ct.AX_12A.center_count}
 
 SYSFS_USB_SERIAL = "/sys/bus/usb-serial/devices"
 
@@ -163,12 +168,13 @@ class ServoPort:
 
     def ping(self, sid: int) -> tuple[int, int | None]:
         """(model_number, firmware) or raises CliError."""
-        model, comm, err = self.ph.ping(self.port, sid)
+        model, comm, err = self._txrx(self.ph.ping, sid)
         if comm != self.sdk.COMM_SUCCESS:
             raise CliError(f"no servo {sid} answers at {self.baud} bit/s, Protocol "
                            f"{self.protocol}.0 ({self.ph.getTxRxResult(comm)}); run "
                            f"`nervo servo scan --port {self.path}`")
-        fw, comm, err = self.ph.read1ByteTxRx(self.port, sid, ADDR[self.protocol]["firmware"])
+        fw, comm, err = self._txrx(self.ph.read1ByteTxRx, sid,
+                                   COMMON[self.protocol]["firmware_version"].addr)
         return model, (fw if comm == self.sdk.COMM_SUCCESS else None)
 
     def read(self, sid: int, addr: int, size: int) -> int:
@@ -181,8 +187,20 @@ class ServoPort:
             value -= 1 << 32
         return value
 
-    def write1(self, sid: int, addr: int, value: int, what: str) -> None:
-        comm, err = self._txrx(self.ph.write1ByteTxRx, sid, addr, value)
+    def read_bytes(self, sid: int, addr: int, length: int) -> bytes:
+        """length bytes of the control table from addr, in one Read."""
+        data, comm, err = self._txrx(self.ph.readTxRx, sid, addr, length)
+        msg = self.result_text(comm, err & 0x7F if self.protocol == 2 else err)
+        if msg:
+            raise CliError(f"servo {sid}: reading {length} bytes at address {addr}: {msg}")
+        return bytes(data)
+
+    def write(self, sid: int, addr: int, data: bytes, what: str, shown=None) -> None:
+        """Write bytes at addr; CliError with the servo's reason when it refuses."""
+        if len(data) == 1:
+            comm, err = self._txrx(self.ph.write1ByteTxRx, sid, addr, data[0])
+        else:
+            comm, err = self._txrx(self.ph.writeTxRx, sid, addr, len(data), list(data))
         if self.protocol == 2:
             err &= 0x7F   # the alert bit reports a hardware error, not a refusal
         msg = self.result_text(comm, err)
@@ -190,29 +208,83 @@ class ServoPort:
             hint = ""
             if self.protocol == 2 and err == 7:
                 hint = " (EEPROM is locked while torque is on: give --torque-off)"
+            value = int.from_bytes(data, "little") if shown is None else shown
             raise CliError(f"servo {sid}: writing {what} = {value}: {msg}{hint}")
 
+    def write1(self, sid: int, addr: int, value: int, what: str) -> None:
+        self.write(sid, addr, bytes([value]), what)
+
+    # ---- by item (host/control_table.py) ------------------------------------------------------
+    def model_of(self, sid: int) -> ct.Model:
+        """The control table of servo sid (from its Model Number); CliError if nervo has none."""
+        number, _ = self.ping(sid)
+        m = ct.BY_MODEL_NUMBER.get(number)
+        if m is None or m.protocol != self.protocol:
+            name = MODEL_NAMES.get(number, f"model {number}")
+            raise CliError(f"servo {sid} is a {name} (model number {number}), whose control "
+                           "table nervo does not hold; it knows "
+                           + ", ".join(f"{x.name} ({x.model_number})"
+                                       for x in ct.MODELS.values()))
+        return m
+
+    def read_item(self, sid: int, item: ct.Item) -> int:
+        return item.decode(self.read_bytes(sid, item.addr, item.size), item.addr)
+
+    def read_items(self, sid: int, items) -> dict[str, int]:
+        """Raw values of items, read in as few Reads as the gaps between them allow."""
+        out: dict[str, int] = {}
+        for start, end, group in spans(items):
+            data = self.read_bytes(sid, start, end - start)
+            for it in group:
+                out[it.name] = it.decode(data, start)
+        return out
+
+    def write_item(self, sid: int, item: ct.Item, value: int) -> None:
+        raw = (int(value) & ((1 << (8 * item.size)) - 1)).to_bytes(item.size, "little")
+        self.write(sid, item.addr, raw, item.name, shown=value)
+
     def prepare_eeprom_write(self, sid: int, torque_off: bool) -> None:
-        a = ADDR[self.protocol]
-        if self.read(sid, a["torque"], 1):
+        torque = COMMON[self.protocol]["torque_enable"]
+        if self.read(sid, torque.addr, 1):
             if not torque_off:
-                raise CliError(f"servo {sid} has torque on, and its EEPROM (ID, baud, return "
-                               "delay) is locked while it is; give --torque-off to switch it off "
-                               "first (the joint goes limp)")
-            self.write1(sid, a["torque"], 0, "Torque Enable")
+                raise CliError(f"servo {sid} has torque on, and its EEPROM items (ID, baud, "
+                               "return delay, limits, modes) are locked while it is; give "
+                               "--torque-off to switch it off first (the joint goes limp)")
+            self.write1(sid, torque.addr, 0, "Torque Enable")
+
+
+def spans(items, max_len: int = 128, max_gap: int = 16):
+    """[(start, end, items)]: items grouped into reads of at most max_len bytes, a new read
+    where the gap between two items passes max_gap bytes."""
+    out: list[tuple[int, int, list]] = []
+    for it in sorted(items, key=lambda x: x.addr):
+        if out and it.addr - out[-1][1] <= max_gap and it.end - out[-1][0] <= max_len:
+            start, end, group = out[-1]
+            out[-1] = (start, max(end, it.end), group + [it])
+        else:
+            out.append((it.addr, it.end, [it]))
+    return out
 
 
 def scan(path: str, *, protocols=(2, 1), bauds: dict[int, tuple[int, ...]] | None = None,
-         ids=range(0, 253), latency_ms: float = 16.0, progress=None) -> list[Found]:
-    """Every servo that answers, at every baud of every protocol."""
+         ids=range(0, 253), latency_ms: float = 16.0, progress=None,
+         done=None) -> list[Found]:
+    """Every servo that answers, at every baud of every protocol.
+
+    progress(protocol, baud, ids_tried, ids_total, found) is called before each baud and, in
+    Protocol 1.0 (one ping an ID), after every ID; done(found) -> True ends the scan early
+    (scan_until gives the usual one)."""
     found: list[Found] = []
+    ids = tuple(ids)
     for proto in protocols:
         rates = (bauds or {}).get(proto) or SCAN_BAUDS[proto]
         with ServoPort(path, rates[0], proto, latency_ms=latency_ms) as sp:
             for baud in rates:
+                if done is not None and done(found):
+                    return found
                 sp.set_baud(baud)
                 if progress:
-                    progress(proto, baud)
+                    progress(proto, baud, 0, len(ids), found)
                 if proto == 2:
                     # one broadcast Ping: every servo answers in turn (e-manual, Protocol 2.0)
                     data, comm = sp.ph.broadcastPing(sp.port)
@@ -221,28 +293,85 @@ def scan(path: str, *, protocols=(2, 1), bauds: dict[int, tuple[int, ...]] | Non
                             model, fw = data[sid]
                             found.append(Found(2, baud, sid, model, fw))
                     continue
-                for sid in ids:   # 1.0 has no broadcast ping: one ID at a time
+                fw_addr = COMMON[1]["firmware_version"].addr
+                for k, sid in enumerate(ids):   # 1.0 has no broadcast ping: one ID at a time
                     if sid > 253:
                         continue
                     model, comm, err = sp.ph.ping(sp.port, sid)
                     if comm == sp.sdk.COMM_SUCCESS:
-                        fw, comm2, _ = sp.ph.read1ByteTxRx(sp.port, sid, ADDR[1]["firmware"])
+                        fw, comm2, _ = sp._txrx(sp.ph.read1ByteTxRx, sid, fw_addr)
                         found.append(Found(1, baud, sid, model,
                                            fw if comm2 == sp.sdk.COMM_SUCCESS else None))
+                        if done is not None and done(found):
+                            return found
+                    if progress:
+                        progress(proto, baud, k + 1, len(ids), found)
     return found
 
 
-def _ids(text: str) -> range:
-    try:
-        if "-" in text:
-            a, b = (int(x) for x in text.split("-", 1))
-        else:
-            a = b = int(text)
-    except ValueError as exc:
-        raise CliError(f"--ids {text!r}: give an ID or a range such as 0-252") from exc
-    if not 0 <= a <= b <= 253:
-        raise CliError(f"--ids {text!r}: IDs are 0..252 (Protocol 2.0) or 0..253 (1.0)")
-    return range(a, b + 1)
+def scan_until(expect: int | None = None, ids=None):
+    """A scan's done(): at least `expect` servos found, or every one of `ids` found (None:
+    scan everything)."""
+    want = set(ids) if ids is not None else None
+
+    def done(found: list[Found]) -> bool:
+        if expect is not None and len(found) >= expect:
+            return True
+        return want is not None and want <= {f.id for f in found}
+    return done if (expect is not None or want is not None) else None
+
+
+class ScanProgress:
+    """Scan progress on stderr: one line a baud, and on a terminal the ID count as it goes."""
+
+    def __init__(self, stream=None) -> None:
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
+        self.t0 = time.monotonic()
+        self._last = None
+
+    def __call__(self, proto, baud, tried, total, found) -> None:
+        key = (proto, baud)
+        elapsed = time.monotonic() - self.t0
+        if key != self._last:
+            self._last = key
+            if self.tty:
+                self.stream.write("\n")
+            self.stream.write(f"scan: Protocol {proto}.0 at {baud} bit/s, {len(found)} found "
+                              f"so far ({elapsed:.1f} s)" + ("" if self.tty else "\n"))
+        elif self.tty:
+            self.stream.write(f"\rscan: Protocol {proto}.0 at {baud} bit/s: ID {tried}/{total}, "
+                              f"{len(found)} found ({elapsed:.1f} s)")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty and self._last is not None:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def parse_ids(text: str, what: str = "--ids") -> tuple[int, ...]:
+    """IDs as "3", "0-252" or "1,2,5-7" (sorted, no repeats)."""
+    out: set[int] = set()
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            if "-" in part:
+                a, b = (int(x) for x in part.split("-", 1))
+            else:
+                a = b = int(part)
+        except ValueError as exc:
+            raise CliError(f"{what} {text!r}: give IDs such as 3, 1,2,3 or a range 0-252") \
+                from exc
+        if not 0 <= a <= b <= 253:
+            raise CliError(f"{what} {text!r}: IDs are 0..252 (Protocol 2.0) or 0..253 (1.0)")
+        out.update(range(a, b + 1))
+    return tuple(sorted(out))
+
+
+def _ids(text: str) -> range | tuple[int, ...]:
+    got = parse_ids(text)
+    return range(got[0], got[-1] + 1) if got == tuple(range(got[0], got[-1] + 1)) else got
 
 
 def _latency_for(args) -> float:
@@ -252,30 +381,50 @@ def _latency_for(args) -> float:
     return float(ms) if ms is not None else 16.0
 
 
+def warn(text: str) -> None:
+    print(f"warning: {text}", file=sys.stderr)
+
+
 def cmd_scan(args) -> int:
     protocols = (args.protocol,) if args.protocol else (2, 1)
     bauds = {p: tuple(args.baud) for p in protocols} if args.baud else None
-    _, warn = check_latency_timer(args.port)
-    if warn:
-        print(f"warning: {warn}")
-    found = scan(args.port, protocols=protocols, bauds=bauds, ids=_ids(args.ids),
-                 latency_ms=_latency_for(args))
+    _, latency_warning = check_latency_timer(args.port)
+    if latency_warning:
+        warn(latency_warning)
+    if args.expect is not None and args.expect < 1:
+        raise CliError(f"--expect {args.expect}: give the number of servos you expect (1 or more)")
+    ids = _ids(args.ids) if args.ids else range(0, 253)
+    progress = None if args.quiet else ScanProgress()
+    t0 = time.monotonic()
+    try:
+        found = scan(args.port, protocols=protocols, bauds=bauds, ids=ids,
+                     latency_ms=_latency_for(args), progress=progress,
+                     done=scan_until(args.expect, ids if args.ids else None))
+    finally:
+        if progress:
+            progress.close()
+    if progress:
+        print(f"scan: {len(found)} found in {time.monotonic() - t0:.1f} s", file=sys.stderr)
     if args.json:
         print(json.dumps([{**f.__dict__, "model": f.model} for f in found], indent=2))
-        return 0 if found else 1
-    if not found:
+    elif not found:
         print(f"no servo answered on {args.port} (protocols {', '.join(map(str, protocols))}; "
               "check power, the data cable and the TTL/RS-485 adapter)")
+    else:
+        print(f"{'protocol':>8} {'baud':>8} {'id':>4}  {'model':<14} firmware")
+        for f in found:
+            fw = "?" if f.firmware is None else str(f.firmware)
+            print(f"{f.protocol:>7}.0 {f.baud:>8} {f.id:>4}  {f.model:<14} {fw}")
+    if not found:
         return 1
-    print(f"{'protocol':>8} {'baud':>8} {'id':>4}  {'model':<14} firmware")
-    for f in found:
-        fw = "?" if f.firmware is None else str(f.firmware)
-        print(f"{f.protocol:>7}.0 {f.baud:>8} {f.id:>4}  {f.model:<14} {fw}")
+    if args.expect is not None and len(found) < args.expect:
+        warn(f"found {len(found)} of the {args.expect} servos expected")
+        return 1
     return 0
 
 
 def _open(args) -> ServoPort:
-    return ServoPort(args.port, args.baud_rate, args.protocol or 2, latency_ms=_latency_for(args))
+    return ServoPort(args.port, args.baud, args.protocol or 2, latency_ms=_latency_for(args))
 
 
 def cmd_set_id(args) -> int:
@@ -290,7 +439,7 @@ def cmd_set_id(args) -> int:
             if "already taken" in str(exc):
                 raise
         sp.prepare_eeprom_write(args.id, args.torque_off)
-        sp.write1(args.id, ADDR[sp.protocol]["id"], args.new_id, "ID")
+        sp.write1(args.id, COMMON[sp.protocol]["id"].addr, args.new_id, "ID")
         sp.ping(args.new_id)
     print(f"servo {args.id} is now ID {args.new_id}")
     return 0
@@ -313,7 +462,7 @@ def cmd_set_baud(args) -> int:
         sp.ping(args.id)
         value = baud_register_value(sp.protocol, args.to)
         sp.prepare_eeprom_write(args.id, args.torque_off)
-        sp.write1(args.id, ADDR[sp.protocol]["baud"], value, "Baud Rate")
+        sp.write1(args.id, COMMON[sp.protocol]["baud_rate"].addr, value, "Baud Rate")
         sp.set_baud(args.to)
         sp.ping(args.id)
     print(f"servo {args.id} now runs at {args.to} bit/s (Baud Rate register = {value})")
@@ -326,8 +475,8 @@ def cmd_set_return_delay(args) -> int:
     with _open(args) as sp:
         sp.ping(args.id)
         sp.prepare_eeprom_write(args.id, args.torque_off)
-        sp.write1(args.id, ADDR[sp.protocol]["return_delay"], args.us // 2, "Return Delay Time")
-        got = sp.read(args.id, ADDR[sp.protocol]["return_delay"], 1)
+        sp.write1(args.id, COMMON[sp.protocol]["return_delay_time"].addr, args.us // 2, "Return Delay Time")
+        got = sp.read(args.id, COMMON[sp.protocol]["return_delay_time"].addr, 1)
     print(f"servo {args.id}: Return Delay Time = {got} ({2 * got} us)")
     return 0
 
@@ -360,7 +509,7 @@ def cmd_calibrate(args) -> int:
     raw = json.loads(out.read_text()) if (args.pose == "positive" and out.is_file()) \
         else json.loads(Path(man.path).read_text())
     proto = args.protocol or 2
-    a = ADDR[proto]
+    present = COMMON[proto]["present_position"]
     poses = [args.pose] if args.pose else ["zero", "positive"]
     with _open(args) as sp:
         for pose in poses:
@@ -370,7 +519,7 @@ def cmd_calibrate(args) -> int:
                 input(f"Put every joint {what} by hand, torque off, then press Enter: ")
             counts = {}
             for name, sid in zip(man.joint_names, man.servo_ids):
-                counts[name] = sp.read(sid, a["present_position"], a["present_position_size"])
+                counts[name] = sp.read_item(sid, present)
             cal = raw.setdefault("servo_calibration", {"protocol": proto, "joints": {}})
             joints = cal.setdefault("joints", {})
             for name, sid in zip(man.joint_names, man.servo_ids):
@@ -398,34 +547,53 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
-def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("servo", help="servo bring-up: scan, set-id, set-baud, calibrate",
-                              description=__doc__.split("\n\n")[0])
-    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
-    sub = p.add_subparsers(dest="servo_cmd", metavar="SERVO_COMMAND")
-
-    def common(q, *, with_id=True):
-        q.add_argument("--port", required=True,
-                       help="serial port, e.g. /dev/ttyUSB0 or a sim-bus pty")
-        q.add_argument("--protocol", type=int, choices=(1, 2), default=None,
-                       help="1 or 2 (scan: both by default; others: 2)")
-        q.add_argument("--latency-ms", type=float, default=None,
-                       help="USB latency used in reply timeouts (default: the port's latency "
-                            "timer, else 16 as dynamixel_sdk)")
-        if with_id:
-            q.add_argument("--id", type=int, required=True, help="the servo's present ID")
-            q.add_argument("--baud-rate", type=int, default=1_000_000,
-                           help="the servo's present baud (default 1000000)")
+def add_common(q, *, with_id=True, torque_off=True) -> None:
+    """The options every `nervo servo` action shares: the port, protocol, latency, and (with_id)
+    the servo's ID and present baud."""
+    q.add_argument("--port", required=True,
+                   help="serial port, e.g. /dev/ttyUSB0 or a sim-bus pty")
+    q.add_argument("--protocol", type=int, choices=(1, 2), default=None,
+                   help="1 or 2 (scan: both by default; others: 2)")
+    q.add_argument("--latency-ms", type=float, default=None,
+                   help="USB latency used in reply timeouts (default: the port's latency "
+                        "timer, else 16 as dynamixel_sdk)")
+    if with_id:
+        q.add_argument("--id", type=int, required=True, help="the servo's present ID")
+        q.add_argument("--baud", "--baud-rate", dest="baud", type=int, default=1_000_000,
+                       help="the servo's present baud in bit/s (default 1000000; --baud-rate "
+                            "is the old name)")
+        if torque_off:
             q.add_argument("--torque-off", action="store_true",
                            help="switch torque off first if needed (EEPROM is locked while on)")
 
-    q = sub.add_parser("scan", help="find servos at every baud and both protocols")
+
+def add_parser(subparsers) -> None:
+    from nervo.host import servo_bench
+
+    p = subparsers.add_parser("servo", help="servo tools: scan, control table, jog, monitor, "
+                                            "set-id, set-baud, calibrate",
+                              description=__doc__.split("\n\n")[0])
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+    sub = p.add_subparsers(dest="servo_cmd", metavar="SERVO_COMMAND")
+    common = add_common
+
+    q = sub.add_parser("scan", help="find servos at every baud and both protocols",
+                       description="Ping every ID at every standard baud of each protocol. "
+                                   "Progress goes to stderr; --expect or --ids end the scan "
+                                   "once those servos are found.")
     common(q, with_id=False)
     q.add_argument("--baud", type=int, action="append", default=None,
                    help="only this baud (repeatable); default: every standard baud")
-    q.add_argument("--ids", default="0-252", help="ID range, e.g. 1-20 (default 0-252)")
+    q.add_argument("--ids", default=None,
+                   help="only these IDs, e.g. 1,2,3 or 1-20 (default 0-252); the scan ends "
+                        "once all of them are found")
+    q.add_argument("--expect", type=int, default=None,
+                   help="end the scan once this many servos are found (exit 1 if fewer)")
+    q.add_argument("--quiet", action="store_true", help="no progress on stderr")
     q.add_argument("--json", action="store_true")
     q.set_defaults(func=cmd_scan)
+
+    servo_bench.add_parsers(sub)
 
     q = sub.add_parser("set-id", help="change a servo's ID")
     common(q)
@@ -445,7 +613,8 @@ def add_parser(subparsers) -> None:
     q = sub.add_parser("calibrate", help="record zero counts and directions into a manifest copy")
     q.add_argument("body", help="body name or manifest path")
     common(q, with_id=False)
-    q.add_argument("--baud-rate", type=int, default=1_000_000)
+    q.add_argument("--baud", "--baud-rate", dest="baud", type=int, default=1_000_000,
+                   help="the servos' baud in bit/s (default 1000000)")
     q.add_argument("--out", required=True, help="calibrated manifest copy (never the shipped one)")
     q.add_argument("--pose", choices=("zero", "positive"), default=None,
                    help="record one pose non-interactively (default: ask for both)")

@@ -1,6 +1,8 @@
 """Servo tools pieces that need no bus (the bus-backed ones are in hil_tests/)."""
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from nervo.host import servo_tools as st
@@ -40,20 +42,25 @@ def test_open_error_is_a_user_error(capsys):
     assert "not found" in capsys.readouterr().err
 
 
-def test_tool_addresses_agree_with_the_simulated_control_tables():
-    from nervo.sim.dxl_control_table import AX_12A, XL330_M288, XL430_W250
+def test_scan_json_stays_json_with_a_latency_warning(monkeypatch, capsys):
+    """The USB-latency warning and the progress go to stderr: stdout is the JSON alone."""
+    monkeypatch.setattr(st, "check_latency_timer", lambda port: (16, "latency timer is 16 ms"))
+    calls = {}
 
-    names = {"model": "model_number", "firmware": "firmware_version", "id": "id",
-             "baud": "baud_rate", "return_delay": "return_delay_time", "torque": "torque_enable",
-             "present_position": "present_position", "drive_mode": "drive_mode"}
-    for proto, models in ((2, (XL330_M288, XL430_W250)), (1, (AX_12A,))):
-        for m in models:
-            for key, name in names.items():
-                if key in st.ADDR[proto]:
-                    assert st.ADDR[proto][key] == m.item(name).addr, (m.name, key)
-            assert st.ADDR[proto]["present_position_size"] == m.item("present_position").size
-            assert st.CENTER_COUNT[proto] == m.center_count
-            assert st.MODEL_NAMES[m.model_number] == m.name
-    for bps, value in st.X_BAUD_VALUES.items():
-        if value in XL430_W250.baud_values:
-            assert XL430_W250.baud_values[value] == bps
+    def fake_scan(path, **kw):
+        calls.update(kw)
+        if kw["progress"]:
+            kw["progress"](2, 57600, 0, 253, [])
+        return [st.Found(2, 57600, 1, 1200, 38)]
+
+    monkeypatch.setattr(st, "scan", fake_scan)
+    assert main(["servo", "scan", "--port", "/dev/ttyUSB9", "--latency-ms", "1", "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out) == [{"protocol": 2, "baud": 57600, "id": 1, "model_number": 1200,
+                                "firmware": 38, "model": "XL330-M288-T"}]
+    assert "warning: latency timer is 16 ms" in err and "scan: Protocol 2.0 at 57600" in err
+    assert calls["done"] is None          # nothing expected: the whole scan
+    assert main(["servo", "scan", "--port", "/dev/ttyUSB9", "--expect", "2", "--quiet"]) == 1
+    out, err = capsys.readouterr()
+    assert "found 1 of the 2 servos expected" in err and "scan:" not in err
+    assert calls["done"]([st.Found(2, 1, 1, 1, 1), st.Found(2, 1, 2, 1, 1)])
