@@ -290,6 +290,16 @@ def _ping_again(sp: ServoPort, sid: int, within_s: float = 3.0):
             time.sleep(0.05)
 
 
+def _instruction_done(sp: ServoPort, sid: int, what: str, comm: int, err: int) -> None:
+    """CliError if the servo refused a Reboot or Factory Reset. A lost status packet is not a
+    refusal (the servo may have restarted before it went out): the ping that follows tells."""
+    if comm in (sp.sdk.COMM_RX_TIMEOUT, sp.sdk.COMM_RX_CORRUPT):
+        return
+    msg = sp.result_text(comm, err & 0x7F if sp.protocol == 2 else err)
+    if msg:
+        raise CliError(f"servo {sid}: {what}: {msg}")
+
+
 def cmd_reboot(args) -> int:
     with _open(args) as sp:
         sid = args.id
@@ -303,9 +313,7 @@ def cmd_reboot(args) -> int:
             raise CliError(f"servo {sid} holds torque, and a reboot lets its joint go limp; "
                            "support the joint and give --yes")
         comm, err = sp.ph.reboot(sp.port, sid)
-        msg = sp.result_text(comm, err & 0x7F)
-        if msg:
-            raise CliError(f"servo {sid}: reboot: {msg}")
+        _instruction_done(sp, sid, "reboot", comm, err)
         _ping_again(sp, sid)
         hw_after = sp.read_item(sid, hw_item)
     print(f"servo {sid} rebooted: Hardware Error Status 0x{hw:02x} -> 0x{hw_after:02x}, "
@@ -343,12 +351,9 @@ def cmd_factory_reset(args) -> int:
         if model.protocol == 2:
             sp.prepare_eeprom_write(sid, args.torque_off)
             comm, err = sp.ph.factoryReset(sp.port, sid, RESET_KEEP[args.keep])
-            err &= 0x7F
         else:
             comm, err = sp.ph.factoryReset(sp.port, sid)
-        msg = sp.result_text(comm, err)
-        if msg:
-            raise CliError(f"servo {sid}: factory reset: {msg}")
+        _instruction_done(sp, sid, "factory reset", comm, err)
         sp.set_baud(new_baud)
         _ping_again(sp, new_id)
     print(f"servo {sid} reset to its factory values: now ID {new_id} at {new_baud} bit/s "

@@ -266,6 +266,9 @@ def spans(items, max_len: int = 128, max_gap: int = 16):
     return out
 
 
+FEW_IDS = 32
+
+
 def scan(path: str, *, protocols=(2, 1), bauds: dict[int, tuple[int, ...]] | None = None,
          ids=range(0, 253), latency_ms: float = 16.0, progress=None,
          done=None) -> list[Found]:
@@ -294,10 +297,13 @@ def scan(path: str, *, protocols=(2, 1), bauds: dict[int, tuple[int, ...]] | Non
                             found.append(Found(2, baud, sid, model, fw))
                     continue
                 fw_addr = COMMON[1]["firmware_version"].addr
+                # a few IDs are pinged again after a lost reply (a late reply is no missing
+                # servo); the whole range is not, as every absent ID would cost three timeouts
+                ping = sp._txrx if len(ids) <= FEW_IDS else (lambda fn, *a: fn(sp.port, *a))
                 for k, sid in enumerate(ids):   # 1.0 has no broadcast ping: one ID at a time
                     if sid > 253:
                         continue
-                    model, comm, err = sp.ph.ping(sp.port, sid)
+                    model, comm, err = ping(sp.ph.ping, sid)
                     if comm == sp.sdk.COMM_SUCCESS:
                         fw, comm2, _ = sp._txrx(sp.ph.read1ByteTxRx, sid, fw_addr)
                         found.append(Found(1, baud, sid, model,
