@@ -277,6 +277,7 @@ class VirtualRobot:
         self.error: str | None = None
         self.loop_error: BaseException | None = None   # what ended run_in_background's loop
         self._thread: threading.Thread | None = None
+        self._link_ports: list = []      # link_client()'s serial ports, closed by close()
         self.clock_version: int | None = None
         # the IMU the firmware reads over the clock channel (protocol 2), computed with the
         # evaluator's code (sim/onboard_terminals.py) from this world's sensordata
@@ -509,10 +510,39 @@ class VirtualRobot:
         if self._thread is not None:
             self._thread.join(timeout_s)
 
+    # -- a script's robot (docs/api.md)
+    def __enter__(self) -> "VirtualRobot":
+        """`with VirtualRobot(body) as vr:` starts the firmware and runs the loop on a thread;
+        talk to it with vr.link_client(), as to a board on USB."""
+        self.start()
+        self.run_in_background()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop_background()
+        self.close()
+
+    def link_client(self, *, timeout_s: float = 2.0, retries: int = 3):
+        """A nervo.host.link.LinkClient on the robot's host link (the pty); its serial port is
+        closed by close()."""
+        from nervo.host import link
+
+        if self.link_path is None:
+            raise RuntimeError("start the virtual robot first (start(), or `with`)")
+        ser = link.open_serial(self.link_path)
+        self._link_ports.append(ser)
+        return link.LinkClient(ser, timeout_s=timeout_s, retries=retries)
+
     def close(self, timeout_s: float = 10.0) -> int | None:
         """Close the clock (the firmware then exits 0), wait for it, remove temporary files;
         the firmware's exit code."""
         code = None
+        for ser in self._link_ports:
+            try:
+                ser.close()
+            except OSError:
+                pass
+        self._link_ports.clear()
         if self._clock_file is not None:
             self._clock_file.close()
             self._clock_file = None
