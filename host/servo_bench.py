@@ -5,8 +5,7 @@ read the whole control table (names, raw values, units, ranges), read and write 
 switch torque and LED, jog the horn, reboot, factory-reset, and watch chosen items live with a
 plot of them over time. Every fact about an item (address, size, access, area, range, unit)
 comes from host/control_table.py, the table the simulated servos (`nervo sim-bus`) read too, so
-every command runs the same against a real servo and against the simulator (docs/dynamixel.md
-"nervo servo").
+every command runs the same against a real servo and against the simulator (docs/servo_tools.md).
 
 Writes are checked here before they reach the servo, with the servo's own rules (a read-only
 item, a value outside its range or outside a limit another item sets, EEPROM locked while the

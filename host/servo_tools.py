@@ -16,7 +16,7 @@
 
 They run the same against real servos and against `nervo sim-bus` (docs/sim_bus.md). The
 control-table facts come from host/control_table.py, the table the simulator reads too
-(docs/dynamixel.md "nervo servo").
+(docs/servo_tools.md).
 EEPROM items (ID, baud, return delay) cannot be written while torque is on (X series, e-manual
 "Control Table"); the tools refuse rather than switch a robot's torque off, unless --torque-off.
 """
