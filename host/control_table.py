@@ -26,6 +26,7 @@ This module is data and never imports the simulator.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 EEPROM = "EEPROM"
@@ -348,7 +349,7 @@ class KnownModel:
 
     @property
     def ticks_per_rad(self) -> float:
-        return self.counts_per_rev / (2.0 * 3.141592653589793)
+        return self.counts_per_rev / (2.0 * math.pi)
 
 
 def _known(m: Model, short: str) -> KnownModel:

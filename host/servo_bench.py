@@ -442,9 +442,9 @@ class MonitorView:
                 w.write(f"\x1b[{self.drawn}A")
             lines = [f"t = {t:7.2f} s"]
             for sid, raw in raw_of.items():
-                cells = "  ".join(f"{it.name}={self._cell(sid, it, None if raw is None else raw[it.name])}"
-                                  f"{' ' + it.unit if it.unit else ''}"
-                                  for it in self.items_of[sid])
+                cells = "  ".join(
+                    f"{it.name}={self._cell(sid, it, None if raw is None else raw[it.name])}"
+                    f"{' ' + it.unit if it.unit else ''}" for it in self.items_of[sid])
                 lines.append(f"  servo {sid:>3}: {cells}")
             for ln in lines:
                 w.write("\x1b[2K" + ln + "\n")
@@ -582,13 +582,8 @@ def add_parsers(sub) -> None:
                                    "--seconds (Ctrl-C ends it early): a live table on a "
                                    "terminal, one line a sample otherwise, JSON lines with "
                                    "--json; --plot draws them over time.")
-    add_common(q, torque_off=False)
+    add_common(q, torque_off=False, many_ids=True)
     q.set_defaults(func=cmd_monitor)
-    # --id takes a list here: replace the single-ID option of add_common
-    for a in q._actions:
-        if a.dest == "id":
-            a.type = str
-            a.help = "servo IDs, e.g. 1 or 1,2,3 or 1-4"
     q.add_argument("--fields", default=None,
                    help="comma-separated items (default: present position, velocity, "
                         "current or load, temperature, voltage)")

@@ -266,6 +266,7 @@ def spans(items, max_len: int = 128, max_gap: int = 16):
     return out
 
 
+# A scan of this many IDs or fewer pings each again after a lost reply (Protocol 1.0)
 FEW_IDS = 32
 
 
@@ -481,8 +482,9 @@ def cmd_set_return_delay(args) -> int:
     with _open(args) as sp:
         sp.ping(args.id)
         sp.prepare_eeprom_write(args.id, args.torque_off)
-        sp.write1(args.id, COMMON[sp.protocol]["return_delay_time"].addr, args.us // 2, "Return Delay Time")
-        got = sp.read(args.id, COMMON[sp.protocol]["return_delay_time"].addr, 1)
+        addr = COMMON[sp.protocol]["return_delay_time"].addr
+        sp.write1(args.id, addr, args.us // 2, "Return Delay Time")
+        got = sp.read(args.id, addr, 1)
     print(f"servo {args.id}: Return Delay Time = {got} ({2 * got} us)")
     return 0
 
@@ -553,9 +555,9 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
-def add_common(q, *, with_id=True, torque_off=True) -> None:
+def add_common(q, *, with_id=True, torque_off=True, many_ids=False) -> None:
     """The options every `nervo servo` action shares: the port, protocol, latency, and (with_id)
-    the servo's ID and present baud."""
+    the servo's ID (many_ids: a list, parse_ids's text) and present baud."""
     q.add_argument("--port", required=True,
                    help="serial port, e.g. /dev/ttyUSB0 or a sim-bus pty")
     q.add_argument("--protocol", type=int, choices=(1, 2), default=None,
@@ -564,7 +566,10 @@ def add_common(q, *, with_id=True, torque_off=True) -> None:
                    help="USB latency used in reply timeouts (default: the port's latency "
                         "timer, else 16 as dynamixel_sdk)")
     if with_id:
-        q.add_argument("--id", type=int, required=True, help="the servo's present ID")
+        if many_ids:
+            q.add_argument("--id", required=True, help="servo IDs, e.g. 1 or 1,2,3 or 1-4")
+        else:
+            q.add_argument("--id", type=int, required=True, help="the servo's present ID")
         q.add_argument("--baud", "--baud-rate", dest="baud", type=int, default=1_000_000,
                        help="the servo's present baud in bit/s (default 1000000; --baud-rate "
                             "is the old name)")
