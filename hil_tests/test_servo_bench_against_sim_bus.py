@@ -8,6 +8,7 @@ socket. Nothing asserts on wall-clock time.
 from __future__ import annotations
 
 import json
+import logging
 
 import pytest
 
@@ -16,6 +17,7 @@ from nervo.host import control_table as ct
 # Reply timeouts budget this much "USB latency" (2 x latency + 2 ms a reply): the sim-bus
 # shares two cores with other work, and a 100 ms deadline is missed now and then.
 LATENCY_MS = 100.0
+LOG = logging.getLogger(__name__)
 
 
 def servo(capsys, cmd: str, *args: str) -> tuple[int, str, str]:
@@ -24,9 +26,8 @@ def servo(capsys, cmd: str, *args: str) -> tuple[int, str, str]:
     capsys.readouterr()
     rc = main(["servo", cmd, "--latency-ms", str(LATENCY_MS), *args])
     out, err = capsys.readouterr()
-    if rc:
-        with capsys.disabled():    # what failed, in the test's report
-            print(f"\n$ nervo servo {cmd} {' '.join(args)}: exit {rc}: {err.strip()}")
+    if rc:   # pytest shows the log of a test that fails: what each refusal said
+        LOG.info("$ nervo servo %s %s: exit %d: %s", cmd, " ".join(args), rc, err.strip())
     return rc, out, err
 
 

@@ -109,3 +109,18 @@ def test_the_firmware_addresses_agree_with_the_table():
         assert f["load_sign_bit10"] == (load.signbit == 10)
         assert f["rad_s_per_unit_q32"] == pytest.approx(
             m.velocity_unit_rpm * 2 * math.pi / 60 * 2 ** 32, abs=1.0)
+
+
+def test_the_servo_manifest_registers_agree_with_the_table():
+    from nervo.host.servo_manifest import SERVO_REGISTERS
+
+    for name, r in SERVO_REGISTERS.items():
+        k = ct.KNOWN_MODELS[r.number]
+        assert (k.name, k.protocol, k.center_count) == (name, r.protocol, r.center_ticks)
+        goal = k.table.item("goal_position")
+        if isinstance(goal.hi, int):
+            assert (r.tick_min, r.tick_max) == (goal.lo, goal.hi)
+        else:
+            limits = (k.table.item(goal.lo).lo, k.table.item(goal.hi).hi)
+            assert (r.tick_min, r.tick_max) == limits
+        assert r.velocity_sign_bit10 == (k.table.has("present_speed"))
