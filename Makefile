@@ -138,7 +138,7 @@ firmware-size: cross
 pytest: ext
 	$(VPY) -m pytest
 
-test: system-deps ctest core-rules qemu-test firmware-builds arduino-pio-check pytest
+test: system-deps ctest core-rules qemu-test firmware-builds arduino-pio-check boards pytest
 
 # The main job on the built-in simulated robot, in two minutes or so (out/ is git-ignored):
 # evolve a gait for the virtual Dynamixel quadruped, compile it, upload it over the host link to
@@ -224,25 +224,25 @@ firmware-app-test: firmware-posix firmware-qemu ext
 
 # --- Arduino port and PlatformIO tests: what can be checked here ---
 # PlatformIO cannot download its platforms on this machine, so no `pio run` or `pio test` runs
-# here. What can be proven without it (docs/boards/<board>.md, "What is checked here"):
+# here. `make boards` (boards.mk) builds the OpenRB-150 and Teensy 4.1 images against the
+# vendors' real cores. What the mock adds (docs/boards/<board>.md, "What is checked here"):
 #   arduino-check    (a) g++ -fsyntax-only -Wall -Wextra -Werror of firmware/hal/arduino/*.cpp
-#                    against the mock Arduino API in firmware/tests/arduino_mock, once per board
-#                    define (plus ROBOTIS' own OpenRB core, and Teensy with a buffer direction
-#                    pin); (b) the port linked with that mock's behaviour (mock_arduino.cpp) and
-#                    run under ASan + UBSan for the Teensy and ESP32 defines (echo filter,
-#                    direction pin, link, storage, watchdog). It proves the port matches the
-#                    APIs as the mock models them and behaves on that model; it is not a build
-#                    for the boards.
+#                    against the mock Arduino API in firmware/tests/arduino_mock, for the Teensy
+#                    (also with a buffer direction pin) and the ESP32, which cannot be built
+#                    here (no Xtensa toolchain); (b) the port linked with that mock's behaviour
+#                    (mock_arduino.cpp) and run under ASan + UBSan for the Teensy and ESP32
+#                    defines (echo filter, direction pin, link, storage, both watchdog layers).
+#                    It proves the port behaves on the mock's model of those APIs.
 #   pio-unity-test   the Unity tests of firmware/pio_test (the ones `pio test -e native` runs),
 #                    compiled with the unity.h shim of firmware/tests/unity_shim, ASan + UBSan.
 ARDUINO_SRC    := $(wildcard firmware/hal/arduino/*.cpp)
 ARDUINO_HDR    := $(wildcard firmware/hal/arduino/*.h) $(wildcard firmware/tests/arduino_mock/*.h)
 ARDUINO_MOCK   := firmware/tests/arduino_mock
-ARDUINO_BOARDS := TEENSY41 TEENSY41_DIRPIN ESP32 OPENRB150 OPENRB150_ROBOTIS_CORE
+ARDUINO_BOARDS := TEENSY41 TEENSY41_DIRPIN ESP32
 ARDUINO_RUN_BOARDS := TEENSY41 ESP32
 ARDUINO_INC    := -I$(ARDUINO_MOCK) -Ifirmware/hal/arduino -Ifirmware/hal -Ifirmware/core -Ifirmware/app
 ARDUINO_CXXFLAGS := -std=gnu++17 -Wall -Wextra -Werror $(ARDUINO_INC)
-arduino_define = $(if $(filter OPENRB150_ROBOTIS_CORE,$(1)),-DNV_BOARD_OPENRB150 -DARDUINO_OpenRB,$(if $(filter TEENSY41_DIRPIN,$(1)),-DNV_BOARD_TEENSY41 -DNV_TEENSY_BUS_DIR_PIN=2,-DNV_BOARD_$(1)))
+arduino_define = $(if $(filter TEENSY41_DIRPIN,$(1)),-DNV_BOARD_TEENSY41 -DNV_TEENSY_BUS_DIR_PIN=2,-DNV_BOARD_$(1))
 PIO_UNITY_SRC  := $(wildcard firmware/pio_test/test_*/test_main.c)
 PIO_UNITY_BIN  := $(patsubst firmware/pio_test/%/test_main.c,$(BUILD)/pio-unity/%,$(PIO_UNITY_SRC))
 
@@ -286,3 +286,6 @@ $(MPS2_LOCKSTEP_FW): $(MPS2_LOCKSTEP_SRC) $(BM_DIR)/mps2_io.h $(CORE_SRC) $(CORE
 	    -o $@ $(MPS2_LOCKSTEP_SRC) $(CORE_SRC) $(APP_SRC)
 	$(ARM_SIZE) $@
 firmware-qemu-lockstep: $(MPS2_LOCKSTEP_FW)
+
+# --- real boards: the firmware against the vendors' Arduino cores (boards.mk) ---
+include boards.mk

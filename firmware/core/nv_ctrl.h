@@ -17,7 +17,16 @@
 #include "nv_fixed.h"
 #include "nv_vm.h"
 
+/* Most joints a gait may have: 16 here, on the PC and in the Python extension. A board short of
+ * RAM builds with less (-DNV_MAX_JOINTS=12 on the OpenRB-150, docs/boards/openrb150.md): every
+ * controller holds a NV_MAX_NEURONS^2 weight matrix, so this sets most of the firmware's RAM,
+ * and a larger gait is refused by nv_gait_load with "this firmware takes 1 to N joints". */
+#ifndef NV_MAX_JOINTS
 #define NV_MAX_JOINTS     16u
+#endif
+#if NV_MAX_JOINTS < 1 || NV_MAX_JOINTS > 16
+#error "NV_MAX_JOINTS must be 1 to 16 (the gait image and the servo map have at most 16 joints)"
+#endif
 #define NV_MAX_NEURONS    (2u * NV_MAX_JOINTS)
 /* sensor terminals, without the 4 constants (those are PUSH_CONST in the VM) */
 #define NV_MAX_TERMINALS  128u

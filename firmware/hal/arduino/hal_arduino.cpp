@@ -17,12 +17,11 @@
 #include "hal_arduino.h"
 
 #if defined(NV_BOARD_TEENSY41)
-#include <EEPROM.h>
+#include <LittleFS.h>
 #elif defined(NV_BOARD_ESP32)
 #include <Preferences.h>
 #include <esp_system.h>
-#elif defined(NV_BOARD_OPENRB150)
-#include <wiring_private.h>   /* pinPeripheral */
+#include <esp_task_wdt.h>
 #endif
 #if NV_IMU_BNO055
 #include <Wire.h>
@@ -82,37 +81,29 @@ static void bus_tx_on(void) { digitalWrite(NV_ESP32_BUS_DIR_PIN, NV_ESP32_BUS_DI
 static void bus_tx_off(void) { digitalWrite(NV_ESP32_BUS_DIR_PIN, NV_ESP32_BUS_DIR_TX_LEVEL ? LOW : HIGH); }
 
 #elif defined(NV_BOARD_OPENRB150)
-#if defined(ARDUINO_OpenRB)
-/* ROBOTIS' own OpenRB-150 core: its Serial1 is the DXL port already. */
-#define BUS Serial1
-static void bus_pins(void) {}
-#else
-/* Built with the MKR Zero board definition (platformio.ini env openrb150): that variant's
- * Serial1 is SERCOM5 on PB22/PB23, which the OpenRB-150 routes elsewhere. The DXL port is
- * SERCOM2, TX PA12 (pad 0), RX PA13 (pad 1); the MKR Zero variant gives those pins to
- * SERCOM4 (its SD card), so they are switched to SERCOM2 (peripheral C) after begin(). */
-static Uart dxl_uart(&sercom2, NV_OPENRB_DXL_RX_PIN, NV_OPENRB_DXL_TX_PIN, SERCOM_RX_PAD_1, UART_TX_PAD_0);
-#define BUS dxl_uart
-void SERCOM2_Handler(void) { dxl_uart.IrqHandler(); }
-static void bus_pins(void)
-{
-    pinPeripheral(NV_OPENRB_DXL_TX_PIN, PIO_SERCOM);
-    pinPeripheral(NV_OPENRB_DXL_RX_PIN, PIO_SERCOM);
-}
+/* ROBOTIS' own OpenRB-150 core (board package OpenRB-150:samd, ARDUINO_OpenRB): its Serial1 is
+ * the DXL port, SERCOM2 on PA12 (TX, pad 0) / PA13 (RX, pad 1), and Wire is on SERCOM0, so the
+ * servo bus and the IMU never share a SERCOM. Other SAMD21 board definitions (MKR Zero: Wire on
+ * SERCOM2, Serial1 on SERCOM5) wire the chip differently and are refused. */
+#if !defined(ARDUINO_OpenRB)
+#error "NV_BOARD_OPENRB150 builds on ROBOTIS' OpenRB-150 core (board OpenRB-150:samd:OpenRB-150, which defines ARDUINO_OpenRB): docs/boards/openrb150.md"
 #endif
+#define BUS Serial1
 
-static void bus_begin(uint32_t baud)
-{
-    BUS.begin(baud);
-    bus_pins();
-}
+static void bus_begin(uint32_t baud) { BUS.begin(baud); }
+/* The direction pin is a preprocessor choice: pin_size_t is 8 bits in this core, so the -1 of
+ * "no pin" must never reach digitalWrite. */
 static void bus_tx_on(void)
 {
-    if (NV_OPENRB_DXL_DIR_PIN >= 0) digitalWrite((uint32_t)NV_OPENRB_DXL_DIR_PIN, HIGH);
+#if NV_OPENRB_DXL_DIR_PIN >= 0
+    digitalWrite(NV_OPENRB_DXL_DIR_PIN, HIGH);
+#endif
 }
 static void bus_tx_off(void)
 {
-    if (NV_OPENRB_DXL_DIR_PIN >= 0) digitalWrite((uint32_t)NV_OPENRB_DXL_DIR_PIN, LOW);
+#if NV_OPENRB_DXL_DIR_PIN >= 0
+    digitalWrite(NV_OPENRB_DXL_DIR_PIN, LOW);
+#endif
 }
 #endif
 
@@ -189,19 +180,45 @@ static void bus_pump(void)
  * --------------------------------------------------------------------------------------- */
 
 #if defined(NV_BOARD_TEENSY41)
-/* EEPROM emulation in flash (Teensy 4.1: 4284 bytes, E2END + 1). update() writes only bytes
- * that change and returns when the byte is in flash. */
-static uint32_t storage_bytes(void) { return (uint32_t)EEPROM.length(); }
-static bool storage_begin(void) { return true; }
+/* One file of NV_TEENSY_STORAGE_BYTES in a LittleFS on the top of the program flash
+ * (LittleFS_Program, NV_TEENSY_LFS_BYTES of it). The app sees a byte-addressed store; each
+ * hal_storage_write opens the file, writes and closes it, and littlefs commits a file's new
+ * contents only at close (copy-on-write), so a power cut leaves the old bytes or the new ones.
+ * The file is created filled with 0xFF (erased) on first use. */
+static LittleFS_Program lfs;
+static const char storage_file[] = "/nervo.bin";
+static uint32_t storage_bytes(void) { return NV_TEENSY_STORAGE_BYTES; }
+static bool storage_begin(void)
+{
+    if (!lfs.begin(NV_TEENSY_LFS_BYTES)) return false;
+    File f = lfs.open(storage_file, FILE_WRITE);   /* creates it, positioned at its end */
+    if (!f) return false;
+    uint8_t erased[64];
+    memset(erased, 0xFF, sizeof erased);
+    bool ok = true;
+    for (uint64_t n = f.size(); ok && n < NV_TEENSY_STORAGE_BYTES; n += sizeof erased) {
+        size_t k = NV_TEENSY_STORAGE_BYTES - n < sizeof erased ? (size_t)(NV_TEENSY_STORAGE_BYTES - n)
+                                                               : sizeof erased;
+        ok = f.write(erased, k) == k;
+    }
+    f.close();
+    return ok;
+}
 static bool storage_read(uint32_t off, uint8_t *buf, size_t len)
 {
-    for (size_t k = 0; k < len; k++) buf[k] = EEPROM.read((int)(off + k));
-    return true;
+    File f = lfs.open(storage_file, FILE_READ);
+    if (!f) return false;
+    bool ok = f.seek(off, SeekSet) && f.read(buf, len) == len;
+    f.close();
+    return ok;
 }
 static bool storage_write(uint32_t off, const uint8_t *data, size_t len)
 {
-    for (size_t k = 0; k < len; k++) EEPROM.update((int)(off + k), data[k]);
-    return true;
+    File f = lfs.open(storage_file, FILE_WRITE_BEGIN);
+    if (!f) return false;
+    bool ok = f.seek(off, SeekSet) && f.write(data, len) == len;
+    f.close();
+    return ok;
 }
 
 #elif defined(NV_BOARD_ESP32)
@@ -345,6 +362,12 @@ static bool storage_write(uint32_t off, const uint8_t *data, size_t len)
  * watchdog
  * --------------------------------------------------------------------------------------- */
 
+/* Two layers. The hardware watchdog of each chip resets the board when nothing kicks it, wherever
+ * the program hangs (interrupts off included): SAMD21 WDT, ESP32 task watchdog on the loop task,
+ * i.MX RT1062 WDOG1. Their steps are coarse (SAMD21: powers of two of 1/1024 s, ESP32: whole
+ * seconds, WDOG1: 0.5 s), so each is set to the first step at or above the app's timeout. On top,
+ * a software check resets at the app's exact timeout: in hal_time_us() (every wait reads it),
+ * and on the Teensy also from a timer interrupt. */
 static volatile uint32_t wd_timeout_us, wd_last_kick_us;
 static volatile bool wd_armed;
 
@@ -371,6 +394,84 @@ static void watchdog_check(uint32_t now_us)
  * reads the clock) still resets the board. */
 static IntervalTimer wd_timer;
 static void wd_isr(void) { watchdog_check(micros()); }
+
+/* WDOG1 (i.MX RT1060 reference manual, WDOG): timeout (WT + 1) * 0.5 s, WDE is write-once (the
+ * watchdog cannot be stopped once started: hal_watchdog_start(0) leaves it at its longest,
+ * 128 s), serviced by 0x5555 then 0xAAAA in WSR. SRS and WDA at 1 leave the software reset and
+ * the WDOG_B pin alone; the power-down counter (WMCR.PDE) is turned off. */
+static void hw_watchdog_start(uint32_t timeout_ms)
+{
+    uint32_t half_s = timeout_ms == 0 ? 256u : (timeout_ms + 499u) / 500u;
+    if (half_s < 1u) half_s = 1u;
+    if (half_s > 256u) half_s = 256u;
+    CCM_CCGR3 |= CCM_CCGR3_WDOG1(CCM_CCGR_ON);
+    WDOG1_WMCR = 0;
+    WDOG1_WCR = (uint16_t)(WDOG_WCR_WT(half_s - 1u) | WDOG_WCR_WDE | WDOG_WCR_SRS | WDOG_WCR_WDA);
+    WDOG1_WSR = 0x5555u;
+    WDOG1_WSR = 0xAAAAu;
+}
+static void hw_watchdog_kick(void)
+{
+    WDOG1_WSR = 0x5555u;
+    WDOG1_WSR = 0xAAAAu;
+}
+
+#elif defined(NV_BOARD_ESP32)
+/* The ESP-IDF task watchdog on the loop task (the task that calls hal_watchdog_start): a panic
+ * and reset when it goes longer than the timeout without esp_task_wdt_reset(). */
+static bool wd_task_added;
+static void hw_watchdog_start(uint32_t timeout_ms)
+{
+    if (timeout_ms == 0) {
+        if (wd_task_added) esp_task_wdt_delete(NULL);
+        wd_task_added = false;
+        return;
+    }
+    uint32_t s = (timeout_ms + 999u) / 1000u;
+#if defined(ESP_IDF_VERSION_MAJOR) && ESP_IDF_VERSION_MAJOR >= 5
+    esp_task_wdt_config_t cfg = {};
+    cfg.timeout_ms = s * 1000u;
+    cfg.trigger_panic = true;
+    if (esp_task_wdt_reconfigure(&cfg) != ESP_OK) esp_task_wdt_init(&cfg);
+#else
+    esp_task_wdt_init(s, true);   /* IDF 4: also reconfigures a watchdog already running */
+#endif
+    if (!wd_task_added) wd_task_added = esp_task_wdt_add(NULL) == ESP_OK;
+}
+static void hw_watchdog_kick(void)
+{
+    if (wd_task_added) esp_task_wdt_reset();
+}
+
+#elif defined(NV_BOARD_OPENRB150)
+/* SAMD21 WDT (datasheet, WDT and GCLK): clocked by generic clock generator 2 from the 32.768 kHz
+ * ultra-low-power oscillator divided by 32 (2^(DIV+1), DIV = 4), 1.024 kHz; generator 2 is one
+ * the Arduino core leaves unused. The period is 8 << PER cycles, PER 0 .. 11 (7.8 ms .. 16 s).
+ * A clear must finish synchronising (a few WDT clocks) before the next is taken, so a kick while
+ * one is pending is skipped: the pending one restarts the period anyway. */
+static void hw_watchdog_start(uint32_t timeout_ms)
+{
+    WDT->CTRL.reg = 0;
+    while (WDT->STATUS.bit.SYNCBUSY) {
+    }
+    if (timeout_ms == 0) return;
+    GCLK->GENDIV.reg = GCLK_GENDIV_ID(2) | GCLK_GENDIV_DIV(4);
+    GCLK->GENCTRL.reg = GCLK_GENCTRL_ID(2) | GCLK_GENCTRL_GENEN | GCLK_GENCTRL_SRC_OSCULP32K |
+                        GCLK_GENCTRL_DIVSEL;
+    while (GCLK->STATUS.bit.SYNCBUSY) {
+    }
+    GCLK->CLKCTRL.reg = GCLK_CLKCTRL_ID_WDT | GCLK_CLKCTRL_CLKEN | GCLK_CLKCTRL_GEN_GCLK2;
+    uint32_t cycles = (timeout_ms * 1024u + 999u) / 1000u, per = 0;
+    while (per < 11u && (8u << per) < cycles) per++;
+    WDT->CONFIG.reg = (uint8_t)WDT_CONFIG_PER(per);
+    WDT->CTRL.reg = WDT_CTRL_ENABLE;
+    while (WDT->STATUS.bit.SYNCBUSY) {
+    }
+}
+static void hw_watchdog_kick(void)
+{
+    if (!WDT->STATUS.bit.SYNCBUSY) WDT->CLEAR.reg = WDT_CLEAR_CLEAR_KEY;
+}
 #endif
 
 /* ---------------------------------------------------------------------------------------
@@ -476,10 +577,10 @@ bool hal_init(void)
 #elif defined(NV_BOARD_OPENRB150)
     pinMode(NV_OPENRB_DXL_PWR_PIN, OUTPUT);
     digitalWrite(NV_OPENRB_DXL_PWR_PIN, HIGH);   /* servo power from VIN onto the DXL ports */
-    if (NV_OPENRB_DXL_DIR_PIN >= 0) {
-        pinMode((uint32_t)NV_OPENRB_DXL_DIR_PIN, OUTPUT);
-        bus_tx_off();
-    }
+#if NV_OPENRB_DXL_DIR_PIN >= 0
+    pinMode(NV_OPENRB_DXL_DIR_PIN, OUTPUT);
+    bus_tx_off();
+#endif
 #endif
     bus_begin(bus_baud);
     echo_len = echo_pos = 0;
@@ -589,6 +690,7 @@ bool hal_storage_write(uint32_t offset, const uint8_t *data, size_t len)
 
 void hal_watchdog_start(uint32_t timeout_ms)
 {
+    hw_watchdog_start(timeout_ms);
     wd_armed = false;
     wd_timeout_us = timeout_ms * 1000u;
     wd_last_kick_us = micros();
@@ -599,6 +701,10 @@ void hal_watchdog_start(uint32_t timeout_ms)
 #endif
 }
 
-void hal_watchdog_kick(void) { wd_last_kick_us = micros(); }
+void hal_watchdog_kick(void)
+{
+    hw_watchdog_kick();
+    wd_last_kick_us = micros();
+}
 
 const char *hal_board_name(void) { return NV_BOARD_NAME; }

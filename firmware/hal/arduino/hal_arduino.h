@@ -3,10 +3,10 @@
  * platformio.ini's build_flags; every number below can be overridden with a -D flag.
  *
  *   board        servo bus                               storage                   host link
- *   teensy41     Serial1, SERIAL_HALF_DUPLEX (pin 1)     EEPROM emulation, 4284 B  USB Serial
+ *   teensy41     Serial1, SERIAL_HALF_DUPLEX (pin 1)     LittleFS file, 32 KB      USB Serial
  *   esp32        HardwareSerial(2) + direction pin       NVS (Preferences), 8 KB   Serial (USB-UART)
- *   openrb150    DXL port: SERCOM2 PA12/PA13, automatic  8 KB of program flash     USB Serial
- *                direction, power FET on PA28            (NVMCTRL, 256 B rows)
+ *   openrb150    Serial1 = DXL port (SERCOM2 PA12/PA13), 8 KB of program flash     USB Serial
+ *                automatic direction, power FET on PA28  (NVMCTRL, 256 B rows)
  */
 #ifndef NV_HAL_ARDUINO_H
 #define NV_HAL_ARDUINO_H
@@ -41,7 +41,16 @@
 
 #if defined(NV_BOARD_TEENSY41)
 #define NV_BOARD_NAME "teensy41"
-/* EEPROM emulation is byte-addressed: no erase unit for the app to respect. */
+/* Gait storage: one file of this size in a LittleFS on the last NV_TEENSY_LFS_BYTES of the
+ * program flash (LittleFS_Program; 64 KB units). 32 KB holds the servo map and two slots of
+ * the largest image the app accepts (NV_APP_MAX_IMAGE, 8 KB), checked in nervo_main.cpp. */
+#ifndef NV_TEENSY_STORAGE_BYTES
+#define NV_TEENSY_STORAGE_BYTES 32768u
+#endif
+#ifndef NV_TEENSY_LFS_BYTES
+#define NV_TEENSY_LFS_BYTES 131072u
+#endif
+/* A file is byte-writable and each write is committed whole: no erase unit for the app. */
 #define NV_STORAGE_ERASE_BLOCK 1u
 /* -1: Serial1 single-wire half-duplex on pin 1. A pin number: Serial1 full duplex (RX 0, TX 1)
  * into a 74LVC2G241-style buffer whose direction input is that pin (Serial1.transmitterEnable). */
@@ -94,15 +103,8 @@
 #endif
 /* The app puts each servo-map copy and each slot header in rows of their own. */
 #define NV_STORAGE_ERASE_BLOCK NV_SAMD_ROW_BYTES
-/* DXL port pins (ROBOTIS OpenRB-150 variant: Serial1 = SERCOM2, TX PA12 pad 0, RX PA13 pad 1;
- * the MKR Zero variant numbers the same pins 26 and 27) and the DYNAMIXEL power FET, PA28
- * (pin 31 on both variants; BDPIN_DXL_PWR_EN, high = on). */
-#ifndef NV_OPENRB_DXL_TX_PIN
-#define NV_OPENRB_DXL_TX_PIN 26u
-#endif
-#ifndef NV_OPENRB_DXL_RX_PIN
-#define NV_OPENRB_DXL_RX_PIN 27u
-#endif
+/* The DYNAMIXEL power FET, PA28 (BDPIN_DXL_PWR_EN = 31 in ROBOTIS' variant, high = on). The DXL
+ * port itself is that variant's Serial1 (SERCOM2, PA12/PA13). */
 #ifndef NV_OPENRB_DXL_PWR_PIN
 #define NV_OPENRB_DXL_PWR_PIN 31u
 #endif
@@ -116,7 +118,7 @@
 #endif
 #endif
 
-/* Every board: flash or EEPROM writes stall the CPU (Teensy's EEPROM emulation erases a flash
+/* Every board: flash or EEPROM writes stall the CPU (Teensy's LittleFS erases a flash
  * sector now and then, ESP32 NVS turns the flash cache off, SAMD21 NVM blocks flash reads), so
  * uploads are refused while the robot moves (docs/firmware.md "Uploads and ACTIVATE"). */
 #define NV_UPLOAD_WHILE_RUNNING false

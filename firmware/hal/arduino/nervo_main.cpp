@@ -11,7 +11,16 @@ extern "C" {
 #include "nv_app.h"
 }
 
-/* About 27-38 KB (NV_APP_MAX_IMAGE): static, never on the stack. */
+#if defined(NV_BOARD_TEENSY41)
+/* two slots, each a header block and the largest image the app accepts, after the two servo-map
+ * copies (nv_app.c, nv_slots.h) */
+static_assert(NV_TEENSY_STORAGE_BYTES >= 2u * NV_APP_MAP_COPY_BYTES +
+                                         2u * (NV_SLOTS_HEADER_BYTES + NV_APP_MAX_IMAGE),
+              "NV_TEENSY_STORAGE_BYTES cannot hold two slots of NV_APP_MAX_IMAGE");
+#endif
+
+/* 21 KB on the OpenRB-150 (12 joints, 3 KB images), about 38 KB with the defaults: static,
+ * never on the stack. */
 static nv_app_t app;
 static bool app_ok;
 

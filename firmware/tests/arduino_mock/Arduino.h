@@ -1,12 +1,13 @@
 /* Arduino.h (mock) - the slice of the Arduino APIs that firmware/hal/arduino uses, as this
- * project models them (signatures from the Teensy 4 core, arduino-esp32 2.x/3.x and
- * ArduinoCore-samd), for `make arduino-check`:
+ * project models them (signatures from the Teensy 4 core and arduino-esp32 2.x/3.x), for
+ * `make arduino-check`:
  *   - g++ -fsyntax-only of the port against these declarations, once per board define;
  *   - test_hal_arduino.cpp: the port linked with mock_arduino.cpp (a simulated UART that can
- *     echo, a USB serial with a given room, EEPROM and NVS in memory, a clock the test owns)
+ *     echo, a USB serial with a given room, LittleFS files and NVS in memory, a clock the test owns)
  *     for the Teensy and ESP32 defines.
- * It proves the port matches the APIs as modelled here and behaves on that model; it is not
- * a build for the boards, which only PlatformIO (`pio run -e ...`) makes. */
+ * It proves the port matches the APIs as modelled here and behaves on that model. The real
+ * builds are `make boards` (OpenRB-150, Teensy 4.1, against the vendors' cores) and PlatformIO;
+ * the ESP32 is only checked here (no Xtensa toolchain on the build machines). */
 #ifndef NV_MOCK_ARDUINO_H
 #define NV_MOCK_ARDUINO_H
 
@@ -81,6 +82,21 @@ struct nv_mock_reg {
 };
 extern nv_mock_reg SCB_AIRCR_reg;
 #define SCB_AIRCR SCB_AIRCR_reg
+/* imxrt.h WDOG1 and its clock gate; WSR counts services (0x5555 then 0xAAAA) */
+struct nv_mock_wsr {
+    nv_mock_wsr &operator=(uint16_t v);
+    uint16_t last = 0;
+    int services = 0;
+};
+extern uint16_t WDOG1_WCR, WDOG1_WMCR;
+extern uint32_t CCM_CCGR3;
+extern nv_mock_wsr WDOG1_WSR;
+#define CCM_CCGR_ON 3
+#define CCM_CCGR3_WDOG1(n) ((uint32_t)(((n) & 0x03) << 16))
+#define WDOG_WCR_WDE ((uint16_t)(1 << 2))
+#define WDOG_WCR_SRS ((uint16_t)(1 << 4))
+#define WDOG_WCR_WDA ((uint16_t)(1 << 5))
+#define WDOG_WCR_WT(n) ((uint16_t)(((n) & 0xFF) << 8))
 
 #elif defined(NV_BOARD_ESP32)
 /* arduino-esp32: HardwareSerial(uart_nr), begin(baud, config, rxPin, txPin) */
@@ -103,58 +119,7 @@ public:
 };
 extern HardwareSerial Serial;
 
-#elif defined(NV_BOARD_OPENRB150)
-/* ArduinoCore-samd: Uart over a SERCOM, SerialUSB (Serial), CMSIS NVMCTRL, NVIC */
-#define LED_BUILTIN 32
-typedef enum { SERCOM_RX_PAD_0 = 0, SERCOM_RX_PAD_1, SERCOM_RX_PAD_2, SERCOM_RX_PAD_3 } SercomRXPad;
-typedef enum { UART_TX_PAD_0 = 0, UART_TX_PAD_2 = 1 } SercomUartTXPad;
-typedef enum { PIO_DIGITAL, PIO_SERCOM, PIO_SERCOM_ALT } EPioType;
-class SERCOM {};
-extern SERCOM sercom2;
-class Uart : public Stream {
-public:
-    Uart(SERCOM *s, uint8_t pinRX, uint8_t pinTX, SercomRXPad padRX, SercomUartTXPad padTX);
-    void begin(unsigned long baud);
-    void IrqHandler();
-    int available() override;
-    int read() override;
-    int peek() override;
-    void flush() override;
-    int availableForWrite() override;
-    size_t write(uint8_t b) override;
-    using Print::write;
-};
-#if defined(ARDUINO_OpenRB)
-extern Uart Serial1;
-#endif
-class Serial_ : public Stream {
-public:
-    void begin(uint32_t baud);
-    int available() override;
-    int read() override;
-    int peek() override;
-    void flush() override;
-    int availableForWrite() override;
-    size_t write(uint8_t b) override;
-    size_t write(const uint8_t *buf, size_t n) override;
-};
-extern Serial_ SerialUSB;
-#define Serial SerialUSB
-
-/* CMSIS samd21 component/nvmctrl.h, the fields used */
-typedef struct {
-    union { struct { uint16_t CMD : 7; uint16_t : 1; uint16_t CMDEX : 8; } bit; uint16_t reg; } CTRLA;
-    union { struct { uint32_t : 1; uint32_t RWS : 4; uint32_t : 2; uint32_t MANW : 1; } bit; uint32_t reg; } CTRLB;
-    union { struct { uint32_t ADDR : 22; } bit; uint32_t reg; } ADDR;
-    union { struct { uint8_t READY : 1; uint8_t ERROR : 1; } bit; uint8_t reg; } INTFLAG;
-} Nvmctrl;
-extern volatile Nvmctrl *const NVMCTRL;
-#define NVMCTRL_CTRLA_CMDEX_KEY (0xA5u << 8)
-#define NVMCTRL_CTRLA_CMD_ER 0x02u
-#define NVMCTRL_CTRLA_CMD_WP 0x04u
-#define NVMCTRL_CTRLA_CMD_PBC 0x44u
-#define NVMCTRL_CTRLA_CMD_INVALL 0x46u
-void NVIC_SystemReset(void);
+/* The OpenRB-150 has no mock: `make boards` builds it against ROBOTIS' own core. */
 #endif
 
 #endif /* NV_MOCK_ARDUINO_H */

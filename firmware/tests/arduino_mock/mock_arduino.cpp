@@ -1,7 +1,7 @@
 /* mock_arduino.cpp - behaviour behind the mock Arduino API (Arduino.h here), for
  * test_hal_arduino.cpp. Only what the port's behaviour depends on is modelled: a UART that
  * queues received bytes and can echo what it sends, a USB serial with a settable room, the
- * Teensy EEPROM and ESP32 NVS in memory, a clock that advances on every read. */
+ * Teensy LittleFS files and ESP32 NVS in memory, the chips' watchdog registers, a clock that advances on every read. */
 #include "Arduino.h"
 
 #include <map>
@@ -112,18 +112,67 @@ bool IntervalTimer::begin(void (*fn)(), unsigned long period_us)
 }
 void IntervalTimer::end() { mock_timer_fn = nullptr; }
 
-#include "EEPROM.h"
-EEPROMClass EEPROM;
-static uint8_t eeprom_bytes[4284];
-uint8_t EEPROMClass::read(int idx) { return eeprom_bytes[idx]; }
-void EEPROMClass::update(int idx, uint8_t val) { eeprom_bytes[idx] = val; }
-uint16_t EEPROMClass::length() { return sizeof eeprom_bytes; }
+uint16_t WDOG1_WCR, WDOG1_WMCR;
+uint32_t CCM_CCGR3;
+nv_mock_wsr WDOG1_WSR;
+nv_mock_wsr &nv_mock_wsr::operator=(uint16_t v)
+{
+    if (last == 0x5555u && v == 0xAAAAu) services++;
+    last = v;
+    return *this;
+}
+
+#include "LittleFS.h"
+static std::map<std::string, std::vector<uint8_t>> lfs_files;
+static bool lfs_mounted;
+bool LittleFS_Program::begin(uint32_t size)
+{
+    lfs_mounted = size >= 65536u;
+    return lfs_mounted;
+}
+File LittleFS_Program::open(const char *path, uint8_t mode)
+{
+    if (!lfs_mounted) return File();
+    if (mode == FILE_READ && lfs_files.find(path) == lfs_files.end()) return File();
+    lfs_files[path];   /* a write mode creates it */
+    return File(path, mode);
+}
+uint64_t File::size() { return lfs_files[name_].size(); }
+bool File::seek(uint64_t pos, int mode)
+{
+    if (mode != SeekSet || pos > lfs_files[name_].size()) return false;
+    pos_ = pos;
+    positioned_ = true;
+    return true;
+}
+size_t File::read(void *buf, size_t n)
+{
+    std::vector<uint8_t> &d = lfs_files[name_];
+    size_t k = pos_ >= d.size() ? 0 : (d.size() - pos_ < n ? (size_t)(d.size() - pos_) : n);
+    memcpy(buf, d.data() + pos_, k);
+    pos_ += k;
+    return k;
+}
+size_t File::write(const void *buf, size_t n)
+{
+    if (mode_ == FILE_READ) return 0;
+    std::vector<uint8_t> &d = lfs_files[name_];
+    if (mode_ == FILE_WRITE && !positioned_) pos_ = d.size();   /* FILE_WRITE appends */
+    if (d.size() < pos_ + n) d.resize(pos_ + n);
+    memcpy(d.data() + pos_, buf, n);
+    pos_ += n;
+    return n;
+}
+void File::close() { open_ = false; }
 
 void mock_reset_world(void)
 {
     mock_bus = mock_uart();
     mock_link = mock_uart();
-    memset(eeprom_bytes, 0xFF, sizeof eeprom_bytes);
+    lfs_files.clear();
+    lfs_mounted = false;
+    WDOG1_WCR = 0;
+    WDOG1_WSR = nv_mock_wsr();
 }
 
 #elif defined(NV_BOARD_ESP32)
@@ -168,6 +217,33 @@ size_t HardwareSerial::write(uint8_t b)
     return uart_send(uart_of(nr), b, nr == 0 ? -1 : esp32_dir_pin);
 }
 size_t HardwareSerial::write(const uint8_t *buf, size_t n) { return Print::write(buf, n); }
+
+uint32_t mock_twdt_timeout_s;
+bool mock_twdt_added;
+int mock_twdt_resets;
+#include "esp_task_wdt.h"
+esp_err_t esp_task_wdt_init(uint32_t timeout_s, bool panic)
+{
+    mock_twdt_timeout_s = panic ? timeout_s : 0;
+    return ESP_OK;
+}
+esp_err_t esp_task_wdt_add(void *task)
+{
+    (void)task;
+    mock_twdt_added = true;
+    return ESP_OK;
+}
+esp_err_t esp_task_wdt_delete(void *task)
+{
+    (void)task;
+    mock_twdt_added = false;
+    return ESP_OK;
+}
+esp_err_t esp_task_wdt_reset(void)
+{
+    mock_twdt_resets++;
+    return ESP_OK;
+}
 
 void esp_restart(void)
 {

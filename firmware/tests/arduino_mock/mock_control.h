@@ -30,6 +30,11 @@ extern void (*mock_timer_fn)();     /* Teensy IntervalTimer callback */
 extern jmp_buf mock_reset_jump;     /* a board reset longjmps here with 1 */
 extern bool mock_reset_armed;
 
+/* hardware watchdogs: ESP32 task watchdog (esp_task_wdt_*) */
+extern uint32_t mock_twdt_timeout_s;
+extern bool mock_twdt_added;
+extern int mock_twdt_resets;
+
 void mock_reset_world(void);
 
 #endif

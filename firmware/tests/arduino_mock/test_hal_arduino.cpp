@@ -180,7 +180,7 @@ static void test_storage(void)
     fresh(false);
     uint32_t size = hal_storage_size();
 #if defined(NV_BOARD_TEENSY41)
-    CHECK(size == 4284u);
+    CHECK(size == NV_TEENSY_STORAGE_BYTES);
 #else
     CHECK(size == NV_ESP32_STORAGE_BYTES);
 #endif
@@ -245,6 +245,33 @@ static void stalled_loop(void)
 #endif
 }
 
+/* The chip's own watchdog is started at the first step at or above the app's timeout, and
+ * every kick services it. */
+static void test_hardware_watchdog(void)
+{
+    fresh(false);
+#if defined(NV_BOARD_TEENSY41)
+    hal_watchdog_start(1000);
+    CHECK((WDOG1_WCR & WDOG_WCR_WDE) != 0);
+    CHECK((WDOG1_WCR >> 8) == 1u);   /* (1 + 1) * 0.5 s */
+    CHECK((CCM_CCGR3 & CCM_CCGR3_WDOG1(CCM_CCGR_ON)) == CCM_CCGR3_WDOG1(CCM_CCGR_ON));
+    int before = WDOG1_WSR.services;
+    hal_watchdog_kick();
+    hal_watchdog_kick();
+    CHECK(WDOG1_WSR.services == before + 2);
+    hal_watchdog_start(1200);
+    CHECK((WDOG1_WCR >> 8) == 2u);   /* 1.5 s: the step at or above 1.2 s */
+#else
+    hal_watchdog_start(1500);
+    CHECK(mock_twdt_added && mock_twdt_timeout_s == 2u);
+    int before = mock_twdt_resets;
+    hal_watchdog_kick();
+    CHECK(mock_twdt_resets == before + 1);
+    hal_watchdog_start(0);
+    CHECK(!mock_twdt_added);
+#endif
+}
+
 static void test_watchdog(void)
 {
     fresh(false);
@@ -266,6 +293,7 @@ int main(void)
     test_link();
     test_storage();
     test_watchdog();
+    test_hardware_watchdog();
     printf("test_hal_arduino (%s): %d checks, %d failed\n", hal_board_name(), checks, failures);
     return failures ? 1 : 0;
 }
