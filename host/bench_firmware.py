@@ -1,13 +1,15 @@
-"""`nervo bench firmware --target cortex-m4 [--gait G] --json`: instructions per control tick.
+"""`nervo bench firmware --target cortex-m4|cortex-m0plus [--gait G] --json`: instructions per
+control tick.
 
-Builds firmware/bench/bench_tick_mps2.c with a gait baked in (nervo export's header) for QEMU's
-mps2-an386, runs it under `qemu-system-arm -icount shift=0` and turns the CMSDK timer counts it
-prints into instructions (docs/bench_firmware.md has the method and its check). The figure is
-printed beside the budget of a board: its clock over the control rate.
+Builds firmware/bench/bench_tick.c with a gait baked in (nervo export's header), runs it under
+`qemu-system-arm -icount shift=0` and turns the timer counts it prints into instructions
+(docs/bench_firmware.md has the method and its check). cortex-m4 runs on QEMU's mps2-an386;
+cortex-m0plus runs on QEMU's microbit, a Cortex-M0 (ARMv6-M, the instruction set of the
+OpenRB-150's M0+), built with the OpenRB-150's NV_MAX_JOINTS=12 so it fits the microbit's 16 KB
+of RAM. The figure is printed beside the budget of a board: its clock over the control rate.
 
-cortex-m0plus and cortex-m7 are built (text/data/bss of the same image) but not run: QEMU 7.2
-has no Cortex-M0+ machine with the RAM this image needs, and mps2-an500 (M7) has another memory
-map than the linker script here.
+cortex-m7 is built (text/data/bss) but not run: mps2-an500 (M7) has another memory map than the
+linker script here.
 """
 from __future__ import annotations
 
@@ -16,13 +18,36 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
+from typing import NamedTuple
 
 ROOT = Path(__file__).resolve().parents[1]
 BM_DIR = ROOT / "firmware" / "hal" / "baremetal"
-BENCH_SRC = ROOT / "firmware" / "bench" / "bench_tick_mps2.c"
+BENCH_SRC = ROOT / "firmware" / "bench" / "bench_tick.c"
 
 TARGETS = ("cortex-m4", "cortex-m0plus", "cortex-m7")
-MEASURED_TARGETS = ("cortex-m4",)
+
+
+class Machine(NamedTuple):
+    """A QEMU machine a target's bench image runs on."""
+    qemu: str                      # -M
+    what: str
+    ld: str                        # linker script in firmware/hal/baremetal
+    uart: str                      # UART driver beside startup_mps2.c and syscalls.c
+    defines: tuple[str, ...]
+    timer_hz: int                  # the timer the image reads, in QEMU's virtual time
+    timer: str
+
+
+# With -icount shift=0 one guest instruction is 1 ns of QEMU's virtual clock.
+MACHINES = {
+    "cortex-m4": Machine("mps2-an386", "Cortex-M4 (ARMv7E-M)", "mps2_an386.ld", "uart_cmsdk.c",
+                         (), 25_000_000, "CMSDK APB timer 0 at the 25 MHz peripheral clock"),
+    "cortex-m0plus": Machine("microbit", "nRF51822 Cortex-M0 (ARMv6-M, the M0+'s instruction set)",
+                             "nrf51_microbit.ld", "uart_nrf51.c",
+                             ("-DNV_BENCH_MICROBIT=1", "-DNV_MAX_JOINTS=12u"), 16_000_000,
+                             "nRF51 TIMER0 at 16 MHz"),
+}
+MEASURED_TARGETS = tuple(MACHINES)
 
 # Board clocks (the boards the project has a port for, plus the QEMU model itself).
 BOARDS: dict[str, tuple[int, str]] = {
@@ -34,10 +59,6 @@ BOARDS: dict[str, tuple[int, str]] = {
 DEFAULT_BOARD = "openrb150"   # the smallest board the project supports: the budget that binds
 DEFAULT_RATE_HZ = 200.0
 
-# With -icount shift=0 one guest instruction is 1 ns of QEMU's virtual clock; the MPS2 timer
-# counts at the 25 MHz peripheral clock of that clock (uart_cmsdk.c uses the same 25 MHz).
-MPS2_PCLK_HZ = 25_000_000
-INSTRUCTIONS_PER_COUNT = 1_000_000_000 // MPS2_PCLK_HZ    # 40
 KNOWN_LOOP_INSNS_PER_ITER = 2                             # subs + bne
 
 WARN = ["-Wall", "-Wextra", "-Werror", "-Wno-missing-field-initializers"]
@@ -57,12 +78,13 @@ def _tool(name: str, apt: str) -> str:
 def build_image(target: str, header: Path, out_elf: Path, *, ticks: int, opt: str = "O2") -> Path:
     """Compile the bench image for `target` with the gait header `header`."""
     cc = _tool("arm-none-eabi-gcc", "gcc-arm-none-eabi libnewlib-arm-none-eabi")
+    m = MACHINES.get(target, MACHINES["cortex-m4"])   # cortex-m7: built on the M4's layout
     core = sorted(str(p) for p in (ROOT / "firmware" / "core").glob("*.c"))
-    bm = [str(BM_DIR / f) for f in ("startup_mps2.c", "uart_cmsdk.c", "syscalls.c")]
+    bm = [str(BM_DIR / f) for f in ("startup_mps2.c", m.uart, "syscalls.c")]
     cmd = [cc, "-std=c11", f"-{opt}", *WARN, f"-mcpu={target}", "-mthumb", "-mfloat-abi=soft",
            f"-I{ROOT / 'firmware' / 'core'}", f"-I{ROOT / 'firmware' / 'hal'}", f"-I{BM_DIR}",
-           f"-I{header.parent}", f"-DNV_BENCH_TICKS={int(ticks)}u", "--specs=nano.specs",
-           "-nostartfiles", "-T", str(BM_DIR / "mps2_an386.ld"), "-Wl,--gc-sections",
+           f"-I{header.parent}", f"-DNV_BENCH_TICKS={int(ticks)}u", *m.defines,
+           "--specs=nano.specs", "-nostartfiles", "-T", str(BM_DIR / m.ld), "-Wl,--gc-sections",
            "-o", str(out_elf), str(BENCH_SRC), *core, *bm]
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
@@ -77,10 +99,11 @@ def image_size(elf: Path) -> dict:
     return {"text": text, "data": data, "bss": bss}
 
 
-def run_qemu(elf: Path, *, icount_shift: int | None = 0, timeout_s: float = 120.0) -> dict:
-    """Run a bench image on mps2-an386; the NVBENCH line's fields as ints."""
+def run_qemu(elf: Path, *, machine: str = "mps2-an386", icount_shift: int | None = 0,
+             timeout_s: float = 120.0) -> dict:
+    """Run a bench image on a QEMU machine; the NVBENCH line's fields as ints."""
     qemu = _tool("qemu-system-arm", "qemu-system-arm")
-    cmd = [qemu, "-M", "mps2-an386", "-nographic", "-monitor", "none", "-serial", "stdio",
+    cmd = [qemu, "-M", machine, "-nographic", "-monitor", "none", "-serial", "stdio",
            "-semihosting-config", "enable=on,target=native"]
     if icount_shift is not None:
         cmd += ["-icount", f"shift={icount_shift}"]
@@ -96,22 +119,24 @@ def run_qemu(elf: Path, *, icount_shift: int | None = 0, timeout_s: float = 120.
     return {k: int(v) for k, v in re.findall(r"(\w+)=(-?\d+)", line)}
 
 
-def instructions(fields: dict) -> dict:
+def instructions(fields: dict, timer_hz: int = 25_000_000) -> dict:
     """Timer counts -> instructions, with the known-loop check (docs/bench_firmware.md)."""
+    per_count = 1e9 / timer_hz   # instructions a timer count: 40 at 25 MHz, 62.5 at 16 MHz
     iters = fields["loop_k2"] - fields["loop_k1"]
     expected = KNOWN_LOOP_INSNS_PER_ITER * iters
-    measured = (fields["loop_k2_counts"] - fields["loop_k1_counts"]) * INSTRUCTIONS_PER_COUNT
+    measured = round((fields["loop_k2_counts"] - fields["loop_k1_counts"]) * per_count)
     ticks = fields["ticks"]
-    per_tick = (fields["full_counts"] - fields["empty_counts"]) * INSTRUCTIONS_PER_COUNT / ticks
+    per_tick = (fields["full_counts"] - fields["empty_counts"]) * per_count / ticks
     return {
         "instructions_per_tick": round(per_tick, 1),
+        "instructions_per_count": per_count,
         # one timer count either side of each timed run
-        "resolution_instructions_per_tick": round(2 * INSTRUCTIONS_PER_COUNT / ticks, 2),
+        "resolution_instructions_per_tick": round(2 * per_count / ticks, 2),
         "known_loop": {"iterations": iters, "expected_instructions": expected,
                        "measured_instructions": measured,
-                       "ok": abs(measured - expected) <= INSTRUCTIONS_PER_COUNT},
+                       "ok": abs(measured - expected) <= per_count},
         "loop_overhead_instructions_per_tick":
-            round(fields["empty_counts"] * INSTRUCTIONS_PER_COUNT / ticks, 1),
+            round(fields["empty_counts"] * per_count / ticks, 1),
     }
 
 
@@ -168,24 +193,27 @@ def run_bench(*, target: str = "cortex-m4", gait=None, height: int = 10, seed: i
         report = {"target": target, "board": board, "gait": gait_info, "image_size": size,
                   "opt": opt}
         if target in MEASURED_TARGETS:
-            fields = run_qemu(elf)
-            m = instructions(fields)
+            mach = MACHINES[target]
+            fields = run_qemu(elf, machine=mach.qemu)
+            m = instructions(fields, mach.timer_hz)
             if not m["known_loop"]["ok"]:
                 raise BenchError("the known-loop check failed: QEMU counted "
                                  f"{m['known_loop']['measured_instructions']} instructions for a "
                                  f"loop of {m['known_loop']['expected_instructions']}; is this "
                                  "QEMU honouring -icount shift=0?")
             report.update(instructions_per_tick=m["instructions_per_tick"], ticks=ticks,
-                          measured=True, method={
-                              "how": "qemu-system-arm -M mps2-an386 -icount shift=0 (1 ns of "
-                                     "virtual time per instruction), CMSDK timer 0 at 25 MHz = "
-                                     f"{INSTRUCTIONS_PER_COUNT} instructions per count; N ticks "
-                                     "minus N calls of an empty function",
+                          measured=True, machine=mach.qemu, method={
+                              "how": f"qemu-system-arm -M {mach.qemu} ({mach.what}) -icount "
+                                     "shift=0 (1 ns of virtual time per instruction), "
+                                     f"{mach.timer} = {m['instructions_per_count']:g} "
+                                     "instructions per count; N ticks minus N calls of an "
+                                     "empty function",
                               **{k: v for k, v in m.items() if k != "instructions_per_tick"}})
         else:
             report.update(instructions_per_tick=None, ticks=0, measured=False,
-                          method={"how": f"built only: QEMU 7.2 here has no {target} machine this "
-                                         "image runs on; image_size is the whole bench image"})
+                          method={"how": f"built only: no QEMU machine here runs the {target} "
+                                         "image (mps2-an500 has another memory map); image_size "
+                                         "is the whole bench image"})
         report.update(budget(report["instructions_per_tick"], clock, rate_hz))
         report["budgets"] = {name: budget(report["instructions_per_tick"], hz, rate_hz)
                              for name, (hz, _) in BOARDS.items()}
@@ -242,7 +270,8 @@ def add_parser(bench_sub) -> None:
                     "qemu-system-arm -icount and report instructions per tick against the "
                     "budget of a board's clock at the control rate (docs/bench_firmware.md).")
     p.add_argument("--target", default="cortex-m4", choices=TARGETS,
-                   help="cortex-m4 is measured; the others are built and sized only")
+                   help="cortex-m4 (mps2-an386) and cortex-m0plus (microbit, ARMv6-M) are "
+                        "measured; cortex-m7 is built and sized only")
     p.add_argument("--gait", metavar="G", default=None,
                    help="gait image file (default: a generated 8-joint, 16-neuron gait)")
     p.add_argument("--height", type=int, default=10,

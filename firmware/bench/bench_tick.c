@@ -1,10 +1,14 @@
-/* bench_tick_mps2.c - instructions per control tick on QEMU's mps2-an386 (Cortex-M4), for
- * `nervo bench firmware` (host/bench_firmware.py, docs/bench_firmware.md).
+/* bench_tick.c - instructions per control tick under QEMU, for `nervo bench firmware`
+ * (host/bench_firmware.py, docs/bench_firmware.md): on mps2-an386 (Cortex-M4, ARMv7E-M) and, built
+ * with -DNV_BENCH_MICROBIT, on the microbit (nRF51822, Cortex-M0: ARMv6-M, the OpenRB-150's
+ * Cortex-M0+ instruction set).
  *
  * Method: QEMU runs with `-icount shift=0`, where the virtual clock advances exactly 1 ns per
- * guest instruction. The CMSDK APB timer 0 (0x40000000) counts down at the 25 MHz peripheral
- * clock of that virtual time, so one timer count is 40 instructions. (The DWT cycle counter is
- * not modelled by QEMU, and QEMU 7.2 here ships no TCG plugins.) The image
+ * guest instruction. A timer of the machine counts that virtual time: on mps2-an386 the CMSDK
+ * APB timer 0 (0x40000000) counts down at the 25 MHz peripheral clock, 40 instructions a count;
+ * on the microbit the nRF51 TIMER0 (0x40008000, 32-bit, prescaler 0) counts up at 16 MHz, 62.5
+ * instructions a count. (The DWT cycle counter is not modelled by QEMU, and QEMU 7.2 here ships
+ * no TCG plugins.) The image
  *   1. times a known loop of 2 instructions per iteration at two lengths K1 and K2: the count
  *      difference must be 2 (K2 - K1) instructions, which checks the 40-per-count scale and
  *      that nothing else runs meanwhile;
@@ -31,6 +35,30 @@
 #define NV_BENCH_LOOP_K1 1000u
 #define NV_BENCH_LOOP_K2 101000u
 
+#if defined(NV_BENCH_MICROBIT)
+/* nRF51 TIMER0 (nRF51 reference manual, TIMER): TASKS_START +0x000, TASKS_CLEAR +0x00C,
+ * TASKS_CAPTURE[0] +0x040, MODE +0x504 (0 timer), BITMODE +0x508 (3: 32 bits), PRESCALER +0x510
+ * (0: 16 MHz), CC[0] +0x540. The counter is read by capturing it into CC[0]. */
+#define TIMER0_BASE 0x40008000u
+#define TIMER_REG(off) (*(volatile uint32_t *)(TIMER0_BASE + (off)))
+
+static void timer_start(void)
+{
+    TIMER_REG(0x504) = 0u;
+    TIMER_REG(0x508) = 3u;
+    TIMER_REG(0x510) = 0u;
+    TIMER_REG(0x00C) = 1u;
+    TIMER_REG(0x000) = 1u;
+}
+
+static inline uint32_t timer_now(void)
+{
+    TIMER_REG(0x040) = 1u;
+    return TIMER_REG(0x540);
+}
+
+static inline uint32_t timer_elapsed(uint32_t t0, uint32_t t1) { return t1 - t0; }   /* up */
+#else
 /* CMSDK APB timer 0 of the MPS2 FPGA images (ARM DDI 0479, "APB timer"): CTRL +0 (bit0 enable),
  * VALUE +4 (counts down), RELOAD +8. */
 #define TIMER0_BASE 0x40000000u
@@ -45,6 +73,9 @@ static void timer_start(void)
 }
 
 static inline uint32_t timer_now(void) { return TIMER_REG(0x4); }
+
+static inline uint32_t timer_elapsed(uint32_t t0, uint32_t t1) { return t0 - t1; }   /* down */
+#endif
 
 /* Exactly 2 instructions per iteration (subs, bne); the constant entry and exit cancel out in
  * the K2 - K1 difference. */
@@ -63,7 +94,7 @@ static uint32_t time_known_loop(uint32_t k)
     uint32_t t0 = timer_now();
     known_loop(k);
     uint32_t t1 = timer_now();
-    return t0 - t1; /* down-counter */
+    return timer_elapsed(t0, t1);
 }
 
 typedef void (*tick_fn)(nv_ctrl_t *c, const q16_t *terminals, q16_t *targets_rad);
@@ -85,7 +116,7 @@ static uint32_t time_ticks(tick_fn volatile *fn, uint32_t n)
     uint32_t t0 = timer_now();
     for (uint32_t i = 0; i < n; i++) (*fn)(&ctrl, terminals[i % NV_BENCH_TERMINAL_SETS], targets_rad);
     uint32_t t1 = timer_now();
-    return t0 - t1;
+    return timer_elapsed(t0, t1);
 }
 
 int main(void)
