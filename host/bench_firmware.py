@@ -202,6 +202,9 @@ def run_bench(*, target: str = "cortex-m4", gait=None, height: int = 10, seed: i
                                  f"loop of {m['known_loop']['expected_instructions']}; is this "
                                  "QEMU honouring -icount shift=0?")
             report.update(instructions_per_tick=m["instructions_per_tick"], ticks=ticks,
+                          # CRC-32 of the CPG state and the targets after the timed ticks: the
+                          # same on every target, since the arithmetic is bit-exact
+                          state_crc=fields["state_crc"],
                           measured=True, machine=mach.qemu, method={
                               "how": f"qemu-system-arm -M {mach.qemu} ({mach.what}) -icount "
                                      "shift=0 (1 ns of virtual time per instruction), "

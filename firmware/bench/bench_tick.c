@@ -25,6 +25,7 @@
 #include <string.h>
 
 #include "bench_gait.h"
+#include "nv_crc.h"
 #include "nv_ctrl.h"
 #include "nv_gait.h"
 
@@ -149,11 +150,18 @@ int main(void)
     (void)time_ticks(&fn, 1u);
     nv_ctrl_reset(&ctrl);
     uint32_t full = time_ticks(&fn, NV_BENCH_TICKS);
+    /* the state after the timed ticks: equal on every target, or the arithmetic differs */
+    uint32_t crc = nv_crc32(0, (const uint8_t *)ctrl.cpg.x, ctrl.cpg.n * sizeof(q16_t));
+    crc = nv_crc32(crc, (const uint8_t *)ctrl.cpg.v, ctrl.cpg.n * sizeof(q16_t));
+    crc = nv_crc32(crc, (const uint8_t *)ctrl.cpg.x_frac, ctrl.cpg.n * sizeof(int16_t));
+    crc = nv_crc32(crc, (const uint8_t *)ctrl.cpg.v_frac, ctrl.cpg.n * sizeof(int16_t));
+    crc = nv_crc32(crc, (const uint8_t *)targets_rad, ctrl.n_joints * sizeof(q16_t));
     printf("NVBENCH ticks=%lu full_counts=%lu empty_counts=%lu loop_k1=%lu loop_k1_counts=%lu "
-           "loop_k2=%lu loop_k2_counts=%lu joints=%u neurons=%u terminals=%u target0=%ld\n",
+           "loop_k2=%lu loop_k2_counts=%lu joints=%u neurons=%u terminals=%u target0=%ld "
+           "state_crc=%lu\n",
            (unsigned long)NV_BENCH_TICKS, (unsigned long)full, (unsigned long)empty,
            (unsigned long)NV_BENCH_LOOP_K1, (unsigned long)k1, (unsigned long)NV_BENCH_LOOP_K2,
            (unsigned long)k2, (unsigned)ctrl.n_joints, (unsigned)ctrl.cpg.n,
-           (unsigned)ctrl.n_terminals, (long)targets_rad[0]);
+           (unsigned)ctrl.n_terminals, (long)targets_rad[0], (unsigned long)crc);
     return 0;
 }

@@ -36,8 +36,8 @@ static int64_t nv_rshift_round(int64_t v, unsigned bits)
 static int64_t nv_div6(int64_t s)
 {
     uint64_t m = s < 0 ? (uint64_t)0 - (uint64_t)s : (uint64_t)s;
-    uint64_t q = (m >> 32) * NV_CPG_RECIP6_Q32
-               + (((m & UINT64_C(0xFFFFFFFF)) * NV_CPG_RECIP6_Q32 + (UINT64_C(1) << 31)) >> 32);
+    uint64_t q = nv_umul64((uint32_t)(m >> 32), (uint32_t)NV_CPG_RECIP6_Q32)
+               + ((nv_umul64((uint32_t)m, (uint32_t)NV_CPG_RECIP6_Q32) + (UINT64_C(1) << 31)) >> 32);
     return s < 0 ? -(int64_t)q : (int64_t)q;
 }
 
@@ -117,14 +117,15 @@ static void nv_cpg_stage(const nv_cpg_t *cpg, const q16_t *xs, const q16_t *vs,
         /* each product is saturated Q16, the sum is exact in 64 bits, then saturated once */
         int64_t f = (int64_t)cpg->u0 - xs[i] - nv_q16_mul(cpg->b, vs[i]);
         if (feed != NULL) f += feed[i];
+        const q16_t *w = cpg->w[i];
         for (uint8_t a = 0; a < n_active; a++) {
             uint8_t j = active[a];
-            f -= nv_q16_mul(cpg->w[i][j], y[j]);
+            if (w[j] != 0) f -= nv_q16_mul_nonneg(w[j], y[j]);   /* an absent link costs nothing */
         }
         q16_t f_q16 = nv_q16_sat64(f);
         q16_t g_q16 = nv_q16_sub(y[i], vs[i]);
-        kx[i] = nv_rshift_round((int64_t)cpg->h_over_tau[i] * f_q16, 16);
-        kv[i] = nv_rshift_round((int64_t)cpg->h_over_T[i] * g_q16, 16);
+        kx[i] = nv_rshift_round(nv_smul64(cpg->h_over_tau[i], f_q16), 16);
+        kv[i] = nv_rshift_round(nv_smul64(cpg->h_over_T[i], g_q16), 16);
     }
 }
 

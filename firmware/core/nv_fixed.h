@@ -36,12 +36,66 @@ static inline q16_t nv_q16_sat64(int64_t v)
     return (q16_t)v;
 }
 
+/* 32 x 32 -> 64-bit products, exact. ARMv6-M (the OpenRB-150's Cortex-M0+) has no UMULL or
+ * SMULL: GCC turns (uint64_t)a * b into a call to __aeabi_lmul, a whole 64 x 64 multiply. Four
+ * 16 x 16 MULS and the carries give the same 64 bits for about a third of the instructions
+ * (docs/fixed_point.md "Products on a Cortex-M0+"). Other targets keep the one instruction;
+ * NV_FIXED_SPLIT_MUL forces the split forms anywhere (firmware/tests/test_fixed.c). */
+static inline uint64_t nv_umul64(uint32_t a, uint32_t b)
+{
+#if defined(__ARM_ARCH_6M__) || defined(NV_FIXED_SPLIT_MUL)
+    const uint32_t al = a & 0xFFFFu, ah = a >> 16, bl = b & 0xFFFFu, bh = b >> 16;
+    const uint32_t ll = al * bl, lh = al * bh, hl = ah * bl, hh = ah * bh;
+    const uint32_t mid = lh + hl;                       /* may carry out: weight 2^48 */
+    const uint32_t mid_carry = mid < lh ? 0x10000u : 0u;
+    const uint32_t lo = ll + (mid << 16);
+    const uint32_t hi = hh + (mid >> 16) + mid_carry + (lo < ll ? 1u : 0u);
+    return ((uint64_t)hi << 32) | lo;
+#else
+    return (uint64_t)a * b;
+#endif
+}
+
+/* Signed: the unsigned product of the two's-complement bits, less 2^32 b for a negative a and
+ * 2^32 a for a negative b (mod 2^64). */
+static inline int64_t nv_smul64(int32_t a, int32_t b)
+{
+#if defined(__ARM_ARCH_6M__) || defined(NV_FIXED_SPLIT_MUL)
+    const uint64_t p = nv_umul64((uint32_t)a, (uint32_t)b);
+    const uint32_t fix = (a < 0 ? (uint32_t)b : 0u) + (b < 0 ? (uint32_t)a : 0u);
+    return (int64_t)(p - ((uint64_t)fix << 32));
+#else
+    return (int64_t)a * (int64_t)b;
+#endif
+}
+
 static inline q16_t nv_q16_add(q16_t a, q16_t b) { return nv_q16_sat64((int64_t)a + (int64_t)b); }
 static inline q16_t nv_q16_sub(q16_t a, q16_t b) { return nv_q16_sat64((int64_t)a - (int64_t)b); }
 
 static inline q16_t nv_q16_mul(q16_t a, q16_t b)
 {
-    return nv_q16_sat64(((int64_t)a * (int64_t)b + (int64_t)NV_Q16_HALF) >> 16);
+    return nv_q16_sat64((nv_smul64(a, b) + (int64_t)NV_Q16_HALF) >> 16);
+}
+
+/* nv_q16_mul(a, b) for a >= 0 and b >= 0 (the CPG's coupling products: weights are checked >= 0
+ * at init, outputs are rectified): the same bits. On ARMv6-M it stays in 32-bit arithmetic, where
+ * nv_q16_mul needs the 64-bit sum and saturation. With 16-bit halves,
+ *   (a b + 2^15) >> 16 = ah bh 2^16 + ah bl + al bh + ((al bl + 2^15) >> 16)
+ * exactly (the terms dropped by the shift are multiples of 2^16), and ah bh >= 2^15 alone is
+ * past NV_Q16_MAX. */
+static inline q16_t nv_q16_mul_nonneg(q16_t a, q16_t b)
+{
+#if defined(__ARM_ARCH_6M__) || defined(NV_FIXED_SPLIT_MUL)
+    const uint32_t al = (uint32_t)a & 0xFFFFu, ah = (uint32_t)a >> 16;
+    const uint32_t bl = (uint32_t)b & 0xFFFFu, bh = (uint32_t)b >> 16;
+    const uint32_t hh = ah * bh;
+    if (hh >= 0x8000u) return NV_Q16_MAX;
+    const uint32_t r = (hh << 16) + ((al * bl + 0x8000u) >> 16);   /* <= 2^31 - 2 */
+    const uint32_t c = ah * bl + al * bh;                           /* each < 2^31 */
+    return c > (uint32_t)NV_Q16_MAX - r ? NV_Q16_MAX : (q16_t)(r + c);
+#else
+    return nv_q16_mul(a, b);
+#endif
 }
 
 /* H(x) of the thesis (table 3.2): 1 if x >= 0 else 0. */
