@@ -21,6 +21,7 @@ COMMAND_MODULES: list[str] = [
     "nervo.host.export_cli",
     "nervo.host.bench_cli",
     "nervo.host.upload",
+    "nervo.host.flash",
     "nervo.host.robot_cli",
     "nervo.host.servo_map_cli",
     "nervo.sim.sim_bus_cli",

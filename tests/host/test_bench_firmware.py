@@ -73,15 +73,41 @@ def test_bench_json_has_the_fields(tmp_path, capsys):
 
 
 @needs_arm
-def test_cortex_m0plus_is_built_and_sized_only(tmp_path, capsys):
+@needs_qemu
+def test_cortex_m0plus_is_measured_on_the_microbit_bit_exact_with_the_m4(tmp_path, capsys):
+    """ARMv6-M (QEMU's microbit) runs the same ticks as ARMv7E-M to the same state: the split
+    products of nv_fixed.h are bit-exact in the whole controller, not only in test_fixed.c."""
     gait = tmp_path / "g.nvg"
     image, _ = bench_gait(height=3, seed=2)
     image.save(gait)
-    assert main(["bench", "firmware", "--target", "cortex-m0plus", "--gait", str(gait),
-                 "--json"]) == 0
+    reps = {}
+    for target in ("cortex-m0plus", "cortex-m4"):
+        assert main(["bench", "firmware", "--target", target, "--gait", str(gait), "--ticks", "20",
+                     "--json"]) == 0
+        reps[target] = json.loads(capsys.readouterr().out)
+    m0 = reps["cortex-m0plus"]
+    assert m0["measured"] is True and m0["machine"] == "microbit"
+    assert m0["method"]["known_loop"]["ok"] and m0["method"]["instructions_per_count"] == 62.5
+    assert m0["instructions_per_tick"] > 0 and m0["gait"]["image_bytes"] == gait.stat().st_size
+    assert m0["state_crc"] == reps["cortex-m4"]["state_crc"]
+
+
+@needs_arm
+def test_cortex_m7_is_built_and_sized_only(tmp_path, capsys):
+    gait = tmp_path / "g.nvg"
+    image, _ = bench_gait(height=3, seed=2)
+    image.save(gait)
+    assert main(["bench", "firmware", "--target", "cortex-m7", "--gait", str(gait), "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["measured"] is False and rep["instructions_per_tick"] is None
-    assert rep["image_size"]["text"] > 0 and rep["gait"]["image_bytes"] == gait.stat().st_size
+    assert rep["image_size"]["text"] > 0
+
+
+def test_counts_at_16_mhz_are_62_5_instructions():
+    f = {"ticks": 10, "full_counts": 1010, "empty_counts": 10, "loop_k1": 1000,
+         "loop_k1_counts": 0, "loop_k2": 101000, "loop_k2_counts": 3200}
+    m = bf.instructions(f, timer_hz=16_000_000)
+    assert m["known_loop"]["ok"] and m["instructions_per_tick"] == 1000 * 62.5 / 10
 
 
 def test_a_corrupt_gait_is_refused_before_building(tmp_path, capsys):
