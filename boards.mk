@@ -156,7 +156,7 @@ $(TB)/nervo.hex: $(TB)/nervo.elf
 check-board-cores:
 	@for d in $(OPENRB_CORE)/cores/arduino $(CMSIS_ATMEL)/CMSIS/Device/ATMEL $(CMSIS_CORE) \
 	          $(TEENSY4_CORE) $(TEENSY4_LIBS)/LittleFS; do \
-	  test -d $$d || { echo "error: board core folder $$d not found. Install the cores (docs/boards/README.md) or give NV_VENDOR=DIR, OPENRB_CORE=, CMSIS_ATMEL=, CMSIS_CORE=, TEENSY4_CORE=, TEENSY4_LIBS="; exit 1; }; \
+	  test -d $$d || { echo "error: board core folder $$d not found. Install the cores (docs/boards/openrb150.md, teensy41.md) or give NV_VENDOR=DIR, OPENRB_CORE=, CMSIS_ATMEL=, CMSIS_CORE=, TEENSY4_CORE=, TEENSY4_LIBS="; exit 1; }; \
 	done
 	@$(ARM_CXX) -print-file-name=libstdc++.a | grep -q / || { echo "error: $(ARM_CXX) has no libstdc++. Install it with: apt-get install -y libstdc++-arm-none-eabi-newlib"; exit 1; }
 
