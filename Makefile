@@ -30,6 +30,7 @@ help:
 	@echo "make test           every test: C unit tests (sanitizers), arm builds, pytest"
 	@echo "make qemu-test      the C unit tests on a Cortex-M4 under qemu-system-arm"
 	@echo "make arduino-pio-check  the Arduino port against a mock API, Unity tests natively"
+	@echo "make boards         the OpenRB-150 and Teensy 4.1 firmware against the vendors' cores, RAM check"
 	@echo "make firmware-size  text/data/bss of the core for each Cortex-M target"
 	@echo "make lock           refresh requirements.lock from pyproject.toml and requirements.in"
 	@echo "make clean          remove build products (keeps the venv)"
