@@ -148,7 +148,8 @@ def flash(board_name: str, *, port: str | None = None, image: Path | None = None
     """Flash and return the loader command that ran."""
     board = BOARDS[board_name]
     if image is None:
-        image = build_image(board) if build else ROOT / "build" / "boards" / board.name / board.image
+        built = ROOT / "build" / "boards" / board.name / board.image
+        image = build_image(board) if build else built
     image = Path(image)
     want = Path(board.image).suffix
     if image.suffix != want:

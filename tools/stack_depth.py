@@ -6,16 +6,16 @@
 Each function's own frame is what GCC's -fstack-usage wrote for it (the .su files under --su:
 the project's sources are built with it) or, for code built without it (the vendor's core,
 libgcc, newlib), what its prologue reserves: push {...} (4 bytes a register) plus sub sp, #n
-(also through a literal: ldr rX, =-n; add sp, rX). The larger of the two is taken where both
-exist. The call graph comes from the disassembly of the linked ELF: bl and tail-call b to a
-function symbol. An indirect call (blx rN) may reach any function whose address the image
-stores (in a vtable, a callback table, a literal pool): the deepest of those is charged.
+(also through a literal: ldr rX, =-n; add sp, rX). The call graph comes from the disassembly
+of the linked ELF: bl, and b to another function (a tail call). An indirect call (blx rN) is
+charged the deepest function it can reach, from INDIRECT_RULES below (read from the sources);
+a caller no rule names is charged the deepest address-taken function and reported.
 
-The figure is the deepest path from the reset handler (the main program) plus the deepest
-exception handler in the vector table with its 32-byte hardware frame (one level of nesting:
-the SAMD21 core leaves every interrupt at one priority, so handlers do not preempt each
-other). A cycle in the graph (recursion) or a frame whose size is not static is reported and
-makes the result a lower bound; the tool then exits with 2. docs/boards/openrb150.md.
+The figure is the deepest path from the reset handler (the main program) plus every distinct
+interrupt handler of the vector table once, each with its 32-byte exception frame: handlers of
+different priorities nest, and none preempts itself. A cycle in the graph (recursion not in
+KNOWN_RECURSION), a frame whose size is not static or an unresolved indirect call is reported;
+the figure is then no bound and the tool exits with 2. docs/boards/openrb150.md.
 """
 from __future__ import annotations
 
@@ -48,7 +48,8 @@ INDIRECT_RULES = [
     (r"^nv_link_server\.c:", r"^(cb_\w+|nv_app_command)$"),
     (r"^nv_slots\.c:", r"^(st_read|st_write)$"),
     (r"^nv_dxl\.c:", r"^port_(read|write|time)$"),
-    (r"^_ZN7arduino13PluggableUSB_", r"^_ZN7Serial_(12getInterface|12getShortName|5setup|13getDescriptor)"),
+    (r"^_ZN7arduino13PluggableUSB_",
+     r"^_ZN7Serial_(12getInterface|12getShortName|5setup|13getDescriptor)"),
     (r"^_ZN14USBDeviceClass", r"^_ZN26DoubleBufferedEPOutHandler"),
     (r"^USB_Handler$", r"^UDD_Handler$"),
     (r"^__libc_init_array$", r"^_GLOBAL__sub_I_"),
@@ -68,11 +69,6 @@ KNOWN_RECURSION = {
         "SERCOM::startTransmissionWIRE restarts itself on I2C arbitration loss, which the "
         "board's single-master bus never has",
 }
-
-
-def objdump(elf: Path, tool: str) -> str:
-    return subprocess.run([tool, "-d", "--no-show-raw-insn" if False else "-d", str(elf)],
-                          capture_output=True, text=True, check=True).stdout
 
 
 def symbols(elf: Path, nm: str) -> dict[int, str]:
@@ -259,12 +255,18 @@ def analyse(elf: Path, su_root: Path | None, prefix: str = "arm-none-eabi-") -> 
     reset = vec.get("Reset_Handler") or next(a for a, f in funcs.items()
                                              if f["name"] == "Reset_Handler")
     main_d, main_p = depth(reset)
-    isr = [(depth(a), n) for n, a in vec.items() if n != "Reset_Handler" and a in funcs]
-    (isr_d, isr_p), isr_name = max(isr, key=lambda x: x[0][0]) if isr else ((0, []), "")
-    return {"main_bytes": main_d, "main_path": main_p, "isr": isr_name, "isr_bytes": isr_d,
-            "isr_path": isr_p, "exception_frame_bytes": EXC_FRAME,
-            "worst_case_bytes": main_d + (isr_d + EXC_FRAME if isr else 0),
-            "indirect_candidates": len(taken), "problems": sorted(set(problems)), "notes": sorted(notes)}
+    # Interrupts nest when their priorities differ (the SAMD21 core sets USB and EIC to 0,
+    # SysTick to 2, the SERCOMs to 3), and a handler never preempts itself: a chain of nested
+    # handlers holds each at most once. The bound charges every distinct handler once, each
+    # with its 32-byte exception frame.
+    handlers = {a: n for n, a in vec.items() if n != "Reset_Handler" and a in funcs}
+    isr = sorted(((depth(a)[0] + EXC_FRAME, n) for a, n in handlers.items()), reverse=True)
+    isr_bytes = sum(d for d, _ in isr)
+    return {"main_bytes": main_d, "main_path": main_p, "isr_bytes": isr_bytes,
+            "isr_deepest": isr[:4], "handlers": len(isr), "exception_frame_bytes": EXC_FRAME,
+            "worst_case_bytes": main_d + isr_bytes,
+            "indirect_candidates": len(taken), "problems": sorted(set(problems)),
+            "notes": sorted(notes)}
 
 
 def source_files(elf: Path, prefix: str) -> dict[int, str]:
@@ -280,13 +282,12 @@ def source_files(elf: Path, prefix: str) -> dict[int, str]:
 
 
 def vectors(elf: Path, prefix: str) -> dict[str, int]:
-    """Name -> address of each handler in the vector table (.isr_vector or .vectors)."""
+    """Name -> address of each handler in the vector table at the start of .text."""
     out = subprocess.run([prefix + "objdump", "-s", "-j", ".text", str(elf)], capture_output=True,
                          text=True).stdout
     syms = symbols(elf, prefix + "nm")
-    hdr = subprocess.run([prefix + "readelf", "-h", str(elf)], capture_output=True,
-                         text=True).stdout
-    # the vector table is at the start of flash: read 48 + 32 words from .text's first bytes
+    # the vector table opens .text (the SAMD21's linker script puts it first): its first
+    # 16 system + 64 interrupt words
     data = bytearray()
     for ln in out.splitlines()[4:]:
         parts = ln.split()
@@ -297,7 +298,6 @@ def vectors(elf: Path, prefix: str) -> dict[str, int]:
                 data += bytes.fromhex(w)
         if len(data) >= 4 * 80:
             break
-    del hdr
     res: dict[str, int] = {}
     for k in range(1, min(80, len(data) // 4)):
         v = int.from_bytes(data[4 * k:4 * k + 4], "little")
@@ -318,9 +318,10 @@ def main(argv=None) -> int:
         print(json.dumps(r))
     else:
         print(f"worst-case stack: {r['worst_case_bytes']} bytes = main {r['main_bytes']} + "
-              f"{r['isr']} {r['isr_bytes']} + exception frame {r['exception_frame_bytes']}")
+              f"{r['handlers']} interrupt handlers nested {r['isr_bytes']} (with their "
+              f"{r['exception_frame_bytes']}-byte frames)")
         print("  main path: " + " > ".join(r["main_path"]))
-        print(f"  {r['isr']} path: " + " > ".join(r["isr_path"]))
+        print("  deepest handlers: " + ", ".join(f"{n} {d}" for d, n in r["isr_deepest"]))
         for n in r["notes"]:
             print(f"  note: {n}")
         for p in r["problems"]:
