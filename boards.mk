@@ -173,6 +173,6 @@ NV_OPENRB_HEAP_RESERVE ?= 512
 boards: board-openrb150 board-teensy41
 	@$(PYTHON) tools/board_ram.py --elf $(OB)/nervo.elf --name openrb150 --ram-start 0x20000000 \
 	    --stack-top __StackTop --ram-end end --min-stack $(NV_OPENRB_MIN_STACK) \
-	    --heap-reserve $(NV_OPENRB_HEAP_RESERVE) --su $(OB)/nervo
+	    --heap-reserve $(NV_OPENRB_HEAP_RESERVE) --su $(OB)/nervo --out $(OB)/ram.json
 	@$(PYTHON) tools/board_ram.py --elf $(TB)/nervo.elf --name teensy41 --ram-start 0x20000000 \
-	    --stack-top _estack --ram-end _ebss --min-stack 4096
+	    --stack-top _estack --ram-end _ebss --min-stack 4096 --out $(TB)/ram.json

@@ -8,8 +8,8 @@ The stack is what the static data leaves: from the end of .bss (--ram-end, a lin
 the top of the stack (--stack-top). That gap must be at least --min-stack bytes. With --su the
 worst-case stack depth is worked out too (tools/stack_depth.py: -fstack-usage over the call
 graph), and it must fit in the gap with --heap-reserve bytes left for the heap the vendor's core
-takes (its USB stack allocates at enumeration). Writes ram.json beside the ELF; exits 1 with a
-one-line reason when the image does not fit. docs/boards/<board>.md quote these figures.
+takes (its USB stack allocates at enumeration). Writes the figures to --out as JSON; exits 1
+with a one-line reason when the image does not fit. docs/boards/<board>.md quote these figures.
 """
 from __future__ import annotations
 
@@ -47,6 +47,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ram-end", required=True, help="linker symbol of the end of .bss")
     ap.add_argument("--min-stack", type=int, default=0)
     ap.add_argument("--heap-reserve", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=None, help="write the figures here as JSON")
     ap.add_argument("--su", type=Path, default=None,
                     help="folder of .su files: also work out the worst-case stack depth")
     a = ap.parse_args(argv)
@@ -58,7 +59,8 @@ def main(argv=None) -> int:
         st = stack_depth.analyse(a.elf, a.su)
         rep["stack_worst_case_bytes"] = st["worst_case_bytes"]
         rep["stack_analysis"] = st
-    (a.elf.parent / "ram.json").write_text(json.dumps(rep, indent=1) + "\n")
+    if a.out is not None:
+        a.out.write_text(json.dumps(rep, indent=1) + "\n")
     line = (f"{a.name}: text {rep['text']}  data {rep['data']}  bss {rep['bss']}  "
             f"stack room {rep['stack_room_bytes']} B")
     if "stack_worst_case_bytes" in rep:
