@@ -19,7 +19,7 @@ BENCH_MODULES: list[str] = [
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("bench", help="benchmarks (firmware tick, ...)",
                               description="Benchmarks: each prints figures, optionally as JSON.")
-    sub = p.add_subparsers(dest="bench", metavar="BENCH")
+    sub = p.add_subparsers(dest="bench", metavar="BENCH", required=True)
     for name in BENCH_MODULES:
         importlib.import_module(name).add_parser(sub)
 

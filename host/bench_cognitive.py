@@ -75,8 +75,14 @@ def _run(args) -> int:
 
 
 def _add_arguments(ap) -> None:
-    ap.add_argument("--programs", type=int, default=200, help="random programs to compile")
-    ap.add_argument("--generations", type=int, default=10, help="generations per engine timing")
+    from nervo.host.cli_args import int_range
+
+    ap.add_argument("--programs", type=int_range(1, 1_000_000), default=200,
+                    help="random programs to compile")
+    ap.add_argument("--generations", type=int_range(1, 100_000), default=10,
+                    help="generations per engine timing")
+    ap.add_argument("--json", action="store_true",
+                    help="print one JSON object (the default, indented)")
 
 
 def add_parser(bench_sub) -> None:

@@ -17,6 +17,9 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from nervo.host.atomic import write_atomic
+from nervo.host.errors import NervoError
+
 ROOT = Path(__file__).resolve().parents[1]
 BM_DIR = ROOT / "firmware" / "hal" / "baremetal"
 BENCH_SRC = ROOT / "firmware" / "bench" / "bench_tick_mps2.c"
@@ -43,7 +46,7 @@ KNOWN_LOOP_INSNS_PER_ITER = 2                             # subs + bne
 WARN = ["-Wall", "-Wextra", "-Werror", "-Wno-missing-field-initializers"]
 
 
-class BenchError(RuntimeError):
+class BenchError(NervoError, RuntimeError):
     """A tool is missing or a step failed; the text says which and what to do."""
 
 
@@ -159,10 +162,11 @@ def run_bench(*, target: str = "cortex-m4", gait=None, height: int = 10, seed: i
         work = Path(build_dir) if build_dir else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         header = work / "bench_gait.h"
-        header.write_text(header_text(data, source=gait_info["source"],
-                                      body_name=gait_info["body"], n_joints=gait_info["joints"],
-                                      n_terminals=gait_info["terminals"],
-                                      step_us=gait_info["step_us"]))
+        write_atomic(header, header_text(data, source=gait_info["source"],
+                                         body_name=gait_info["body"],
+                                         n_joints=gait_info["joints"],
+                                         n_terminals=gait_info["terminals"],
+                                         step_us=gait_info["step_us"]))
         elf = build_image(target, header, work / f"bench_{target}.elf", ticks=ticks, opt=opt)
         size = image_size(elf)
         report = {"target": target, "board": board, "gait": gait_info, "image_size": size,
@@ -234,6 +238,8 @@ def cmd_bench_firmware(args) -> int:
 
 
 def add_parser(bench_sub) -> None:
+    from nervo.host.cli_args import float_range, int_range, output_dir, seed_int
+
     """Register `nervo bench firmware` under the bench group (host/bench_cli.py)."""
     p = bench_sub.add_parser(
         "firmware", help="instructions of one control tick under qemu-system-arm, beside a "
@@ -245,17 +251,17 @@ def add_parser(bench_sub) -> None:
                    help="cortex-m4 is measured; the others are built and sized only")
     p.add_argument("--gait", metavar="G", default=None,
                    help="gait image file (default: a generated 8-joint, 16-neuron gait)")
-    p.add_argument("--height", type=int, default=10,
+    p.add_argument("--height", type=int_range(1, 12), default=10,
                    help="tree height of the generated gait's programs (default 10, the thesis's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the generated gait")
-    p.add_argument("--ticks", type=int, default=200, help="control ticks timed (default 200)")
-    p.add_argument("--rate-hz", type=float, default=DEFAULT_RATE_HZ,
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of the generated gait")
+    p.add_argument("--ticks", type=int_range(1, 10_000_000), default=200, help="control ticks timed (default 200)")
+    p.add_argument("--rate-hz", type=float_range(0.0, 1e6, lo_open=True), default=DEFAULT_RATE_HZ,
                    help="control rate for the budget (default 200)")
     p.add_argument("--board", default=DEFAULT_BOARD, choices=tuple(BOARDS),
                    help=f"board whose clock gives the budget (default {DEFAULT_BOARD})")
-    p.add_argument("--clock-hz", type=float, default=None, help="override the board's clock")
+    p.add_argument("--clock-hz", type=float_range(0.0, 1e12, lo_open=True), default=None, help="override the board's clock")
     p.add_argument("--opt", default="O2", choices=("O1", "O2", "O3", "Os"),
                    help="gcc optimisation level of the image, without the dash (default O2)")
-    p.add_argument("--build-dir", default=None, help="keep the header and image here")
+    p.add_argument("--build-dir", default=None, type=output_dir, help="keep the header and image here")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_bench_firmware)

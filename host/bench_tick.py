@@ -118,10 +118,13 @@ def _run(args) -> int:
 
 
 def add_parser(bench_sub) -> None:
+    from nervo.host.cli_args import int_range
+
     """Register `nervo bench tick` under the bench group (host/bench_cli.py)."""
     p = bench_sub.add_parser("tick", help="time of one control tick in the Python extension",
                              description=__doc__)
-    p.add_argument("--ticks", type=int, default=100_000, help="ticks per C-side timing")
+    p.add_argument("--ticks", type=int_range(1, 100_000_000), default=100_000,
+                   help="ticks per C-side timing")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_run)
 

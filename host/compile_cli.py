@@ -11,6 +11,7 @@ from pathlib import Path
 # The bytecode is the same on every target: the target only names where it will run, and is
 # checked so a typo is caught. The image's limits are nv_vm.h's, the same everywhere.
 TARGETS = ("native", "cortex-m0plus", "cortex-m4", "cortex-m7")
+MAX_STEP_US = 1_000_000   # NV_MAX_STEP_US of firmware/core: the CPG refuses a longer step
 
 
 def compile_report(image, target: str) -> dict:
@@ -39,6 +40,14 @@ def compile_report(image, target: str) -> dict:
     }
 
 
+def _save_checked(image, path) -> None:
+    """Write `image` to `path` only if the firmware's loader accepts it."""
+    from nervo.host.export_cli import check_image_bytes
+
+    check_image_bytes(image.to_bytes(), str(path))
+    image.save(path)
+
+
 def cmd_compile(args) -> int:
     from nervo.host import gait_build
     from nervo.host.cli import CliError
@@ -57,7 +66,7 @@ def cmd_compile(args) -> int:
         except (ManifestError, ValueError) as exc:
             raise CliError(str(exc)) from None
         if args.out:
-            image.save(args.out)
+            _save_checked(image, args.out)
     elif src.is_dir():
         if not args.body:
             raise CliError(f"{src} is a run directory: give --body BODY to build its gait image")
@@ -69,7 +78,7 @@ def cmd_compile(args) -> int:
         except (ManifestError, ValueError) as exc:
             raise CliError(str(exc)) from None
         if args.out:
-            image.save(args.out)
+            _save_checked(image, args.out)
     else:
         image = gait_build.load_gait(src)
     try:
@@ -97,11 +106,14 @@ def cmd_compile(args) -> int:
 
 
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import int_range, output_file
+
     p = subparsers.add_parser("compile", help="program sizes and ops per tick of a gait image")
     p.add_argument("gait", metavar="GAIT", help="gait image file, or an evolution run directory")
-    p.add_argument("--target", default="cortex-m0plus", help=f"one of {', '.join(TARGETS)}")
+    p.add_argument("--target", default="cortex-m0plus", choices=TARGETS)
     p.add_argument("--body", help="body of a run directory (name or manifest path)")
-    p.add_argument("--step-us", type=int, default=1000, help="control period for a run's image")
-    p.add_argument("--out", help="write the run's gait image here")
+    p.add_argument("--step-us", type=int_range(1, MAX_STEP_US), default=1000,
+                   help=f"control period for a run's image, 1..{MAX_STEP_US} us (default 1000)")
+    p.add_argument("--out", type=output_file, help="write the run's gait image here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_compile)

@@ -7,27 +7,33 @@ them, and reports the period and amplitude of `out`, or that the unit does not o
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 import numpy as np
 
 
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import finite_float, nonneg_float, output_file, plot_file, positive_float
+
     p = subparsers.add_parser(
         "cpg",
         help="run one Matsuoka oscillator unit through the fixed-point C core",
         description="Run one two-neuron Matsuoka unit (thesis 3.3.2) through the fixed-point C "
         "core, from x1 = 0.1 with feed 0. It oscillates only for 1 + tau/T < w < 1 + b.",
     )
-    p.add_argument("--tau", type=float, default=1.0, help="membrane time constant tau, s (default 1)")
-    p.add_argument("--T", type=float, default=12.0, help="adaptation time constant T, s (default 12)")
-    p.add_argument("--b", type=float, default=2.5, help="adaptation gain b (default 2.5)")
-    p.add_argument("--u0", type=float, default=1.0, help="tonic input u0 (default 1)")
-    p.add_argument("--w", type=float, default=2.0, help="mutual inhibition w (default 2)")
-    p.add_argument("--h", type=float, default=0.01, help="RK4 step, s (default 0.01)")
-    p.add_argument("--seconds", type=float, default=400.0, help="simulated time, s (default 400)")
-    p.add_argument("--csv", metavar="PATH", help="write t,y1,y2,out to PATH ('-' for stdout)")
-    p.add_argument("--plot", metavar="PNG", help="draw y1, y2 and out to a PNG file")
+    p.add_argument("--tau", type=positive_float, default=1.0, help="membrane time constant tau, s (default 1)")
+    p.add_argument("--T", type=positive_float, default=12.0, help="adaptation time constant T, s (default 12)")
+    p.add_argument("--b", type=finite_float, default=2.5, help="adaptation gain b (default 2.5)")
+    p.add_argument("--u0", type=finite_float, default=1.0, help="tonic input u0 (default 1)")
+    p.add_argument("--w", type=nonneg_float, default=2.0, help="mutual inhibition w (default 2)")
+    p.add_argument("--h", type=positive_float, default=0.01, help="RK4 step, s (default 0.01)")
+    p.add_argument("--seconds", type=positive_float, default=400.0, help="simulated time, s (default 400)")
+    p.add_argument("--csv", metavar="PATH", type=output_file, help="write t,y1,y2,out to PATH ('-' for stdout)")
+    p.add_argument("--plot", metavar="PNG", type=plot_file,
+                   help="draw y1, y2 and out to a PNG file")
+    p.add_argument("--json", action="store_true",
+                   help="print the summary as one JSON object (kind, period_s, amplitude, ...)")
     p.set_defaults(func=run)
 
 
@@ -94,12 +100,10 @@ def _write_csv(path: str, t, y, out) -> None:
     if path == "-":
         np.savetxt(sys.stdout, data, delimiter=",", header=header, comments="", fmt="%.6f")
         return
-    try:
-        np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.6f")
-    except OSError as exc:
-        from nervo.host.cli import CliError
+    from nervo.host.atomic import atomic_path
 
-        raise CliError(f"cannot write --csv {path}: {exc.strerror}") from exc
+    with atomic_path(path) as tmp:
+        np.savetxt(tmp, data, delimiter=",", header=header, comments="", fmt="%.6f")
 
 
 def _plot(path: str, args, t, y, out, osc) -> None:
@@ -127,12 +131,11 @@ def _plot(path: str, args, t, y, out, osc) -> None:
             osc.kind, "too short to measure")
     fig.suptitle(f"Matsuoka unit, tau={args.tau:g} T={args.T:g} b={args.b:g} u0={args.u0:g} "
                  f"w={args.w:g}, h={args.h:g} s (fixed-point C core): {status}")
-    try:
-        fig.savefig(path, dpi=110)
-    except OSError as exc:
-        from nervo.host.cli import CliError
+    from nervo.host.atomic import atomic_path
 
-        raise CliError(f"cannot write --plot {path}: {exc.strerror}") from exc
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=path.rsplit(".", 1)[-1].lower())
     finally:
         plt.close(fig)
 
@@ -154,9 +157,25 @@ def run(args: argparse.Namespace) -> int:
         _write_csv(args.csv, t, y, out)
     if args.plot:
         _plot(args.plot, args, t, y, out, osc)
+    if args.json:
+        print(json.dumps(_summary(args, osc)), file=report)
+        return 0
     for line in _describe(args, osc):
         print(line, file=report)
     for what, path in (("csv", args.csv), ("plot", args.plot)):
         if path and path != "-":
             print(f"wrote {path}", file=report)
     return 0
+
+
+def _summary(args, osc) -> dict:
+    """The --json object: the unit's parameters, Matsuoka's bounds and what `out` does."""
+    from nervo.host.cpg import matsuoka_condition
+
+    lo, hi = matsuoka_condition(tau=args.tau, T=args.T, b=args.b, w=args.w)
+    return {"tau_s": args.tau, "T_s": args.T, "b": args.b, "u0": args.u0, "w": args.w,
+            "h_s": args.h, "seconds": args.seconds, "condition": [lo, hi],
+            "condition_met": bool(lo < args.w < hi), "kind": osc.kind,
+            "period_s": osc.period_s, "amplitude": float(osc.amplitude),
+            "window_s": [float(v) for v in osc.window_s],
+            "csv": args.csv, "plot": args.plot}

@@ -40,16 +40,16 @@ from nervo.host import operators as ops
 from nervo.host.executors import SerialExecutor
 from nervo.host.genome import GenomeSpec
 from nervo.host.presets import Preset
+from nervo.host.errors import InputError, ResultError
 
 CHECKPOINT = "checkpoint.npz"
 LOG = "log.jsonl"
 CHECKPOINT_VERSION = 1
 # Test hook: seconds to pause in the middle of writing a checkpoint's temporary file, so a test
 # can SIGKILL the process inside a write. 0 in normal use.
-CHECKPOINT_WRITE_PAUSE_S = 0.0
 
 
-class RunDirError(ValueError):
+class RunDirError(InputError):
     """A run directory that cannot be used as asked (missing, foreign or different checkpoint)."""
 
 
@@ -153,31 +153,10 @@ def next_generation(spec: GenomeSpec, preset: Preset, population: np.ndarray,
 
 
 # --- checkpoint ---------------------------------------------------------------------------
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-    try:
-        half = len(data) // 2
-        os.write(fd, data[:half])
-        if CHECKPOINT_WRITE_PAUSE_S:
-            time.sleep(CHECKPOINT_WRITE_PAUSE_S)
-        view = memoryview(data)[half:]
-        while view:
-            n = os.write(fd, view)
-            view = view[n:]
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
+    from nervo.host.atomic import write_atomic
+
+    write_atomic(path, data)
 
 
 def _save(out_dir: Path, state: _State, spec: GenomeSpec, preset: Preset, seed: int) -> None:
@@ -210,25 +189,74 @@ def load_checkpoint(out_dir) -> tuple[dict, dict[str, np.ndarray]]:
         meta = json.loads(str(arrays.pop("meta")))
     except Exception as exc:  # a truncated or foreign file: input, not a bug
         raise RunDirError(f"{path} is not a readable Nervo checkpoint ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise RunDirError(f"{path} is not a Nervo checkpoint (its meta is not an object)")
     if meta.get("version") != CHECKPOINT_VERSION:
         raise RunDirError(f"{path} has checkpoint version {meta.get('version')}, this Nervo "
                          f"reads {CHECKPOINT_VERSION}")
     return meta, arrays
 
 
+_META_KEYS = ("generation", "seed", "spec", "preset", "rng", "best_fitness", "best_generation",
+              "evaluations", "history")
+_ARRAYS = ("population", "fitness", "consts", "best_genes")
+
+
 def _restore(out_dir: Path, spec: GenomeSpec, preset: Preset, seed: int) -> _State:
     meta, arr = load_checkpoint(out_dir)
+    path = Path(out_dir) / CHECKPOINT
+    damaged = f"{path} is damaged"
+    fix = "delete the directory's checkpoint.npz to start again, or resume another directory"
+    missing = [k for k in _META_KEYS if k not in meta] + [k for k in _ARRAYS if k not in arr]
+    if missing:
+        raise RunDirError(f"{damaged}: it lacks {', '.join(missing)}; {fix}")
     mism = [k for k, mine, theirs in (("spec", spec.to_dict(), meta["spec"]),
                                       ("preset", preset.to_dict(), meta["preset"]),
                                       ("seed", seed, meta["seed"])) if mine != theirs]
     if mism:
         raise RunDirError(f"--resume {out_dir}: the run there has a different {', '.join(mism)}; "
                          f"resume with the same options or start a new directory")
-    rng = np.random.Generator(np.random.PCG64())
-    rng.bit_generator.state = meta["rng"]
-    return _State(meta["generation"], arr["population"], arr["fitness"], rng, arr["consts"],
-                  arr["best_genes"], float(meta["best_fitness"]), int(meta["best_generation"]),
-                  int(meta["evaluations"]), list(meta["history"]))
+    n, g = preset.population, spec.total_genes
+    shapes = {"population": (n, g), "fitness": (n,), "consts": (gn.N_CONSTS,),
+              "best_genes": (g,)}
+    bad = [f"{k} has shape {arr[k].shape}, not {want}" for k, want in shapes.items()
+           if arr[k].shape != want]
+    if bad:
+        raise RunDirError(f"{damaged}: {'; '.join(bad)}; {fix}")
+    try:
+        generation = int(meta["generation"])
+        history = list(meta["history"])
+        if not 1 <= generation or len(history) != generation or \
+                not all(isinstance(h, dict) for h in history):
+            raise ValueError(f"generation {generation} with {len(history)} log entries")
+        rng = np.random.Generator(np.random.PCG64())
+        rng.bit_generator.state = meta["rng"]
+        return _State(generation, np.asarray(arr["population"], dtype=np.float64),
+                      np.asarray(arr["fitness"], dtype=np.float64), rng, arr["consts"],
+                      arr["best_genes"], float(meta["best_fitness"]),
+                      int(meta["best_generation"]), int(meta["evaluations"]), history)
+    except (KeyError, ValueError, TypeError, IndexError, AttributeError) as exc:
+        raise RunDirError(f"{damaged} ({type(exc).__name__}: {exc}); {fix}") from None
+
+
+def check_resume(out_dir, spec: GenomeSpec, preset: Preset, seed: int) -> None:
+    """RunDirError now, before a long run starts, if the checkpoint in out_dir cannot be
+    resumed with these options (as run_evolution(resume=True) would find out)."""
+    if (Path(out_dir) / CHECKPOINT).exists():
+        _restore(Path(out_dir), spec, preset, seed)
+
+
+def resume_history(out_dir) -> list[dict]:
+    """The log entries of the checkpoint in out_dir (a run about to be resumed); RunDirError
+    when the checkpoint is unreadable or its history damaged."""
+    meta, _ = load_checkpoint(out_dir)
+    history = meta.get("history")
+    if not isinstance(history, list) or not all(
+            isinstance(h, dict) and isinstance(h.get("evaluations"), int) for h in history):
+        raise RunDirError(f"{Path(out_dir) / CHECKPOINT} is damaged: its history is not a list "
+                          f"of generations; delete it to start again, or resume another "
+                          f"directory")
+    return history
 
 
 def _write_log(out_dir: Path, history: list[dict]) -> None:
@@ -251,7 +279,8 @@ def run_evolution(evaluator: Any, spec: GenomeSpec, preset: Preset, *, generatio
 
     Args:
         evaluator: picklable; `evaluate(batch: Batch) -> (len(batch),) fitness` (or a callable).
-            Higher is better. NaN counts as the worst.
+            Higher is better. A NaN counts as the worst; a generation with no finite fitness
+            at all raises ResultError.
         spec: the body's genome layout. Its height should equal preset.height.
         preset: nervo.host.presets.THESIS or DEFAULT (or a variant).
         generations: total generations to reach.
@@ -305,6 +334,11 @@ def run_evolution(evaluator: Any, spec: GenomeSpec, preset: Preset, *, generatio
             batch = Batch(population, np.arange(population.shape[0]), spec, consts,
                           preset.trials, gen, trial_seed)
             fitness = executor.evaluate(batch)
+            if not np.isfinite(np.asarray(fitness, dtype=np.float64)).any():
+                raise ResultError(f"generation {gen}: every individual's fitness is NaN or "
+                                  f"infinite, so there is nothing to select; the evaluation is "
+                                  f"broken (check the fitness options, e.g. --energy-weight, "
+                                  f"--fall-penalty, and the body)")
             clean = ops.clean_fitness(fitness)
             k = int(np.argmax(clean))
             if best_genes is None or clean[k] > best_f:

@@ -92,7 +92,9 @@ def export_header(gait_path, header_path, *, symbol: str = DEFAULT_SYMBOL) -> di
     text = header_text(data, symbol=symbol, source=Path(gait_path).name,
                        body_name=image.body_name, n_joints=image.n_joints,
                        n_terminals=image.n_terminals, step_us=image.step_us)
-    Path(header_path).write_text(text)
+    from nervo.host.atomic import write_atomic
+
+    write_atomic(header_path, text)
     return {"gait": str(gait_path), "header": str(header_path), "symbol": symbol,
             "bytes": len(data), "crc32": f"0x{struct.unpack_from('<I', data, len(data) - 4)[0]:08X}",
             "body": image.body_name}
@@ -119,12 +121,15 @@ def cmd_export(args) -> int:
 
 
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import output_file
+
     p = subparsers.add_parser(
         "export", help="write a gait image as a C header to bake into a firmware build",
         description="Check a gait image (every check the firmware makes) and write it as a C "
                     "header: a const uint8_t array, its length and its CRC-32.")
     p.add_argument("gait", metavar="GAIT", help="gait image file")
-    p.add_argument("--header", required=True, metavar="FILE", help="C header to write")
+    p.add_argument("--header", required=True, metavar="FILE", type=output_file,
+                   help="C header to write")
     p.add_argument("--symbol", default=DEFAULT_SYMBOL,
                    help=f"name of the array (default {DEFAULT_SYMBOL}; also NAME_LEN, NAME_CRC32)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -126,19 +126,19 @@ def servo_gait_from_run(run_dir):
 
 
 def load_gait(path):
-    """Read a gait image file; CliError (message and fix) when it is missing or invalid."""
-    from nervo.host.cli import CliError
+    """Read a gait image file; InputError (message and fix) when it is missing or invalid."""
+    from nervo.host.errors import InputError
 
     p = Path(path)
     if not p.is_file():
-        raise CliError(f"{p}: no such gait image file (build one with nervo evolve or "
-                       f"nervo compile RUN_DIR --body BODY --out FILE)")
+        raise InputError(f"{p}: no such gait image file (build one with nervo evolve or "
+                         f"nervo compile RUN_DIR --body BODY --out FILE)")
     try:
         return _gait_image_cls().load(p)
     except ImportError as exc:
-        raise CliError(f"gait images are not readable in this build: {exc}") from None
+        raise InputError(f"gait images are not readable in this build: {exc}") from None
     except (ValueError, OSError) as exc:
-        raise CliError(f"{p}: not a valid gait image: {exc}") from None
+        raise InputError(f"{p}: not a valid gait image: {exc}") from None
 
 
 def consts_float(image) -> list[float]:

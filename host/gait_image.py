@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from nervo.host import fixed
+from nervo.host.errors import InputError
 
 MAGIC = b"NVGI"
 MAGIC_U32 = 0x4947564E     # NV_GAIT_MAGIC: "NVGI" as a little-endian u32
@@ -61,7 +62,7 @@ class GaitError(enum.IntEnum):
     PROGRAM = 13
 
 
-class GaitImageError(ValueError):
+class GaitImageError(InputError):
     """A gait image refused: `code` (GaitError) and `text` (the same text as the C core's)."""
 
     def __init__(self, code: int, text: str):
@@ -255,7 +256,10 @@ class GaitImage:
         )
 
     def save(self, path: str | os.PathLike) -> None:
-        Path(path).write_bytes(self.to_bytes())
+        """Write the image atomically (a reader never sees half a file)."""
+        from nervo.host.atomic import write_atomic
+
+        write_atomic(path, self.to_bytes())
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "GaitImage":

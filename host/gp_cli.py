@@ -12,30 +12,11 @@ import numpy as np
 MAX_PRINT_NODES = 100_000
 
 
-def _int_list(text: str, what: str) -> list[int]:
-    from nervo.host.cli import CliError
-
-    try:
-        return [int(s) for s in text.split(",") if s.strip()]
-    except ValueError:
-        raise CliError(f"--{what} takes comma-separated integers, e.g. 3,0,1") from None
-
-
-def _float_list(text: str, what: str) -> list[float]:
-    from nervo.host.cli import CliError
-
-    try:
-        return [float(s) for s in text.split(",") if s.strip()]
-    except ValueError:
-        raise CliError(f"--{what} takes comma-separated numbers, e.g. 5,1,0.5") from None
-
-
 def cmd_eval(args) -> int:
     from nervo.host import fixed, gp_tree
     from nervo.host.cli import CliError
 
-    genes = _int_list(args.genes, "genes")
-    terms = _float_list(args.terminals, "terminals")
+    genes, terms = args.genes, args.terminals
     try:
         functions = gp_tree.parse_functions(args.functions)
         gp_tree.height_for_genes(len(genes))
@@ -95,12 +76,15 @@ def cmd_show(args) -> int:
 
 
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import float_list, int_list, nonneg_int
+
     p = subparsers.add_parser("gp", help="read GP reflex programs (feed_i) as formulas")
-    sub = p.add_subparsers(dest="gp_command", metavar="GP_COMMAND")
+    sub = p.add_subparsers(dest="gp_command", metavar="GP_COMMAND", required=True)
     e = sub.add_parser("eval", help="decode and evaluate one program's genes (thesis 3.3.4)")
-    e.add_argument("--genes", required=True,
+    e.add_argument("--genes", required=True, type=int_list,
                    help="2^h - 1 comma-separated genes: leaf terminal indices, then functions")
-    e.add_argument("--terminals", required=True, help="comma-separated terminal values")
+    e.add_argument("--terminals", required=True, type=float_list,
+                   help="comma-separated terminal values, e.g. -1.4,0.5")
     e.add_argument("--functions", default="+,-,*,H,Max",
                    help="function set in gene-index order (default %(default)s)")
     e.add_argument("--names", help="comma-separated terminal names for the expression")
@@ -110,7 +94,7 @@ def add_parser(subparsers) -> None:
     e.set_defaults(func=cmd_eval)
     s = sub.add_parser("show", help="print a gait's feed_i() as a simplified formula")
     s.add_argument("gait", metavar="GAIT", help="gait image file")
-    s.add_argument("--neuron", type=int, required=True, help="neuron index K (0-based)")
+    s.add_argument("--neuron", type=nonneg_int, required=True, help="neuron index K (0-based)")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_show)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

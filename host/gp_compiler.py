@@ -25,6 +25,7 @@ import numpy as np
 
 from nervo.host import gp_tree
 from nervo.host.genome import N_CONSTS
+from nervo.host.errors import InputError
 
 OP_PUSH_TERM = 0x01
 OP_PUSH_CONST = 0x02
@@ -37,7 +38,7 @@ VM_STACK_MAX = 32    # NV_VM_STACK_MAX
 VM_MAX_BYTES = 4096  # NV_VM_MAX_BYTES
 
 
-class CompileError(ValueError):
+class CompileError(InputError):
     """The program does not fit the VM's limits (nv_vm.h)."""
 
 

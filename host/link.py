@@ -26,6 +26,8 @@ import zlib
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
+from nervo.host.errors import DeviceError
+
 MAGIC = b"NL"
 VERSION = 1
 HEADER_BYTES = 8
@@ -344,7 +346,7 @@ class Status:
 
 # --- client -------------------------------------------------------------------------------
 
-class RemoteError(Exception):
+class RemoteError(DeviceError):
     """The firmware answered with an error reply."""
 
     def __init__(self, code: int, req_cmd: int, text: str):
@@ -353,7 +355,7 @@ class RemoteError(Exception):
         super().__init__(f"firmware refused {_cmd_name(req_cmd)}: {text} (error {name})")
 
 
-class LinkTimeout(Exception):
+class LinkTimeout(DeviceError):
     """No reply after every retry."""
 
 

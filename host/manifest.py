@@ -16,6 +16,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from nervo.host.errors import InputError
+
 MANIFEST_FORMAT = 1
 MANIFEST_FILE = "manifest.json"
 # The random constants of the thesis terminal set (THESIS_NOTES section 2): the VM pushes them
@@ -30,7 +32,7 @@ MAX_TERMINALS = 128
 BODIES_DIR = Path(__file__).resolve().parent.parent / "bodies"
 
 
-class ManifestError(ValueError):
+class ManifestError(InputError):
     """A manifest that cannot be used; the text names the file, the field and the problem."""
 
 

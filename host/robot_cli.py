@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import struct
 import time
+from pathlib import Path
 
 from nervo.host import link, robot_port
 from nervo.host.fixed import from_q16
@@ -141,8 +142,13 @@ def plot_telemetry(records: list[dict], path: str) -> None:
         if r["kind"] == "stop":
             ax1.set_title(f"stopped at tick {r['tick']}: {r['text'] or r['stop_reason']}")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    from nervo.host.atomic import atomic_path
+
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100, format=Path(path).suffix[1:].lower() or "png")
+    finally:
+        plt.close(fig)
 
 
 def stream_telemetry(robot: robot_port.Robot, *, seconds: float, period_ms: int,
@@ -209,10 +215,6 @@ def cmd_robot(args) -> int:
     from nervo.host.cli import CliError
 
     action = args.action
-    if action == "telemetry" and not 1 <= args.period_ms <= 65535:
-        raise CliError(f"--period-ms {args.period_ms}: give 1 to 65535")
-    if args.plot and action != "telemetry":
-        raise CliError("--plot draws telemetry: use it with nervo robot telemetry")
     if action == "estop":
         return _estop(args)
     robot = robot_port.connect(args.port, args.baud, timeout_s=args.timeout)
@@ -302,21 +304,41 @@ def _estop(args) -> int:
             close()
 
 
+def add_link_arguments(q) -> None:
+    """--port, --baud, --timeout and --json: every command that talks to a board."""
+    from nervo.host.cli_args import add_port_argument, float_range, positive_int
+
+    add_port_argument(q)
+    q.add_argument("--baud", type=positive_int, default=robot_port.DEFAULT_BAUD,
+                   help=f"baud rate (default {robot_port.DEFAULT_BAUD}; USB CDC ignores it)")
+    q.add_argument("--timeout", type=float_range(0.0, 60.0, lo_open=True), default=1.0,
+                   help="seconds per reply, > 0 (default 1)")
+
+
+ACTION_HELP = {"info": "the firmware, its gait slots and its state",
+               "start": "start the loaded gait", "stop": "stop the gait (servos hold)",
+               "estop": "emergency stop: torque off at once",
+               "telemetry": "stream samples for --seconds (a table, JSON lines or a plot)"}
+
+
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import float_range, int_range, plot_file
+
     p = subparsers.add_parser(
         "robot", help="talk to the robot's firmware: info, start, stop, estop, telemetry",
         description="Commands to a robot running Nervo firmware, over its USB serial port.")
-    p.add_argument("action", choices=("info", "start", "stop", "estop", "telemetry"))
-    p.add_argument("--port", required=True, help="the board's serial port, e.g. /dev/ttyACM0")
-    p.add_argument("--baud", type=int, default=robot_port.DEFAULT_BAUD,
-                   help=f"baud rate (default {robot_port.DEFAULT_BAUD}; USB CDC ignores it)")
-    p.add_argument("--timeout", type=float, default=1.0, help="seconds per reply (default 1)")
-    p.add_argument("--json", action="store_true",
-                   help="one JSON object (telemetry: one JSON object a line)")
-    p.add_argument("--seconds", type=float, default=5.0,
-                   help="telemetry: how long to stream (default 5)")
-    p.add_argument("--period-ms", type=int, default=20,
-                   help="telemetry: the firmware's sample period (default 20)")
-    p.add_argument("--plot", metavar="OUT.png", default=None,
-                   help="telemetry: draw goal vs present positions and oscillator outputs")
-    p.set_defaults(func=cmd_robot)
+    sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    for action, text in ACTION_HELP.items():
+        q = sub.add_parser(action, help=text, description=f"nervo robot {action}: {text}.")
+        add_link_arguments(q)
+        q.add_argument("--json", action="store_true",
+                       help="one JSON object a line" if action == "telemetry"
+                       else "one JSON object")
+        if action == "telemetry":
+            q.add_argument("--seconds", type=float_range(0.0, 86400.0, lo_open=True),
+                           default=5.0, help="how long to stream, > 0 (default 5)")
+            q.add_argument("--period-ms", type=int_range(1, 65535), default=20,
+                           help="the firmware's sample period, 1..65535 (default 20)")
+            q.add_argument("--plot", metavar="OUT.png", default=None, type=plot_file,
+                           help="draw goal vs present positions and oscillator outputs")
+        q.set_defaults(func=cmd_robot, action=action)

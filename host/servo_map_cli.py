@@ -22,6 +22,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from nervo.host import link, robot_port
+from nervo.host.errors import InputError
 
 FORMAT = 1
 HEADER = struct.Struct("<BBBBiiHHHH")     # 20 bytes
@@ -64,7 +65,7 @@ DEFAULT_WATCHDOG_MS = 100
 DEFAULT_RETURN_DELAY_US = 500         # X series factory Return Delay Time: 250 * 2 us
 
 
-class ServoMapError(ValueError):
+class ServoMapError(InputError):
     """A servo map that the firmware would refuse; the text names the field and the fix."""
 
 
@@ -466,15 +467,22 @@ def add_parser(subparsers) -> None:
                     "firmware. START is refused until a map is set. set derives the map from a "
                     "body's manifest (--from-manifest) and/or reads it from a JSON file "
                     "(--file, the format get --json prints). docs/servo_map.md.")
-    p.add_argument("action", choices=("get", "set"))
-    p.add_argument("--port", required=True, help="the board's serial port, e.g. /dev/ttyACM0")
-    src = p.add_argument_group("set: where the map comes from")
-    src.add_argument("--from-manifest", metavar="BODY", default=None,
-                     help="derive it from bodies/BODY/manifest.json (or a manifest path)")
-    src.add_argument("--file", metavar="MAP.json", default=None,
-                     help="a map in JSON; with --from-manifest, fields that override it")
-    p.add_argument("--json", action="store_true", help="print the stored map as one JSON object")
-    p.add_argument("--baud", type=int, default=robot_port.DEFAULT_BAUD,
-                   help=f"baud rate (default {robot_port.DEFAULT_BAUD}; USB CDC ignores it)")
-    p.add_argument("--timeout", type=float, default=1.0, help="seconds per reply (default 1)")
-    p.set_defaults(func=cmd_servo_map)
+    from nervo.host.robot_cli import add_link_arguments
+
+    sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    for action, text in (("get", "read the stored map"),
+                         ("set", "write a map from a manifest and/or a JSON file")):
+        q = sub.add_parser(action, help=text, description=f"nervo servo-map {action}: {text}.")
+        add_link_arguments(q)
+        q.add_argument("--json", action="store_true",
+                       help="print the stored map as one JSON object")
+        if action == "set":
+            src = q.add_argument_group("where the map comes from")
+            src.add_argument("--from-manifest", metavar="BODY", default=None,
+                             help="derive it from bodies/BODY/manifest.json (or a manifest path)")
+            src.add_argument("--file", metavar="MAP.json", default=None,
+                             help="a map in JSON; with --from-manifest, fields that override it")
+        else:
+            q.set_defaults(from_manifest=None, file=None)
+        q.set_defaults(func=cmd_servo_map, action=action)
+

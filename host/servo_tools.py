@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from nervo.host.atomic import write_atomic
 from nervo.host.cli import CliError
 
 # Bauds a PC serial port (and dynamixel_sdk's PortHandler) can be set to.
@@ -257,7 +259,7 @@ def cmd_scan(args) -> int:
     bauds = {p: tuple(args.baud) for p in protocols} if args.baud else None
     _, warn = check_latency_timer(args.port)
     if warn:
-        print(f"warning: {warn}")
+        print(f"warning: {warn}", file=sys.stderr)
     found = scan(args.port, protocols=protocols, bauds=bauds, ids=_ids(args.ids),
                  latency_ms=_latency_for(args))
     if args.json:
@@ -275,7 +277,7 @@ def cmd_scan(args) -> int:
 
 
 def _open(args) -> ServoPort:
-    return ServoPort(args.port, args.baud_rate, args.protocol or 2, latency_ms=_latency_for(args))
+    return ServoPort(args.port, args.baud, args.protocol or 2, latency_ms=_latency_for(args))
 
 
 def cmd_set_id(args) -> int:
@@ -292,55 +294,66 @@ def cmd_set_id(args) -> int:
         sp.prepare_eeprom_write(args.id, args.torque_off)
         sp.write1(args.id, ADDR[sp.protocol]["id"], args.new_id, "ID")
         sp.ping(args.new_id)
-    print(f"servo {args.id} is now ID {args.new_id}")
+    _report(args, {"id": args.new_id, "previous_id": args.id},
+            f"servo {args.id} is now ID {args.new_id}")
     return 0
 
 
 def baud_register_value(protocol: int, bps: int) -> int:
     if protocol == 2:
         if bps not in X_BAUD_VALUES:
-            raise CliError(f"--to {bps}: X-series servos run at "
+            raise CliError(f"--new-baud {bps}: X-series servos run at "
                            + ", ".join(str(b) for b in X_BAUD_VALUES))
         return X_BAUD_VALUES[bps]
     value = round(2_000_000 / bps) - 1
     if value < 0 or value > 254 or abs(2_000_000 / (value + 1) - bps) > 0.03 * bps:
-        raise CliError(f"--to {bps}: an AX-12A runs at 2000000 / (n + 1) bit/s, n = 0..254")
+        raise CliError(f"--new-baud {bps}: an AX-12A runs at 2000000 / (n + 1) bit/s, n = 0..254")
     return value
 
 
 def cmd_set_baud(args) -> int:
+    if args.new_baud is None:
+        from nervo.host.errors import UsageError
+
+        raise UsageError("servo set-baud needs --new-baud BPS, the rate to move the servo to")
     with _open(args) as sp:
         sp.ping(args.id)
-        value = baud_register_value(sp.protocol, args.to)
+        value = baud_register_value(sp.protocol, args.new_baud)
         sp.prepare_eeprom_write(args.id, args.torque_off)
         sp.write1(args.id, ADDR[sp.protocol]["baud"], value, "Baud Rate")
-        sp.set_baud(args.to)
+        sp.set_baud(args.new_baud)
         sp.ping(args.id)
-    print(f"servo {args.id} now runs at {args.to} bit/s (Baud Rate register = {value})")
+    _report(args, {"id": args.id, "baud": args.new_baud, "register": value},
+            f"servo {args.id} now runs at {args.new_baud} bit/s (Baud Rate register = {value})")
     return 0
 
 
 def cmd_set_return_delay(args) -> int:
-    if not 0 <= args.us <= 508 or args.us % 2:
+    if args.us % 2:
         raise CliError(f"--us {args.us}: Return Delay Time is 0..508 us in steps of 2 us")
     with _open(args) as sp:
         sp.ping(args.id)
         sp.prepare_eeprom_write(args.id, args.torque_off)
         sp.write1(args.id, ADDR[sp.protocol]["return_delay"], args.us // 2, "Return Delay Time")
         got = sp.read(args.id, ADDR[sp.protocol]["return_delay"], 1)
-    print(f"servo {args.id}: Return Delay Time = {got} ({2 * got} us)")
+    _report(args, {"id": args.id, "return_delay_us": 2 * got, "register": got},
+            f"servo {args.id}: Return Delay Time = {got} ({2 * got} us)")
     return 0
 
 
 def cmd_latency(args) -> int:
     ms, warn = check_latency_timer(args.port)
+    doc = {"port": args.port, "latency_timer_ms": ms, "ok": warn is None, "warning": warn}
     if ms is None and warn is None:
-        print(f"{args.port}: not a USB serial port with a latency timer (nothing to check)")
+        _report(args, doc, f"{args.port}: not a USB serial port with a latency timer "
+                           "(nothing to check)")
         return 0
     if warn:
-        print(f"warning: {warn}")
+        if args.json:
+            print(json.dumps(doc))
+        print(f"warning: {warn}", file=sys.stderr)
         return 1
-    print(f"{args.port}: USB latency timer {ms} ms (good)")
+    _report(args, doc, f"{args.port}: USB latency timer {ms} ms (good)")
     return 0
 
 
@@ -389,70 +402,86 @@ def cmd_calibrate(args) -> int:
                     j["direction"] = 1 if delta > 0 else -1
     # the copy lives elsewhere: point its MJCF at the body's file
     raw["mjcf"] = str(man.mjcf_path)
-    tmp = out.with_suffix(out.suffix + ".tmp")
-    tmp.write_text(json.dumps(raw, indent=2) + "\n")
-    os.replace(tmp, out)
-    print(f"wrote {out}: " + ", ".join(
+    write_atomic(out, json.dumps(raw, indent=2) + "\n")
+    joints = raw["servo_calibration"]["joints"]
+    _report(args, {"out": str(out), "joints": joints}, f"wrote {out}: " + ", ".join(
         f"{n} zero {j.get('zero_count')} dir {j.get('direction', '?')}"
-        for n, j in raw["servo_calibration"]["joints"].items()))
+        for n, j in joints.items()))
     return 0
+
+
+def _report(args, doc: dict, text: str) -> None:
+    """A command's result on stdout: one JSON object with --json, else the sentence."""
+    print(json.dumps(doc) if getattr(args, "json", False) else text)
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("servo", help="servo bring-up: scan, set-id, set-baud, calibrate",
                               description=__doc__.split("\n\n")[0])
+    from nervo.host.cli_args import (add_hidden_alias, float_range, int_range, output_file,
+                                     positive_int)
+
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
-    sub = p.add_subparsers(dest="servo_cmd", metavar="SERVO_COMMAND")
+    sub = p.add_subparsers(dest="servo_cmd", metavar="SERVO_COMMAND", required=True)
+    servo_id = int_range(0, 253)
+
+    def baud(q) -> None:
+        q.add_argument("--baud", type=positive_int, default=1_000_000,
+                       help="the servo's present baud (default 1000000)")
+        add_hidden_alias(q, "--baud-rate", dest="baud", type=positive_int)
 
     def common(q, *, with_id=True):
         q.add_argument("--port", required=True,
                        help="serial port, e.g. /dev/ttyUSB0 or a sim-bus pty")
         q.add_argument("--protocol", type=int, choices=(1, 2), default=None,
                        help="1 or 2 (scan: both by default; others: 2)")
-        q.add_argument("--latency-ms", type=float, default=None,
+        q.add_argument("--latency-ms", type=float_range(0.0, 1000.0, lo_open=True), default=None,
                        help="USB latency used in reply timeouts (default: the port's latency "
                             "timer, else 16 as dynamixel_sdk)")
+        q.add_argument("--json", action="store_true", help="print the result as JSON")
         if with_id:
-            q.add_argument("--id", type=int, required=True, help="the servo's present ID")
-            q.add_argument("--baud-rate", type=int, default=1_000_000,
-                           help="the servo's present baud (default 1000000)")
+            q.add_argument("--id", type=servo_id, required=True, help="the servo's present ID")
+            baud(q)
             q.add_argument("--torque-off", action="store_true",
                            help="switch torque off first if needed (EEPROM is locked while on)")
 
     q = sub.add_parser("scan", help="find servos at every baud and both protocols")
     common(q, with_id=False)
-    q.add_argument("--baud", type=int, action="append", default=None,
+    q.add_argument("--baud", type=positive_int, action="append", default=None,
                    help="only this baud (repeatable); default: every standard baud")
     q.add_argument("--ids", default="0-252", help="ID range, e.g. 1-20 (default 0-252)")
-    q.add_argument("--json", action="store_true")
     q.set_defaults(func=cmd_scan)
 
     q = sub.add_parser("set-id", help="change a servo's ID")
     common(q)
-    q.add_argument("--new-id", type=int, required=True)
+    q.add_argument("--new-id", type=servo_id, required=True)
     q.set_defaults(func=cmd_set_id)
 
     q = sub.add_parser("set-baud", help="change a servo's baud")
     common(q)
-    q.add_argument("--to", type=int, required=True, help="new baud in bit/s")
+    q.add_argument("--new-baud", type=positive_int, default=None,
+                   help="new baud in bit/s (required)")
+    add_hidden_alias(q, "--to", dest="new_baud", type=positive_int)
     q.set_defaults(func=cmd_set_baud)
 
     q = sub.add_parser("set-return-delay", help="change a servo's Return Delay Time")
     common(q)
-    q.add_argument("--us", type=int, required=True, help="delay in us (0..508, even)")
+    q.add_argument("--us", type=int_range(0, 508), required=True, help="delay in us (0..508, even)")
     q.set_defaults(func=cmd_set_return_delay)
 
     q = sub.add_parser("calibrate", help="record zero counts and directions into a manifest copy")
     q.add_argument("body", help="body name or manifest path")
     common(q, with_id=False)
-    q.add_argument("--baud-rate", type=int, default=1_000_000)
-    q.add_argument("--out", required=True, help="calibrated manifest copy (never the shipped one)")
+    baud(q)
+    q.add_argument("--out", required=True, type=output_file,
+                   help="calibrated manifest copy (never the shipped one)")
     q.add_argument("--pose", choices=("zero", "positive"), default=None,
                    help="record one pose non-interactively (default: ask for both)")
-    q.add_argument("--min-counts", type=int, default=20,
+    q.add_argument("--min-counts", type=positive_int, default=20,
                    help="least movement between the poses that sets a direction (default 20)")
     q.set_defaults(func=cmd_calibrate)
 
     q = sub.add_parser("latency", help="check the USB serial latency timer (Linux)")
     q.add_argument("--port", required=True)
+    q.add_argument("--json", action="store_true", help="print the result as JSON")
     q.set_defaults(func=cmd_latency)

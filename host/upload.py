@@ -170,18 +170,17 @@ def cmd_upload(args) -> int:
 
 
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import int_range
+    from nervo.host.robot_cli import add_link_arguments
+
     p = subparsers.add_parser(
         "upload", help="check a gait image, send it to the robot, verify and activate it",
         description="Check GAIT locally, ask the robot its body (INFO), upload the image into "
                     "the idle slot, verify, commit and activate it. A failure at any step "
                     "leaves the previous gait active. docs/upload.md.")
     p.add_argument("gait", metavar="GAIT", help="gait image file")
-    p.add_argument("--port", required=True, help="the board's serial port, e.g. /dev/ttyACM0")
-    p.add_argument("--baud", type=int, default=robot_port.DEFAULT_BAUD,
-                   help=f"baud rate (default {robot_port.DEFAULT_BAUD}; USB CDC ignores it)")
-    p.add_argument("--timeout", type=float, default=1.0,
-                   help="seconds to wait for each reply before sending again (default 1)")
-    p.add_argument("--retries", type=int, default=3,
+    add_link_arguments(p)
+    p.add_argument("--retries", type=int_range(0, 100), default=3,
                    help="times a frame is sent again when its reply is lost (default 3)")
     p.add_argument("--json", action="store_true", help="print one JSON object, no progress bar")
     p.set_defaults(func=cmd_upload)

@@ -304,18 +304,7 @@ def run_case(body: str, n_servos: int, *, baud: int, seconds: float, settle_s: f
 def cmd_bench_bus(args) -> int:
     from nervo.host.cli import CliError
 
-    try:
-        counts = [int(x) for x in args.servos.split(",") if x.strip()]
-    except ValueError:
-        raise CliError(f"--servos {args.servos}: give servo counts separated by commas, "
-                       "e.g. 8,12") from None
-    if not counts or any(not 1 <= n <= 16 for n in counts):
-        raise CliError(f"--servos {args.servos}: each count must be 1..16 (the firmware's "
-                       "NV_MAX_JOINTS)")
-    if args.baud not in (57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000):
-        raise CliError(f"--baud {args.baud}: give a DYNAMIXEL X series rate, e.g. 1000000")
-    if not args.seconds > 0:
-        raise CliError(f"--seconds {args.seconds}: give a positive number of simulated seconds")
+    counts = args.servos
     cases = []
     for n in counts:
         try:
@@ -336,18 +325,36 @@ def cmd_bench_bus(args) -> int:
     return 0
 
 
+X_BAUDS = (57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000)
+MAX_SERVOS = 16                 # the firmware's NV_MAX_JOINTS
+
+
+def servo_counts(text: str) -> list[int]:
+    """argparse type of --servos: comma-separated counts, each 1..MAX_SERVOS."""
+    from nervo.host.cli_args import ArgumentTypeError, int_list
+
+    counts = int_list(text)
+    if any(not 1 <= n <= MAX_SERVOS for n in counts):
+        raise ArgumentTypeError(f"{text}: each count must be 1..{MAX_SERVOS} (the firmware's "
+                                "NV_MAX_JOINTS)")
+    return counts
+
+
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import float_range
+
     p = subparsers.add_parser(
         "bus", help="firmware control-loop rate on the simulated bus vs the wire limit",
         description="Runs the posix firmware on the virtual robot in lockstep with N servos "
                     "on the bus and reports its control-loop rate in simulated time beside "
                     "the wire limit of Sync Write + Fast Sync Read. docs/bench_bus.md.")
     p.add_argument("body", help="body name (bodies/NAME), e.g. quadruped_xl330")
-    p.add_argument("--baud", type=int, default=1_000_000)
-    p.add_argument("--servos", default="8,12",
+    p.add_argument("--baud", type=int, default=1_000_000, choices=X_BAUDS,
+                   help="a DYNAMIXEL X series rate (default 1000000)")
+    p.add_argument("--servos", default="8,12", type=servo_counts,
                    help="servo counts, comma separated (default 8,12); counts above the "
                         "body's add servos to the bus map (docs/bench_bus.md)")
-    p.add_argument("--seconds", type=float, default=1.0,
+    p.add_argument("--seconds", type=float_range(0.0, 600.0, lo_open=True), default=1.0,
                    help="simulated seconds measured per case (default 1.0)")
     p.add_argument("--firmware-binary", default=None,
                    help="posix firmware (default build/posix/nervo-fw, built when stale)")

@@ -31,21 +31,28 @@ import numpy as np
 
 
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import int_range, seed_int
+    from nervo.host.evolve_options import MAX_POPULATION
+
     p = subparsers.add_parser(
         "eval", help="closed-loop population evaluation vs open-loop mujoco.rollout",
         description="Steps per second of the closed-loop evaluation of random individuals "
                     "against open-loop mujoco.rollout of the same model and steps, in one "
                     "process on the same threads.")
-    p.add_argument("body", help="body name (bodies/NAME)")
-    p.add_argument("--population", type=int, default=100)
-    p.add_argument("--steps", type=int, default=2000, help="steps of 1 ms per simulation")
-    p.add_argument("--threads", type=int, default=2, help="threads for both (default 2)")
-    p.add_argument("--height", type=int, default=10, help="program tree height (thesis 10)")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("body", help="body name (bodies/NAME): a thesis body; servo bodies: see "
+                                "nervo bench bus")
+    p.add_argument("--population", type=int_range(1, MAX_POPULATION), default=100)
+    p.add_argument("--steps", type=int_range(1, 10_000_000), default=2000,
+                   help="steps of 1 ms per simulation")
+    p.add_argument("--threads", type=int_range(1, 256), default=2,
+                   help="threads for both (default 2)")
+    p.add_argument("--height", type=int_range(2, 12), default=10,
+                   help="program tree height (thesis 10)")
+    p.add_argument("--seed", type=seed_int, default=1)
     p.add_argument("--no-fall", action="store_true",
                    help="run every simulation the full steps even after a fall (isolates the "
                         "per-step cost from the shrinking batch)")
-    p.add_argument("--repeat", type=int, default=1,
+    p.add_argument("--repeat", type=int_range(1, 1000), default=1,
                    help="run both R times, alternating, and keep the fastest of each "
                         "(steadier figures on shared cores; default 1)")
     p.add_argument("--json", action="store_true")
@@ -147,10 +154,22 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
     }
 
 
+def servo_body_text(body: str) -> str:
+    """What to run instead of bench eval for a servo body."""
+    return (f"{body} is a servo body: nervo bench eval times the thesis bodies' 1 ms planar "
+            f"evaluation only. For {body} run `nervo bench bus {body}` (the firmware's control "
+            f"rate on the simulated bus), or time its evaluation with `nervo evaluate-servo GAIT "
+            f"--body {body} --json` (wall_s) or `nervo evolve {body}` (eval/s per generation)")
+
+
 def cmd_bench_eval(args) -> int:
     from nervo.host.cli import CliError
+    from nervo.host.errors import UsageError
     from nervo.host.manifest import ManifestError
+    from nervo.sim.servo_eval import is_servo_body
 
+    if is_servo_body(args.body):
+        raise UsageError(servo_body_text(args.body))
     if args.population < 1 or args.steps < 1 or args.threads < 1 or args.repeat < 1:
         raise CliError("--population, --steps, --threads and --repeat must be >= 1")
     if not 2 <= args.height <= 12:

@@ -26,6 +26,7 @@ import numpy as np
 
 from nervo.host.manifest import Manifest, ManifestError, load_manifest
 from nervo.sim.terrain import Terrain, add_terrain
+from nervo.host.errors import InputError
 
 TIMESTEP_S = 0.001          # thesis: RK4 and physics both at h = 1 ms (THESIS_NOTES section 1)
 START_CLEARANCE_M = 0.001   # the start pose's lowest point above the floor
@@ -41,7 +42,7 @@ _GEOM_TYPES = {int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_SPH
 _LIMIT_TOL = 1e-9
 
 
-class BodyError(ValueError):
+class BodyError(InputError):
     """A body that cannot be loaded; the text names the file, the element and the problem."""
 
 

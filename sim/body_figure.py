@@ -58,7 +58,10 @@ def main(argv: list[str]) -> int:
     panels = [render_start_pose(n) for n in BODIES]
     gap = np.full((panels[0].shape[0], 6, 3), 255, dtype=np.uint8)
     row = [p for panel in panels for p in (panel, gap)][:-1]
-    imageio.imwrite(out, np.concatenate(row, axis=1))
+    from nervo.host.atomic import atomic_path
+
+    with atomic_path(out) as tmp:
+        imageio.imwrite(tmp, np.concatenate(row, axis=1))
     print(f"wrote {out}: {', '.join(BODIES)}")
     return 0
 

@@ -26,10 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
+from nervo.host.atomic import atomic_path, write_atomic
+
 QUICK = {"population": 40, "generations": 6, "steps": 4000, "height": 5}
+MAX_STEPS = 10_000_000       # 10^4 s of simulated time per evaluation
 
 
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import int_range, nonneg_float
     from nervo.host.evolve_options import add_evolution_arguments
 
     p = subparsers.add_parser(
@@ -39,14 +43,14 @@ def add_parser(subparsers) -> None:
                     "fitness.png. See docs/evolve.md.")
     p.add_argument("body", help="body name (bodies/NAME) or manifest path")
     p.add_argument("--terrain", default="flat", choices=("flat", "ramp", "rough"))
-    p.add_argument("--steps", type=int, default=None,
+    p.add_argument("--steps", type=int_range(1, MAX_STEPS), default=None,
                    help="steps of 1 ms per evaluation (default 10000, the thesis's 10 s)")
-    p.add_argument("--height", type=int, default=None,
+    p.add_argument("--height", type=int_range(2, 12), default=None,
                    help="program tree height (default: the preset's; thesis 10). "
                         "Not allowed with --preset thesis")
-    p.add_argument("--energy-weight", type=float, default=0.0,
+    p.add_argument("--energy-weight", type=nonneg_float, default=0.0,
                    help="fitness -= weight x sum |ctrl change| (rad): against jumpy gaits")
-    p.add_argument("--fall-penalty", type=float, default=None, metavar="LENGTHS",
+    p.add_argument("--fall-penalty", type=nonneg_float, default=None, metavar="LENGTHS",
                    help="charge a fall this many body lengths (default 0 for the thesis bodies: "
                         "the thesis's fitness, where a fall only ends the evaluation; 1 for the "
                         "servo bodies)")
@@ -56,6 +60,9 @@ def add_parser(subparsers) -> None:
                         f"height {QUICK['height']} (not with --preset thesis; each unless "
                         f"given)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true",
+                   help="print the run's summary as one JSON object (the default; kept for "
+                        "the convention that every reporting command takes --json)")
     add_evolution_arguments(p)
     # one process, the Batch's threads do the parallel work (FIELD_NOTES: 2 threads here);
     # --workers K sets those threads (serial) or the worker processes (--executor local)
@@ -114,12 +121,22 @@ class _GaitWatch:
         self.first: dict | None = None
         # kept across --resume: the engine's checkpoint does not know about falls
         up = out / "best_upright.npz"
-        if up.exists():
-            with np.load(up) as z:
-                self.best_upright = (float(z["fitness"]), z["genes"].copy())
         fg = out / "first_gait.json"
-        if fg.exists():
-            self.first = json.loads(fg.read_text())
+        try:
+            if up.exists():
+                with np.load(up) as z:
+                    self.best_upright = (float(z["fitness"]), z["genes"].copy())
+            if fg.exists():
+                self.first = json.loads(fg.read_text())
+                if not isinstance(self.first, dict):
+                    raise ValueError("not a JSON object")
+        except Exception as exc:  # a damaged file of the run: input, not a bug
+            from nervo.host.evolution import RunDirError
+
+            bad = fg if up.exists() and self.best_upright is not None else up
+            raise RunDirError(f"{bad} is damaged ({exc}); delete it to resume without it (the "
+                              f"run then forgets which individual was the best upright one)"
+                              ) from None
         self.evals = 0
         self.eval_wall_s = 0.0
 
@@ -142,8 +159,9 @@ class _GaitWatch:
             rec["best_upright_distance_m"] = float(dist[k])
             if self.best_upright is None or fitness[k] > self.best_upright[0]:
                 self.best_upright = (float(fitness[k]), batch.genes[k].copy())
-                np.savez(self.out / "best_upright.npz", fitness=np.array(fitness[k]),
-                         genes=batch.genes[k], generation=np.array(batch.generation))
+                with atomic_path(self.out / "best_upright.npz") as tmp:
+                    np.savez(tmp, fitness=np.array(fitness[k]), genes=batch.genes[k],
+                             generation=np.array(batch.generation))
             gait = bool(dist[k] >= self.size_m)
             gaits = upright & (dist >= self.size_m)
             rec["gaits"] = int(gaits.sum())
@@ -153,7 +171,7 @@ class _GaitWatch:
                               "eval_wall_s": round(self.eval_wall_s, 3),
                               "distance_m": float(dist[gaits].max()),
                               "body_length_m": self.size_m}
-                (self.out / "first_gait.json").write_text(json.dumps(self.first, indent=1))
+                write_atomic(self.out / "first_gait.json", json.dumps(self.first, indent=1))
             rec["gait"] = gait or bool(gaits.any())
         self.records.append(rec)
         return fitness
@@ -194,7 +212,7 @@ def write_best(out: Path, spec, genes, consts, manifest, info: dict) -> None:
         "program_ops": [int(s.ops) for s in sizes],
         "program_bytes": [int(s.bytes) for s in sizes],
     })
-    (out / "best.json").write_text(json.dumps(doc, indent=1) + "\n")
+    write_atomic(out / "best.json", json.dumps(doc, indent=1) + "\n")
 
 
 def plot_fitness(history: list[dict], path: Path, title: str) -> None:
@@ -214,14 +232,18 @@ def plot_fitness(history: list[dict], path: Path, title: str) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)
 
 
 def cmd_evolve(args) -> int:
     from nervo.host import evolution, genome
     from nervo.host.evolve_options import executor_from_args
     from nervo.host.cli import CliError
+    from nervo.host.errors import UsageError
     from nervo.host.manifest import ManifestError
     from nervo.sim.batch_eval import PopulationEvaluator
     from nervo.sim.servo_eval import is_servo_body
@@ -237,9 +259,9 @@ def cmd_evolve(args) -> int:
     preset, steps = _resolve(args)
     out_dir = args.resume or args.out
     if args.resume and args.out and args.resume != args.out:
-        raise CliError("--resume DIR continues DIR: drop --out, or give the same directory")
+        raise UsageError("--resume DIR continues DIR: drop --out, or give the same directory")
     if out_dir is None:
-        raise CliError("give --out DIR (where best.gait, log.jsonl, ... go) or --resume DIR")
+        raise UsageError("give --out DIR (where best.gait, log.jsonl, ... go) or --resume DIR")
     out = Path(out_dir)
     threads = args.workers or 2
     serial = args.executor == "serial"
@@ -262,7 +284,8 @@ def cmd_evolve(args) -> int:
         executor = executor_from_args(args, "ray" if args.executor == "ray" else "local")
     prior = []
     if args.resume and (out / evolution.CHECKPOINT).exists():
-        prior = evolution.load_checkpoint(out)[0]["history"]
+        prior = evolution.resume_history(out)
+        evolution.check_resume(out, spec, preset, args.seed)
     options = {"command": "nervo " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("nervo")
                else None, "body": manifest.name, "terrain": args.terrain, "preset": preset.name,
                "population": preset.population, "height": preset.height, "trials": preset.trials,
@@ -293,8 +316,6 @@ def cmd_evolve(args) -> int:
         result = evolution.run_evolution(evaluator, spec, preset, generations=args.generations,
                                          seed=args.seed, out_dir=out, resume=bool(args.resume),
                                          executor=executor, on_generation=on_generation)
-    except evolution.RunDirError as exc:
-        raise CliError(str(exc)) from None
     finally:
         if bar is not None:
             bar.close()

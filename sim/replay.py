@@ -38,11 +38,17 @@ from pathlib import Path
 import numpy as np
 
 from nervo.sim import servo_eval_cli as sec   # the servo options' defaults (no heavy imports)
+from nervo.host.errors import InputError, require_finite
 
 FPS = 25
 
 
+MAX_SECONDS = 3600.0     # simulated seconds of one replay
+
+
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import float_range, int_range, output_file_ending, size_wxh
+
     p = subparsers.add_parser(
         "replay", help="re-run a gait image in MuJoCo (numbers, GIF/MP4, viewer)",
         description="Re-run a gait image (from nervo evolve) on a body and terrain. See "
@@ -50,15 +56,19 @@ def add_parser(subparsers) -> None:
     p.add_argument("gait", help="gait image file (DIR/best.gait)")
     p.add_argument("--body", help="body (default: the body named in the gait)")
     p.add_argument("--terrain", default="flat", choices=("flat", "ramp", "rough"))
-    p.add_argument("--slope-deg", type=float, default=None,
+    p.add_argument("--slope-deg", type=float_range(-45.0, 45.0), default=None,
                    help="ramp slope in degrees (default 5, sim/terrain.py)")
-    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds (default 10)")
+    p.add_argument("--seconds", type=float_range(0.0, MAX_SECONDS, lo_open=True), default=10.0,
+                   help=f"simulated seconds, up to {MAX_SECONDS:g} (default 10)")
     p.add_argument("--json", action="store_true",
                    help='print {"distance_m", "fell", "steps", "sim_time_s", ...} (a servo '
                         'body adds "ticks", "control_period_us")')
-    p.add_argument("--render", metavar="OUT", help="write frames to OUT.gif or OUT.mp4")
-    p.add_argument("--size", default="320x240", help="render size WxH (default 320x240)")
-    p.add_argument("--fps", type=int, default=FPS, help=f"render frames per second ({FPS})")
+    p.add_argument("--render", metavar="OUT", type=output_file_ending(".gif", ".mp4"),
+                   help="write frames to OUT.gif or OUT.mp4")
+    p.add_argument("--size", default="320x240", type=size_wxh,
+                   help="render size WxH, each side 16..4096 (default 320x240)")
+    p.add_argument("--fps", type=int_range(1, 120), default=FPS,
+                   help=f"render frames per second, 1..120 ({FPS})")
     p.add_argument("--viewer", action="store_true",
                    help="open MuJoCo's interactive viewer (a servo body: the run played back "
                         "in real time)")
@@ -123,7 +133,7 @@ def replay(gait_bytes: bytes, body: str, terrain: str = "flat", seconds: float =
     return out, frames, ev
 
 
-class GaitRefused(ValueError):
+class GaitRefused(InputError):
     """The firmware's loader (nv_gait) refuses the image for this body: code and text."""
 
     def __init__(self, code: int, text: str):
@@ -256,9 +266,12 @@ def render_frames(body, frames, path: Path, size=(320, 240), fps: int = FPS, *,
             images.append(renderer.render().copy())
     finally:
         renderer.close()
+    from nervo.host.atomic import atomic_path
+
     suffix = path.suffix.lower()
     if suffix == ".gif":
-        imageio.mimsave(path, images, duration=1000.0 / fps, loop=0)
+        with atomic_path(path) as tmp:
+            imageio.mimsave(tmp, images, duration=1000.0 / fps, loop=0)
     elif suffix == ".mp4":
         try:
             import imageio_ffmpeg  # noqa: F401
@@ -267,7 +280,8 @@ def render_frames(body, frames, path: Path, size=(320, 240), fps: int = FPS, *,
 
             raise CliError("MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg); or render "
                            "a .gif") from None
-        imageio.mimsave(path, images, fps=fps, macro_block_size=1)
+        with atomic_path(path) as tmp:
+            imageio.mimsave(tmp, images, fps=fps, macro_block_size=1)
     return len(images)
 
 
@@ -344,7 +358,7 @@ def _rerun(args, gl: str) -> int:
 
     env = dict(os.environ, MUJOCO_GL=gl, NERVO_REPLAY_RERUN="1")
     argv = ["replay", args.gait, "--terrain", args.terrain, "--seconds",
-            repr(args.seconds), "--render", args.render, "--size", args.size, "--fps",
+            repr(args.seconds), "--render", args.render, "--size", "%dx%d" % args.size, "--fps",
             str(args.fps), "--timestep-ms", repr(args.timestep_ms), "--max-speed",
             repr(args.max_speed), "--soft-start-speed", repr(args.soft_start_speed)]
     if args.body:
@@ -474,12 +488,7 @@ def cmd_replay(args) -> int:
 
     image = gait_build.load_gait(args.gait)
     body = args.body or body_of_image(image.body_name)
-    if not args.seconds > 0:
-        raise CliError("--seconds must be > 0")
-    try:
-        w, h = (int(v) for v in args.size.lower().split("x"))
-    except ValueError:
-        raise CliError(f"--size must be WxH, e.g. 320x240, got {args.size!r}") from None
+    w, h = args.size
     out_path = Path(args.render) if args.render else None
     if out_path is not None and out_path.suffix.lower() not in (".gif", ".mp4"):
         raise CliError(f"--render {out_path}: the file must end in .gif or .mp4")
@@ -506,6 +515,9 @@ def cmd_replay(args) -> int:
                                      opts)
         except (ManifestError, ValueError) as exc:
             raise CliError(f"cannot replay {args.gait} on {body}: {exc}") from None
+    require_finite(res["distance_m"], f"the distance of {args.gait} on {ev.body.name}",
+                   "the simulation diverged or the controller refused the gait; check that the "
+                   "gait is for this body")
     res["body"] = ev.body.name
     res["terrain"] = args.terrain
     res["body_length_m"] = round(ev.body.size_m, 6)

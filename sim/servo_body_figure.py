@@ -38,7 +38,10 @@ def main(argv=None) -> int:
     out = argv[0] if argv else "docs/img/servo_bodies.png"
     rows = [np.concatenate([render(f"{b}:{v}" if v else b) for v in COLS], axis=1)
             for b in ROWS]
-    imageio.imwrite(out, np.concatenate(rows, axis=0))
+    from nervo.host.atomic import atomic_path
+
+    with atomic_path(out) as tmp:
+        imageio.imwrite(tmp, np.concatenate(rows, axis=0))
     print(out)
     return 0
 

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from nervo.host.atomic import write_atomic
+
 HELD_OUT_SEED = 20_261_212     # evaluate-servo's default: not a trial seed of any generation
 
 
@@ -41,12 +43,14 @@ def add_servo_model_arguments(g) -> None:
     """The options that shape how a servo body runs a gait, not the randomization: the physics
     step, the firmware's goal rate limit and the terminal set. Shared with `nervo replay`
     (sim/replay.py), so a replay runs the gait as evolve-servo evaluated it."""
-    g.add_argument("--timestep-ms", type=float, default=SERVO_TIMESTEP_MS,
+    from nervo.host.cli_args import float_range, positive_float
+
+    g.add_argument("--timestep-ms", type=float_range(0.0, 100.0, lo_open=True), default=SERVO_TIMESTEP_MS,
                    help=f"physics step (default {SERVO_TIMESTEP_MS:g})")
-    g.add_argument("--max-speed", type=float, default=SERVO_MAX_SPEED_RAD_S, metavar="RAD_S",
+    g.add_argument("--max-speed", type=positive_float, default=SERVO_MAX_SPEED_RAD_S, metavar="RAD_S",
                    help=f"the servo map's max joint speed (default {SERVO_MAX_SPEED_RAD_S}, "
                         "docs/servo_map.md)")
-    g.add_argument("--soft-start-speed", type=float, default=SERVO_SOFT_START_RAD_S,
+    g.add_argument("--soft-start-speed", type=positive_float, default=SERVO_SOFT_START_RAD_S,
                    metavar="RAD_S",
                    help=f"the servo map's soft start speed: the firmware walks the goals to the "
                         f"gait's initial pose at it before the oscillators start (default "
@@ -60,35 +64,41 @@ def add_servo_model_arguments(g) -> None:
 
 
 def add_randomization_arguments(p) -> None:
+    from nervo.host.cli_args import (finite_float, float_range, int_range, nonneg_float,
+                                     nonneg_int, positive_float)
+
     g = p.add_argument_group("servo evaluation and domain randomization (docs/servo_evolution.md)")
     g.add_argument("--no-randomize", action="store_true",
                    help="nominal model, the manifest's latency, no noise or play")
-    g.add_argument("--mass-scale", nargs=2, type=float, metavar=("LO", "HI"))
-    g.add_argument("--friction", nargs=2, type=float, metavar=("LO", "HI"))
-    g.add_argument("--kp-scale", nargs=2, type=float, metavar=("LO", "HI"))
-    g.add_argument("--latency", nargs=2, type=int, metavar=("LO", "HI"),
+    g.add_argument("--mass-scale", nargs=2, type=positive_float, metavar=("LO", "HI"))
+    g.add_argument("--friction", nargs=2, type=positive_float, metavar=("LO", "HI"))
+    g.add_argument("--kp-scale", nargs=2, type=positive_float, metavar=("LO", "HI"))
+    g.add_argument("--latency", nargs=2, type=nonneg_int, metavar=("LO", "HI"),
                    help="bus latency in control ticks (default 1 2)")
-    g.add_argument("--angle-noise-ticks", type=float)
-    g.add_argument("--velocity-noise", type=float, metavar="RAD_S")
-    g.add_argument("--backlash-deg", nargs=2, type=float, metavar=("LO", "HI"))
+    g.add_argument("--angle-noise-ticks", type=nonneg_float)
+    g.add_argument("--velocity-noise", type=nonneg_float, metavar="RAD_S")
+    g.add_argument("--backlash-deg", nargs=2, type=nonneg_float, metavar=("LO", "HI"))
     g.add_argument("--aggregate", choices=("mean", "worst"), default="mean",
                    help="fitness over the trials (default mean)")
-    g.add_argument("--trials", type=int, help="randomized trials per individual (default: the "
+    g.add_argument("--trials", type=int_range(1, 10_000), help="randomized trials per individual (default: the "
                                               "preset's; evaluate-servo: 20)")
-    g.add_argument("--duration", type=float, default=10.0, metavar="S",
+    g.add_argument("--duration", type=float_range(0.0, 3600.0, lo_open=True), default=10.0,
+                   metavar="S",
                    help="simulated seconds per trial (default 10)")
-    g.add_argument("--time-scale", type=float, default=SERVO_TIME_SCALE,
+    g.add_argument("--time-scale", type=positive_float, default=SERVO_TIME_SCALE,
                    help="multiply the genome's CPG time constants T, tau in the gait image "
                         f"(default {SERVO_TIME_SCALE}: it brings the thesis's gene range, "
                         "0.01-15 s, near walking frequencies; docs/servo_evolution.md)")
     add_servo_model_arguments(g)
-    g.add_argument("--energy-weight", type=float, default=0.0,
+    g.add_argument("--energy-weight", type=nonneg_float, default=0.0,
                    help="fitness -= weight x sum |torque x velocity| dt (J)")
-    g.add_argument("--fall-penalty", type=float, default=SERVO_FALL_PENALTY, metavar="LENGTHS",
+    g.add_argument("--fall-penalty", type=nonneg_float, default=SERVO_FALL_PENALTY,
+                   metavar="LENGTHS",
                    help=f"charge a fall this many body lengths (default {SERVO_FALL_PENALTY}: "
                         "without it the population learns to lunge and fall)")
     g.add_argument("--terrain", default="flat", choices=("flat", "ramp", "rough"))
-    g.add_argument("--threads", type=int, default=2, help="Batch threads (default 2)")
+    g.add_argument("--threads", type=int_range(1, 256), default=2,
+                   help="Batch threads (default 2)")
 
 
 def randomization_from_args(args, body: str):
@@ -136,6 +146,7 @@ def make_evaluator(args, body: str, trials=None):
 
 
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import int_range, seed_int
     from nervo.host.evolve_options import add_evolution_arguments
 
     p = subparsers.add_parser(
@@ -146,7 +157,7 @@ def add_parser(subparsers) -> None:
                                 "evolve-servo (its best.gait, or while it runs its best upright "
                                 "individual so far)")
     p.add_argument("--body", required=True, help="servo body name or manifest path")
-    p.add_argument("--seed", type=int, default=HELD_OUT_SEED,
+    p.add_argument("--seed", type=seed_int, default=HELD_OUT_SEED,
                    help=f"trial seed (default {HELD_OUT_SEED}, never a training seed)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_randomization_arguments(p)
@@ -158,17 +169,19 @@ def add_parser(subparsers) -> None:
                     "terminals and goal clamps, K randomized trials per individual. Writes "
                     "DIR/best.gait etc. as nervo evolve (docs/servo_evolution.md).")
     q.add_argument("body", help="servo body name (bodies/NAME) or manifest path")
-    q.add_argument("--height", type=int, default=None,
+    q.add_argument("--height", type=int_range(2, 12), default=None,
                    help="program tree height (default: the manifest's board.program_height)")
     q.add_argument("--no-progress", action="store_true")
+    q.add_argument("--json", action="store_true",
+                   help="print the run's summary as one JSON object (the default)")
     add_randomization_arguments(q)
     add_evolution_arguments(q)
     q.set_defaults(executor="serial", func=cmd_evolve_servo)
 
 
 def cmd_evaluate(args) -> int:
-    from nervo.host import gait_build
     from nervo.host.cli import CliError
+    from nervo.host.errors import ResultError
 
     trials = args.trials or 20
     if trials < 1:
@@ -187,6 +200,12 @@ def cmd_evaluate(args) -> int:
     t = time.perf_counter()
     f, dist, fell = ev.evaluate_images([image.to_bytes()], args.seed, trials)
     d = dist[:, 0]
+    if not np.isfinite(d).all() or not np.isfinite(f).all():
+        raise ResultError(
+            f"{args.gait} on {man.name}: the evaluation gave no distance (NaN) in "
+            f"{int((~np.isfinite(d)).sum())} of {trials} trials: the controller refused the "
+            f"gait or the simulation diverged. The gait was built for {image.body_name!r}: "
+            f"evaluate it on that body (--body), or check it with nervo replay")
     out = {"gait": str(args.gait), "body": man.name, "terrain": args.terrain,
            "trials": trials, "seed": args.seed,
            "randomization": ev.randomization.to_dict() if ev.randomization else None,
@@ -268,22 +287,23 @@ def write_best_servo(out: Path, ev, spec, genes, consts, info: dict) -> None:
     doc["cpg"]["tau_s"] = [float(v) for v in image.tau_s]       # what the image runs
     doc["cpg"]["T_s"] = [float(v) for v in image.T_s]
     doc["terminals"] = list(man.terminal_names)
-    (out / "best.json").write_text(json.dumps(doc, indent=1) + "\n")
+    write_atomic(out / "best.json", json.dumps(doc, indent=1) + "\n")
 
 
 def cmd_evolve_servo(args) -> int:
     from nervo.host import evolution, genome
     from nervo.host.cli import CliError
+    from nervo.host.errors import UsageError
     from nervo.host.evolve_options import preset_from_args
     from nervo.sim import evolve_cli
 
     out_dir = args.resume or args.out
     if args.resume and args.out and args.resume != args.out:
-        raise CliError("--resume DIR continues DIR: drop --out, or give the same directory")
+        raise UsageError("--resume DIR continues DIR: drop --out, or give the same directory")
     if out_dir is None:
-        raise CliError("give --out DIR or --resume DIR")
+        raise UsageError("give --out DIR or --resume DIR")
     if args.executor != "serial":
-        raise CliError("evolve-servo runs in this process (--executor serial): the Batch's "
+        raise UsageError("evolve-servo runs in this process (--executor serial): the Batch's "
                        "--threads do the parallel work")
     out = Path(out_dir)
     preset = preset_from_args(args)
@@ -301,7 +321,8 @@ def cmd_evolve_servo(args) -> int:
     watch = evolve_cli._GaitWatch(ev.body.size_m, t0, out)
     prior = []
     if args.resume and (out / evolution.CHECKPOINT).exists():
-        prior = evolution.load_checkpoint(out)[0]["history"]
+        prior = evolution.resume_history(out)
+        evolution.check_resume(out, spec, preset, args.seed)
     options = {"command": "nervo " + " ".join(sys.argv[1:]), "body": man.name,
                "terrain": args.terrain, "preset": preset.name, "population": preset.population,
                "height": preset.height, "trials": preset.trials, "seed": args.seed,
@@ -314,9 +335,7 @@ def cmd_evolve_servo(args) -> int:
 
     run = {"kind": "evolve-servo", "manifest": args.body, "loads": ev.loads, "imu": ev.imu,
            "step_us": ev.control_period_us, "time_scale": ev.time_scale}
-    tmp = out / (RUN_FILE + ".tmp")
-    tmp.write_text(json.dumps(run, indent=1) + "\n")
-    tmp.replace(out / RUN_FILE)
+    write_atomic(out / RUN_FILE, json.dumps(run, indent=1) + "\n")
 
     def on_generation(entry):
         if watch.records:
@@ -327,12 +346,9 @@ def cmd_evolve_servo(args) -> int:
                   f"best ever {entry['best_ever']:.3f} ({time.perf_counter() - t0:.0f} s)",
                   file=sys.stderr, flush=True)
 
-    try:
-        result = evolution.run_evolution(ev, spec, preset, generations=args.generations,
-                                         seed=args.seed, out_dir=out, resume=bool(args.resume),
-                                         executor=watch, on_generation=on_generation)
-    except evolution.RunDirError as exc:
-        raise CliError(str(exc)) from None
+    result = evolution.run_evolution(ev, spec, preset, generations=args.generations,
+                                     seed=args.seed, out_dir=out, resume=bool(args.resume),
+                                     executor=watch, on_generation=on_generation)
     genes, which = result.best_genes, "best ever"
     if watch.best_upright is not None and watch.best_upright[0] < result.best_fitness:
         genes, which = watch.best_upright[1], "best upright (the best ever fell)"

@@ -213,12 +213,18 @@ def run(args) -> int:
     path = os.ttyname(slave)
     ctrl = ControlChannel(args.control_socket, bus) if args.control_socket else None
     if args.port_file:
-        tmp = Path(str(args.port_file) + ".tmp")
-        tmp.write_text(path + "\n")
-        os.replace(tmp, args.port_file)
-    print(f"sim-bus: {man.name}: {len(servos)} x {servos[0].model.name if servos else '-'} "
+        from nervo.host.atomic import write_atomic
+
+        write_atomic(args.port_file, path + "\n")
+    if args.json:
+        print(json.dumps({"event": "ready", "body": man.name, "port": path,
+                          "protocol": protocol, "baud": args.baud,
+                          "model": servos[0].model.name if servos else None,
+                          "ids": [s.id for s in servos]}), flush=True)
+    else:
+        print(f"sim-bus: {man.name}: {len(servos)} x {servos[0].model.name if servos else '-'} "
           f"(ids {', '.join(str(s.id) for s in servos)}), Protocol {protocol}.0 at {args.baud} "
-          f"bit/s on {path}", flush=True)
+              f"bit/s on {path}", flush=True)
 
     stop = []
     def on_signal(signum, frame):   # noqa: ARG001
@@ -266,27 +272,38 @@ def run(args) -> int:
                 os.unlink(args.port_file)
             except OSError:
                 pass
-    print(f"sim-bus: stopped after {bus.clock.now_s:.1f} s: {bus.counters.packets} packets, "
-          f"{bus.counters.replies} replies, {bus.counters.bad_crc} bad CRC", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"event": "stopped", "seconds": round(bus.clock.now_s, 3),
+                          "packets": bus.counters.packets, "replies": bus.counters.replies,
+                          "bad_crc": bus.counters.bad_crc}), flush=True)
+    else:
+        print(f"sim-bus: stopped after {bus.clock.now_s:.1f} s: {bus.counters.packets} packets, "
+              f"{bus.counters.replies} replies, {bus.counters.bad_crc} bad CRC", file=sys.stderr)
     return 0
 
 
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import float_range, output_file, positive_int
+
     p = subparsers.add_parser(
         "sim-bus", help="run a body's simulated DYNAMIXEL servos on a pty (no hardware)",
         description="Run the servos of a body's manifest as simulated DYNAMIXEL servos on a "
                     "pseudo-terminal, at real time, until SIGINT/SIGTERM. Open the pty path "
                     "(printed, and written to --port-file) as a serial port.")
     p.add_argument("body", help="body name (bodies/NAME) or manifest path")
-    p.add_argument("--baud", type=int, default=1_000_000, help="the servos' baud (default 1000000)")
+    p.add_argument("--baud", type=positive_int, default=1_000_000, help="the servos' baud (default 1000000)")
     p.add_argument("--protocol", type=int, choices=(1, 2), default=None,
                    help="1 (AX-12A servos) or 2 (XL330-M288-T); default from the servo model")
     p.add_argument("--model", default=None,
                    help="servo model for every joint: XL330-M288-T, XL430-W250-T or AX-12A")
-    p.add_argument("--port-file", default=None, help="write the pty path to this file")
-    p.add_argument("--bus-log", default=None, help="JSON lines: every packet with its time")
-    p.add_argument("--control-socket", default=None,
+    p.add_argument("--port-file", default=None, type=output_file,
+                   help="write the pty path to this file")
+    p.add_argument("--bus-log", default=None, type=output_file,
+                   help="JSON lines: every packet with its time")
+    p.add_argument("--control-socket", default=None, type=output_file,
                    help="Unix socket for fault injection and state (docs/sim_bus.md)")
-    p.add_argument("--overload-after-s", type=float, default=1.0,
+    p.add_argument("--overload-after-s", type=float_range(0.0, 3600.0), default=1.0,
                    help="saturated torque held this long is an overload error (default 1.0)")
+    p.add_argument("--json", action="store_true",
+                   help="one JSON line when the bus is ready (its pty) and one when it stops")
     p.set_defaults(func=run)

@@ -43,6 +43,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Callable
 
+from nervo.host.atomic import atomic_path, write_atomic
+from nervo.host.errors import DeviceError
+
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE_REL = Path("build") / "posix" / "nervo-fw"
 CLOCK_VERSION = 2            # docs/hil_clock.md: 2 adds the `imu` lines to version 1's
@@ -213,7 +216,7 @@ def _body_imu(b):
 
 # ---- the virtual robot --------------------------------------------------------------------
 
-class FirmwareExited(RuntimeError):
+class FirmwareExited(DeviceError, RuntimeError):
     pass
 
 
@@ -593,7 +596,17 @@ def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list,
                         *(float(q) for q in d.qpos[jadr])])
         v.at(v.now_ns + int(round(sample_every_s * 1e9)), sample)
 
+    def give_up(v):
+        if "t1_ns" in marks:
+            return
+        if "t0_ns" not in marks:
+            marks.update(t0_ns=v.now_ns, x0=v.world.root_x_m, c0=v.world.com_x_m,
+                         never_started=True)
+        mark_end(v)
+
     def mark_start(v):
+        if "t0_ns" in marks:
+            return
         marks.update(t0_ns=v.now_ns, x0=v.world.root_x_m, c0=v.world.com_x_m)
         if seconds is not None:
             v.at(v.now_ns + int(round(seconds * 1e9)), mark_end)
@@ -612,13 +625,26 @@ def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list,
             client.start()
             if vr.limp_start:
                 vr.at(vr.now_ns, mark_start)
+            if seconds is not None:
+                # a bound in simulated time whatever happens: a firmware that stops before it
+                # arms the servos (a fault, an overload at once) never lets the body go
+                vr.at(vr.now_ns + int(round((seconds + ARM_GRACE_S) * 1e9)), give_up)
         except link.RemoteError as exc:
             raise CliError(f"the firmware refused: {exc}") from None
         except link.LinkTimeout as exc:
             raise CliError(f"the firmware did not answer on its link: {exc}") from None
+        polled = time.monotonic()
         while not stop and vr.error is None and vr.loop_error is None \
                 and not ended.wait(0.01):
-            pass
+            if "t0_ns" not in marks and seconds is not None and \
+                    time.monotonic() - polled > STATUS_POLL_S:
+                # not armed yet: a firmware that stopped instead (a servo fault) never will
+                polled = time.monotonic()
+                try:
+                    if client.status().run_state in STOPPED_STATES:
+                        vr.at(vr.now_ns, give_up)
+                except (link.LinkTimeout, link.RemoteError, ValueError):
+                    pass
         if "t1_ns" not in marks:
             # a signal, an error, or no --seconds: what the world shows now (the loop may
             # still be stepping, so this end is not to the tick)
@@ -640,6 +666,7 @@ def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list,
                 "stop_reason": None if st is None else st.stop_reason,
                 "stop_text": "no STATUS from the firmware" if st is None else st.text,
                 "ticks": None if st is None else st.ticks,
+                "started": not marks.get("never_started", False),
                 **({"samples": samples} if sample_every_s else {})}
     finally:
         ser.close()
@@ -648,6 +675,11 @@ def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list,
 # ---- the command --------------------------------------------------------------------------
 
 COMPARE_TRIALS = 10
+# simulated seconds after START the firmware has to arm the servos (its soft start walks the
+# goals to the gait's first pose) before a run with --seconds gives up on it
+ARM_GRACE_S = 10.0
+STATUS_POLL_S = 0.25           # wall seconds between STATUS polls until the servos are armed
+STOPPED_STATES = (3, 4)        # link.Info.RUN_STATES: stopped, e-stopped
 
 
 def compare_with_replay(vr: VirtualRobot, gait: bytes, driven: dict, seconds: float,
@@ -748,8 +780,11 @@ def plot_comparison(path: str, body, cmp: dict, samples: list, title: str) -> No
     ax_x.grid(alpha=0.3)
     ax_q.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=Path(path).suffix[1:].lower())
+    finally:
+        plt.close(fig)
 
 
 def _gait_step_s(gait: bytes) -> float:
@@ -759,27 +794,13 @@ def _gait_step_s(gait: bytes) -> float:
     return _nvcore.gait_decode(bytes(gait))["step_us"] * 1e-6
 
 
-def _write_atomic(path: str, text: str) -> None:
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def cmd_virtual_robot(args) -> int:
     from nervo.host.cli import CliError
 
     if args.write_demo_gait:
-        try:
-            Path(args.write_demo_gait).write_bytes(demo_gait(args.body))
-        except OSError as exc:
-            raise CliError(f"--write-demo-gait {args.write_demo_gait}: {exc.strerror}") from exc
+        write_atomic(args.write_demo_gait, demo_gait(args.body))
         print(f"wrote {args.write_demo_gait}: an oscillating gait for {args.body} (not evolved)")
         return 0
-    if args.seconds is not None and not args.seconds > 0:
-        raise CliError(f"--seconds {args.seconds}: give a positive number of simulated seconds")
-    if not args.speed >= 0:
-        raise CliError(f"--speed {args.speed}: give 0 (as fast as possible) or a positive ratio "
-                       "of simulated to wall-clock time (1 = real time)")
     for opt, path in (("--link-file", args.link_file), ("--bus-log", args.bus_log),
                       ("--control-socket", args.control_socket), ("--storage", args.storage)):
         if path and not Path(path).resolve().parent.is_dir():
@@ -797,8 +818,6 @@ def cmd_virtual_robot(args) -> int:
     if (args.compare or args.plot) and (gait is None or args.seconds is None):
         raise CliError("--compare and --plot need --gait G and --seconds S: they replay G for "
                        "S seconds beside the firmware's run")
-    if args.plot and Path(args.plot).suffix.lower() not in (".png", ".svg", ".pdf"):
-        raise CliError(f"--plot {args.plot}: give a .png, .svg or .pdf file")
     if args.compare or args.plot:
         from nervo.sim.servo_eval import is_servo_body
 
@@ -836,7 +855,7 @@ def cmd_virtual_robot(args) -> int:
 
             vr.control = ControlChannel(args.control_socket, vr.bus)
         if args.link_file:
-            _write_atomic(args.link_file, path + "\n")
+            write_atomic(args.link_file, path + "\n")
         m = vr.servo_map
         models = sorted({s.model.name for s in vr.servos})
         print(f"virtual-robot: {vr.body.name} on {args.terrain}: {len(vr.servos)} x "
@@ -920,10 +939,16 @@ def cmd_virtual_robot(args) -> int:
         print(f"virtual-robot: wrote {args.plot}", file=sys.stderr)
     if vr.error:
         raise CliError(vr.error)
+    if driven is not None and not driven["started"]:
+        raise DeviceError(f"the firmware did not arm the servos after START, so the gait never "
+                          f"ran (state {driven['run_state']}: {driven['stop_text']}); check the "
+                          f"fault options (--overload-after-s) and nervo robot info")
     return 0
 
 
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import float_range, nonneg_float, output_file, plot_file
+
     p = subparsers.add_parser(
         "virtual-robot", help="run the firmware on simulated servos in MuJoCo (no hardware)",
         description="Start the posix firmware with its servo bus connected to simulated "
@@ -941,23 +966,23 @@ def add_parser(subparsers) -> None:
                    help="the firmware to run (native default: build/posix/nervo-fw, built with "
                         "make firmware-posix when missing or stale, or $NERVO_FW_POSIX; qemu "
                         "default: build/mps2/nervo-fw-lockstep.elf)")
-    p.add_argument("--link-file", default=None,
+    p.add_argument("--link-file", default=None, type=output_file,
                    help="write the host link's pty path to this file (removed at exit)")
-    p.add_argument("--bus-log", default=None,
+    p.add_argument("--bus-log", default=None, type=output_file,
                    help="JSON lines: every bus packet with its simulated time (docs/sim_bus.md)")
     p.add_argument("--terrain", default="flat", choices=("flat", "ramp", "rough"))
-    p.add_argument("--seconds", type=float, default=None,
+    p.add_argument("--seconds", type=float_range(0.0, 1e6, lo_open=True), default=None,
                    help="stop after this much simulated time, counted from START with --gait "
                         "(default: until SIGINT/SIGTERM)")
-    p.add_argument("--speed", type=float, default=1.0,
+    p.add_argument("--speed", type=nonneg_float, default=1.0,
                    help="at most this many simulated seconds per wall-clock second (default 1: "
                         "real time; 0: as fast as the machine goes)")
-    p.add_argument("--storage", default=None,
+    p.add_argument("--storage", default=None, type=output_file,
                    help="the board's flash as a file, kept across runs (default: a fresh one)")
-    p.add_argument("--control-socket", default=None,
+    p.add_argument("--control-socket", default=None, type=output_file,
                    help="Unix socket for fault injection and servo state, as nervo sim-bus's "
                         "(docs/sim_bus.md)")
-    p.add_argument("--overload-after-s", type=float, default=1.0,
+    p.add_argument("--overload-after-s", type=float_range(0.0, 3600.0), default=1.0,
                    help="saturated torque held this long is an overload error (default 1.0)")
     p.add_argument("--gait", default=None,
                    help="be the host too: set the servo map, upload and activate this gait "
@@ -965,14 +990,14 @@ def add_parser(subparsers) -> None:
     p.add_argument("--compare", action="store_true",
                    help="with --gait and --seconds: also run nervo replay of the gait for as "
                         "long and print both distances side by side (servo bodies)")
-    p.add_argument("--plot", metavar="PNG", default=None,
+    p.add_argument("--plot", metavar="PNG", default=None, type=plot_file,
                    help="with --gait and --seconds: draw root x and joint angles over time, "
                         "replay against the firmware (implies --compare)")
     p.add_argument("--limp-start", action="store_true",
                    help="power the servos up limp on the floor: the body sags until the "
                         "firmware arms it (default: held at its start pose until then, so "
                         "every run starts from the same pose)")
-    p.add_argument("--write-demo-gait", metavar="OUT", default=None,
+    p.add_argument("--write-demo-gait", metavar="OUT", default=None, type=output_file,
                    help="write an oscillating (not evolved) gait image for BODY and exit")
     p.add_argument("--json", action="store_true", help="print the run's summary as one JSON line")
     p.set_defaults(func=cmd_virtual_robot)

@@ -58,7 +58,7 @@ def test_compile_cli_reports_bytes_and_ops(humanoid, tmp_path, capsys):
     assert rep["ops_per_program"] == [s.ops for s in sizes]
     assert rep["worst_case_ops_per_tick"] == sum(s.ops for s in sizes)
     assert main(["compile", str(path), "--target", "z80"]) == 2
-    assert "unknown --target" in capsys.readouterr().err
+    assert "invalid choice" in capsys.readouterr().err
 
 
 def test_compile_cli_builds_a_run_directory_image(tmp_path, capsys):

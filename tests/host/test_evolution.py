@@ -66,8 +66,8 @@ def test_checkpoint_resume_and_log(tmp_path):
 
 KILLED_RUN = """
 import sys
-from nervo.host import evolution, genome, presets, toy_evaluator
-evolution.CHECKPOINT_WRITE_PAUSE_S = 0.05   # widen the window inside a checkpoint write
+from nervo.host import atomic, evolution, genome, presets, toy_evaluator
+atomic.WRITE_PAUSE_S = 0.05   # widen the window inside a checkpoint write
 spec = genome.GenomeSpec(2, 6, 4)
 preset = presets.{preset}.with_(population=10, height=4)
 ev = toy_evaluator.ToyEvaluator(spec, sleep_s=0.005)
@@ -90,7 +90,7 @@ def test_sigkill_at_random_instants_then_resume_equals_uninterrupted(tmp_path, p
         t0 = time.monotonic()
         if attempt == 0 or attempt == 2:
             # kill inside a checkpoint write: wait for this process's temporary file
-            while proc.poll() is None and not list(tmp_path.glob(f"*.tmp-{proc.pid}")):
+            while proc.poll() is None and not list(tmp_path.glob(f"*.tmp-{proc.pid}*")):
                 time.sleep(0.002)
             if proc.poll() is None:
                 proc.send_signal(signal.SIGKILL)
@@ -160,7 +160,7 @@ def test_shared_evolution_options_run_and_resume(tmp_path):
     import argparse
     from types import SimpleNamespace
 
-    from nervo.host.cli import CliError
+    from nervo.host.errors import NervoError
     from nervo.host.evolve_options import add_evolution_arguments, run_from_args
 
     parser = argparse.ArgumentParser()
@@ -171,7 +171,7 @@ def test_shared_evolution_options_run_and_resume(tmp_path):
                               "--executor", "serial", "--out", str(tmp_path)])
     res = run_from_args(args, ev, body)
     assert res.generation == 2 and res.population.shape == (6, 2 * 1023 + 11)
-    with pytest.raises(CliError, match="--resume"):
+    with pytest.raises(NervoError, match="--resume"):
         run_from_args(args, ev, body)
     args = parser.parse_args(["--preset", "thesis", "--population", "6", "--generations", "3",
                               "--executor", "serial", "--resume", str(tmp_path)])
