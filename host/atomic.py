@@ -4,9 +4,9 @@
     with atomic_path("fitness.png") as tmp:
         fig.savefig(tmp)                  # any writer that takes a path
 
-Both write a temporary file in the same directory (NAME.tmp-PID.SUFFIX, so writers that pick a
-format by suffix still do), fsync it, rename it over `path` and fsync the directory. On an
-error the temporary file is removed and `path` keeps its old content. A run directory's stray
+Both create the directory if needed, write a temporary file in it (NAME.tmp-PID.SUFFIX, so
+writers that pick a format by suffix still do), fsync it, rename it over `path` and fsync the
+directory. On an error the temporary file is removed and `path` keeps its old content. A run directory's stray
 `*.tmp-*` files are what a kill left behind, and may be deleted.
 
 An OSError (read-only directory, full disk) is raised as InputError naming the path.
@@ -41,6 +41,13 @@ def tmp_name(path: Path) -> Path:
     return path.with_name(f"{stem}.tmp-{os.getpid()}{suffix}")
 
 
+def _remove(tmp: Path) -> None:
+    try:
+        tmp.unlink(missing_ok=True)
+    except OSError:  # its folder is not there, or not a folder: nothing was written
+        pass
+
+
 def _error(path: Path, exc: OSError):
     from nervo.host.errors import InputError
 
@@ -54,6 +61,7 @@ def atomic_path(path):
     path = Path(path)
     tmp = tmp_name(path)
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         yield tmp
         if tmp.exists():
             fd = os.open(tmp, os.O_RDONLY)
@@ -63,10 +71,10 @@ def atomic_path(path):
                 os.close(fd)
         os.replace(tmp, path)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
+        _remove(tmp)
         raise _error(path, exc) from exc
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        _remove(tmp)
         raise
     _fsync_dir(path.parent if str(path.parent) else Path("."))
 

@@ -254,14 +254,18 @@ def add_parser(bench_sub) -> None:
     p.add_argument("--height", type=int_range(1, 12), default=10,
                    help="tree height of the generated gait's programs (default 10, the thesis's)")
     p.add_argument("--seed", type=seed_int, default=0, help="seed of the generated gait")
-    p.add_argument("--ticks", type=int_range(1, 10_000_000), default=200, help="control ticks timed (default 200)")
-    p.add_argument("--rate-hz", type=float_range(0.0, 1e6, lo_open=True), default=DEFAULT_RATE_HZ,
+    p.add_argument("--ticks", type=int_range(1, 10_000_000), default=200,
+                   help="control ticks timed (default 200)")
+    p.add_argument("--rate-hz", type=float_range(0.0, 1e6, lo_open=True),
+                   default=DEFAULT_RATE_HZ,
                    help="control rate for the budget (default 200)")
     p.add_argument("--board", default=DEFAULT_BOARD, choices=tuple(BOARDS),
                    help=f"board whose clock gives the budget (default {DEFAULT_BOARD})")
-    p.add_argument("--clock-hz", type=float_range(0.0, 1e12, lo_open=True), default=None, help="override the board's clock")
+    p.add_argument("--clock-hz", type=float_range(0.0, 1e12, lo_open=True), default=None,
+                   help="override the board's clock")
     p.add_argument("--opt", default="O2", choices=("O1", "O2", "O3", "Os"),
                    help="gcc optimisation level of the image, without the dash (default O2)")
-    p.add_argument("--build-dir", default=None, type=output_dir, help="keep the header and image here")
+    p.add_argument("--build-dir", default=None, type=output_dir,
+                   help="keep the header and image here")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_bench_firmware)

@@ -286,5 +286,6 @@ def stderr(*parts) -> None:
 __all__ = ["AUTO", "BOARD_USB_IDS", "NervoArgumentParser", "PORT_ENV", "add_hidden_alias",
            "add_port_argument", "board_port", "find_boards", "finite_float", "float_list",
            "float_range", "input_file", "int_list", "int_range", "nonneg_float", "nonneg_int",
-           "output_dir", "output_file", "output_file_ending", "plot_file", "positive_float", "positive_int", "resolve_board_port",
+           "output_dir", "output_file", "output_file_ending", "plot_file", "positive_float",
+           "positive_int", "resolve_board_port",
            "seed_int", "size_wxh", "stderr"]

@@ -14,7 +14,8 @@ import numpy as np
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import finite_float, nonneg_float, output_file, plot_file, positive_float
+    from nervo.host.cli_args import (finite_float, nonneg_float, output_file, plot_file,
+                                     positive_float)
 
     p = subparsers.add_parser(
         "cpg",
@@ -22,14 +23,18 @@ def add_parser(subparsers) -> None:
         description="Run one two-neuron Matsuoka unit (thesis 3.3.2) through the fixed-point C "
         "core, from x1 = 0.1 with feed 0. It oscillates only for 1 + tau/T < w < 1 + b.",
     )
-    p.add_argument("--tau", type=positive_float, default=1.0, help="membrane time constant tau, s (default 1)")
-    p.add_argument("--T", type=positive_float, default=12.0, help="adaptation time constant T, s (default 12)")
+    p.add_argument("--tau", type=positive_float, default=1.0,
+                   help="membrane time constant tau, s (default 1)")
+    p.add_argument("--T", type=positive_float, default=12.0,
+                   help="adaptation time constant T, s (default 12)")
     p.add_argument("--b", type=finite_float, default=2.5, help="adaptation gain b (default 2.5)")
     p.add_argument("--u0", type=finite_float, default=1.0, help="tonic input u0 (default 1)")
     p.add_argument("--w", type=nonneg_float, default=2.0, help="mutual inhibition w (default 2)")
     p.add_argument("--h", type=positive_float, default=0.01, help="RK4 step, s (default 0.01)")
-    p.add_argument("--seconds", type=positive_float, default=400.0, help="simulated time, s (default 400)")
-    p.add_argument("--csv", metavar="PATH", type=output_file, help="write t,y1,y2,out to PATH ('-' for stdout)")
+    p.add_argument("--seconds", type=positive_float, default=400.0,
+                   help="simulated time, s (default 400)")
+    p.add_argument("--csv", metavar="PATH", type=output_file,
+                   help="write t,y1,y2,out to PATH ('-' for stdout)")
     p.add_argument("--plot", metavar="PNG", type=plot_file,
                    help="draw y1, y2 and out to a PNG file")
     p.add_argument("--json", action="store_true",

@@ -54,6 +54,7 @@ def add_parser(subparsers) -> None:
 
     p = subparsers.add_parser("genome-info", help="chromosome size of a body (GA + GP genome)")
     p.add_argument("body", metavar="BODY", help="body name (bodies/NAME) or manifest path")
-    p.add_argument("--height", type=int_range(1, 12), default=10, help="program tree height (thesis: 10)")
+    p.add_argument("--height", type=int_range(1, 12), default=10,
+                   help="program tree height (thesis: 10)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_genome_info)

@@ -22,7 +22,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from nervo.host import link, robot_port
-from nervo.host.errors import InputError
+from nervo.host.errors import InputError, UsageError
 
 FORMAT = 1
 HEADER = struct.Struct("<BBBBiiHHHH")     # 20 bytes
@@ -394,8 +394,8 @@ def build_map(args) -> ServoMap:
     from nervo.host.cli import CliError
 
     if not args.from_manifest and not args.file:
-        raise CliError("servo-map set needs --from-manifest BODY or --file map.json (or both: "
-                       "the file then overrides the derived fields)")
+        raise UsageError("servo-map set needs --from-manifest BODY or --file map.json (or both: "
+                         "the file then overrides the derived fields)")
     overrides = _read_json(args.file) if args.file else None
     try:
         if args.from_manifest:

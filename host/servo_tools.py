@@ -235,15 +235,18 @@ def scan(path: str, *, protocols=(2, 1), bauds: dict[int, tuple[int, ...]] | Non
 
 
 def _ids(text: str) -> range:
+    """argparse type of --ids: an ID or a range A-B."""
+    from nervo.host.cli_args import ArgumentTypeError
+
     try:
         if "-" in text:
             a, b = (int(x) for x in text.split("-", 1))
         else:
             a = b = int(text)
-    except ValueError as exc:
-        raise CliError(f"--ids {text!r}: give an ID or a range such as 0-252") from exc
+    except ValueError:
+        raise ArgumentTypeError(f"{text!r}: give an ID or a range such as 0-252") from None
     if not 0 <= a <= b <= 253:
-        raise CliError(f"--ids {text!r}: IDs are 0..252 (Protocol 2.0) or 0..253 (1.0)")
+        raise ArgumentTypeError(f"{text!r}: IDs are 0..252 (Protocol 2.0) or 0..253 (1.0)")
     return range(a, b + 1)
 
 
@@ -260,7 +263,7 @@ def cmd_scan(args) -> int:
     _, warn = check_latency_timer(args.port)
     if warn:
         print(f"warning: {warn}", file=sys.stderr)
-    found = scan(args.port, protocols=protocols, bauds=bauds, ids=_ids(args.ids),
+    found = scan(args.port, protocols=protocols, bauds=bauds, ids=args.ids,
                  latency_ms=_latency_for(args))
     if args.json:
         print(json.dumps([{**f.__dict__, "model": f.model} for f in found], indent=2))
@@ -449,7 +452,7 @@ def add_parser(subparsers) -> None:
     common(q, with_id=False)
     q.add_argument("--baud", type=positive_int, action="append", default=None,
                    help="only this baud (repeatable); default: every standard baud")
-    q.add_argument("--ids", default="0-252", help="ID range, e.g. 1-20 (default 0-252)")
+    q.add_argument("--ids", default="0-252", type=_ids, help="ID range, e.g. 1-20 (default 0-252)")
     q.set_defaults(func=cmd_scan)
 
     q = sub.add_parser("set-id", help="change a servo's ID")

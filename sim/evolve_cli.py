@@ -78,7 +78,7 @@ def add_parser(subparsers) -> None:
 
 def _resolve(args):
     """Fill --quick's defaults and check the options; returns (preset, steps)."""
-    from nervo.host.cli import CliError
+    from nervo.host.errors import UsageError
     from nervo.host.evolve_options import preset_from_args
 
     quick = args.quick
@@ -86,7 +86,7 @@ def _resolve(args):
         args.generations = QUICK["generations"] if quick else 100
     steps = args.steps if args.steps is not None else (QUICK["steps"] if quick else 10_000)
     if steps < 1:
-        raise CliError("--steps must be >= 1")
+        raise UsageError("--steps must be >= 1")
     if quick and args.population is None:
         args.population = QUICK["population"]
     preset = preset_from_args(args)
@@ -95,13 +95,13 @@ def _resolve(args):
     height = args.height if args.height is not None else quick_h
     if height is not None:
         if args.preset == "thesis" and args.height is not None and height != preset.height:
-            raise CliError("--preset thesis keeps the thesis's tree height 10: drop --height, "
+            raise UsageError("--preset thesis keeps the thesis's tree height 10: drop --height, "
                            "or use --preset default")
         if not 2 <= height <= 12:
-            raise CliError(f"--height must be in 2..12, got {height}")
+            raise UsageError(f"--height must be in 2..12, got {height}")
         preset = preset.with_(height=height)
     if args.generations < 1:
-        raise CliError("--generations must be >= 1")
+        raise UsageError("--generations must be >= 1")
     return preset, steps
 
 

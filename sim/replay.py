@@ -378,7 +378,7 @@ def _rerun(args, gl: str) -> int:
 
 def _refuse_servo_options(args, body: str) -> None:
     """The servo options on a thesis body: refused, not silently ignored."""
-    from nervo.host.cli import CliError
+    from nervo.host.errors import UsageError
 
     given = [flag for flag, on in (
         ("--timestep-ms", args.timestep_ms != sec.SERVO_TIMESTEP_MS),
@@ -386,7 +386,7 @@ def _refuse_servo_options(args, body: str) -> None:
         ("--soft-start-speed", args.soft_start_speed != sec.SERVO_SOFT_START_RAD_S),
         ("--loads", args.loads), ("--imu", args.imu)) if on]
     if given:
-        raise CliError(f"{', '.join(given)}: only for servo bodies (bodies with a servo "
+        raise UsageError(f"{', '.join(given)}: only for servo bodies (bodies with a servo "
                        f"manifest, e.g. quadruped_xl330); {body} is a thesis body: drop "
                        f"{'them' if len(given) > 1 else 'it'}")
 

@@ -45,9 +45,11 @@ def add_servo_model_arguments(g) -> None:
     (sim/replay.py), so a replay runs the gait as evolve-servo evaluated it."""
     from nervo.host.cli_args import float_range, positive_float
 
-    g.add_argument("--timestep-ms", type=float_range(0.0, 100.0, lo_open=True), default=SERVO_TIMESTEP_MS,
+    g.add_argument("--timestep-ms", type=float_range(0.0, 100.0, lo_open=True),
+                   default=SERVO_TIMESTEP_MS,
                    help=f"physics step (default {SERVO_TIMESTEP_MS:g})")
-    g.add_argument("--max-speed", type=positive_float, default=SERVO_MAX_SPEED_RAD_S, metavar="RAD_S",
+    g.add_argument("--max-speed", type=positive_float, default=SERVO_MAX_SPEED_RAD_S,
+                   metavar="RAD_S",
                    help=f"the servo map's max joint speed (default {SERVO_MAX_SPEED_RAD_S}, "
                         "docs/servo_map.md)")
     g.add_argument("--soft-start-speed", type=positive_float, default=SERVO_SOFT_START_RAD_S,
@@ -80,8 +82,9 @@ def add_randomization_arguments(p) -> None:
     g.add_argument("--backlash-deg", nargs=2, type=nonneg_float, metavar=("LO", "HI"))
     g.add_argument("--aggregate", choices=("mean", "worst"), default="mean",
                    help="fitness over the trials (default mean)")
-    g.add_argument("--trials", type=int_range(1, 10_000), help="randomized trials per individual (default: the "
-                                              "preset's; evaluate-servo: 20)")
+    g.add_argument("--trials", type=int_range(1, 10_000),
+                   help="randomized trials per individual (default: the preset's; "
+                        "evaluate-servo: 20)")
     g.add_argument("--duration", type=float_range(0.0, 3600.0, lo_open=True), default=10.0,
                    metavar="S",
                    help="simulated seconds per trial (default 10)")

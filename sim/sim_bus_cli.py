@@ -291,7 +291,8 @@ def add_parser(subparsers) -> None:
                     "pseudo-terminal, at real time, until SIGINT/SIGTERM. Open the pty path "
                     "(printed, and written to --port-file) as a serial port.")
     p.add_argument("body", help="body name (bodies/NAME) or manifest path")
-    p.add_argument("--baud", type=positive_int, default=1_000_000, help="the servos' baud (default 1000000)")
+    p.add_argument("--baud", type=positive_int, default=1_000_000,
+                   help="the servos' baud (default 1000000)")
     p.add_argument("--protocol", type=int, choices=(1, 2), default=None,
                    help="1 (AX-12A servos) or 2 (XL330-M288-T); default from the servo model")
     p.add_argument("--model", default=None,

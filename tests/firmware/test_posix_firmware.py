@@ -294,7 +294,7 @@ def test_servo_map_cli_set_get_then_start_and_status(firmware, tmp_path, capsys)
     servos = fw_robot.FakeServos({1: 2048 - 100, 2: 2048 + 100})
     proc, path, sim, master = start_fw_on_path(firmware, tmp_path / "st.bin", servos)
     try:
-        assert main(["servo-map", "get", "--port", path]) == 2
+        assert main(["servo-map", "get", "--port", path]) == 1
         assert "no servo map on the board" in capsys.readouterr().err
         over = tmp_path / "over.json"
         over.write_text(json.dumps({"watchdog_ms": 500, "joints": {"b2_b3": {"max_ticks": 3400}}}))

@@ -87,5 +87,5 @@ def test_cortex_m0plus_is_built_and_sized_only(tmp_path, capsys):
 def test_a_corrupt_gait_is_refused_before_building(tmp_path, capsys):
     bad = tmp_path / "bad.nvg"
     bad.write_bytes(b"NVGI" + bytes(80))
-    assert main(["bench", "firmware", "--gait", str(bad), "--json"]) == 2
+    assert main(["bench", "firmware", "--gait", str(bad), "--json"]) == 1
     assert "refused" in capsys.readouterr().err

@@ -484,8 +484,20 @@ def test_write_atomic_keeps_the_old_file_when_a_write_fails(tmp_path, monkeypatc
             Path(tmp).write_text("half")
             raise RuntimeError("killed")
     assert f.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["best.json"]
+    assert f.read_text() == "old"
     with pytest.raises(InputError, match="cannot write"):
-        atomic.write_atomic(tmp_path / "a_dir_that_is_not" / "x" / "f", "x")
+        atomic.write_atomic(f / "x", "x")          # a folder under a file
+    atomic.write_atomic(tmp_path / "new" / "dir" / "f", "made")
+
+    def full_disk(fd, data):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(atomic.os, "write", full_disk)
+    with pytest.raises(InputError, match="No space left on device"):
+        atomic.write_atomic(f, "new")
+    monkeypatch.undo()
+    assert f.read_text() == "old" and not list(tmp_path.glob("*.tmp-*"))
+    assert (tmp_path / "new" / "dir" / "f").read_text() == "made"
 
 
 def test_gait_watch_writes_best_upright_and_first_gait_atomically(tmp_path, monkeypatch):

@@ -91,9 +91,9 @@ def test_gp_show_prints_the_formula_over_named_terminals(tmp_path, capsys):
     # foot_l.pos_x * c0 + (t5 - t5) simplifies to foot_l.pos_x * c0 (c0 printed by name)
     assert out["expression"] in ("foot_l.pos_x * c0", "c0 * foot_l.pos_x")
     assert out["constants"]["c0"] == 0.5
-    assert main(["gp", "show", str(path), "--neuron", "10"]) == 2
+    assert main(["gp", "show", str(path), "--neuron", "10"]) == 1
     assert "--neuron" in capsys.readouterr().err
-    assert main(["gp", "show", str(tmp_path / "missing.nvg"), "--neuron", "0"]) == 2
+    assert main(["gp", "show", str(tmp_path / "missing.nvg"), "--neuron", "0"]) == 1
 
 
 def test_gp_show_refuses_a_program_that_expands_exponentially(humanoid, tmp_path, capsys):
@@ -105,5 +105,5 @@ def test_gp_show_refuses_a_program_that_expands_exponentially(humanoid, tmp_path
     image.programs[0] = code
     path = tmp_path / "g.nvg"
     image.save(path)
-    assert main(["gp", "show", str(path), "--neuron", "0"]) == 2
+    assert main(["gp", "show", str(path), "--neuron", "0"]) == 1
     assert "too large to print" in capsys.readouterr().err

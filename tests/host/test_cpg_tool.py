@@ -44,10 +44,14 @@ def test_plot_writes_a_png(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_user_errors_exit_2_with_a_message(capsys, tmp_path):
+def test_user_errors_exit_with_a_message(capsys, tmp_path):
     assert main(["cpg", "--tau", "0"]) == 2
-    assert "--tau must be > 0" in capsys.readouterr().err
-    assert main(["cpg", "--h", "0.5", "--tau", "0.2"]) == 2
+    assert "argument --tau: 0 is out of range" in capsys.readouterr().err
+    assert main(["cpg", "--h", "0.5", "--tau", "0.2"]) == 1
     assert "h/tau < 2" in capsys.readouterr().err
-    assert main(["cpg", "--csv", str(tmp_path / "no" / "dir.csv")]) == 2
-    assert "cannot write --csv" in capsys.readouterr().err
+    # a folder that can be made is made; one under a file cannot be
+    assert main(["cpg", "--seconds", "20", "--csv", str(tmp_path / "no" / "dir.csv")]) == 0
+    assert (tmp_path / "no" / "dir.csv").read_text().startswith("t,y1,y2,out")
+    (tmp_path / "f").write_text("")
+    assert main(["cpg", "--csv", str(tmp_path / "f" / "dir.csv")]) == 2
+    assert "argument --csv: cannot create" in capsys.readouterr().err

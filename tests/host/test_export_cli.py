@@ -82,7 +82,7 @@ def test_a_corrupt_gait_is_refused_and_no_header_is_written(gait_file, tmp_path,
     bad[70] ^= 0x01
     (tmp_path / "bad.nvg").write_bytes(bad)
     header = tmp_path / "bad.h"
-    assert main(["export", str(tmp_path / "bad.nvg"), "--header", str(header)]) == 2
+    assert main(["export", str(tmp_path / "bad.nvg"), "--header", str(header)]) == 1
     err = capsys.readouterr().err
     assert "CRC" in err and "bad.nvg" in err
     assert not header.exists()
@@ -90,7 +90,7 @@ def test_a_corrupt_gait_is_refused_and_no_header_is_written(gait_file, tmp_path,
 
 def test_a_bad_symbol_or_missing_file_is_a_user_error(gait_file, tmp_path, capsys):
     path, _ = gait_file
-    assert main(["export", str(path), "--header", str(tmp_path / "x.h"), "--symbol", "9x"]) == 2
+    assert main(["export", str(path), "--header", str(tmp_path / "x.h"), "--symbol", "9x"]) == 1
     assert "C identifier" in capsys.readouterr().err
-    assert main(["export", str(tmp_path / "none.nvg"), "--header", str(tmp_path / "x.h")]) == 2
+    assert main(["export", str(tmp_path / "none.nvg"), "--header", str(tmp_path / "x.h")]) == 1
     assert "no such gait image" in capsys.readouterr().err

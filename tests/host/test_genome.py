@@ -35,7 +35,7 @@ def test_genome_info_cli_prints_the_thesis_humanoid(capsys):
 
 
 def test_genome_info_cli_refuses_an_unknown_body(capsys):
-    assert main(["genome-info", "no-such-body"]) == 2
+    assert main(["genome-info", "no-such-body"]) == 1
     assert "thesis bodies" in capsys.readouterr().err
 
 

@@ -35,7 +35,7 @@ def test_gp_eval_cli_prints_value_and_expression(capsys):
 
 
 def test_gp_eval_cli_rejects_a_gene_count_that_is_not_a_tree(capsys):
-    assert main(["gp", "eval", "--genes", "0,0,1,1", "--terminals", "1,2"]) == 2
+    assert main(["gp", "eval", "--genes", "0,0,1,1", "--terminals", "1,2"]) == 1
     assert "2^h - 1" in capsys.readouterr().err
 
 

@@ -48,7 +48,7 @@ def test_start_stop_estop_change_the_robot_state(board, capsys):
 
 def test_start_without_a_gait_says_so(capsys):
     with PtyRobot(PyBoard()) as robot:
-        assert main(["robot", "start", "--port", robot.path]) == 2
+        assert main(["robot", "start", "--port", robot.path]) == 1
     assert "no gait loaded" in capsys.readouterr().err
 
 
@@ -97,4 +97,4 @@ def test_sample_record_layout_matches_the_firmware():
 
 def test_plot_only_with_telemetry(capsys):
     assert main(["robot", "info", "--port", "/dev/null", "--plot", "x.png"]) == 2
-    assert "--plot draws telemetry" in capsys.readouterr().err
+    assert "unrecognized arguments: --plot" in capsys.readouterr().err

@@ -77,7 +77,7 @@ def test_set_needs_a_source_and_reads_the_file_before_opening_the_port(tmp_path,
     assert "--from-manifest BODY or --file" in capsys.readouterr().err
     bad = tmp_path / "m.json"
     bad.write_text(json.dumps({"joints": [{"servo_id": 300}]}))
-    assert main(["servo-map", "set", "--port", "/dev/nonexistent-nervo", "--file", str(bad)]) == 2
+    assert main(["servo-map", "set", "--port", "/dev/nonexistent-nervo", "--file", str(bad)]) == 1
     assert "servo_id 300" in capsys.readouterr().err
 
 

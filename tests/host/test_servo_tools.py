@@ -1,6 +1,8 @@
 """Servo tools pieces that need no bus (the bus-backed ones are in hil_tests/)."""
 from __future__ import annotations
 
+from argparse import ArgumentTypeError
+
 import pytest
 
 from nervo.host import servo_tools as st
@@ -27,16 +29,18 @@ def test_baud_register_values():
         st.baud_register_value(2, 250000)
 
 
-def test_id_ranges():
+def test_id_ranges(capsys):
     assert st._ids("3") == range(3, 4) and st._ids("0-252") == range(0, 253)
-    with pytest.raises(CliError):
+    with pytest.raises(ArgumentTypeError):
         st._ids("5-300")
-    with pytest.raises(CliError):
+    with pytest.raises(ArgumentTypeError):
         st._ids("x")
+    assert main(["servo", "scan", "--port", "/dev/null", "--ids", "5-300"]) == 2
+    assert "--ids" in capsys.readouterr().err
 
 
 def test_open_error_is_a_user_error(capsys):
-    assert main(["servo", "scan", "--port", "/dev/nonexistent_port_h7"]) == 2
+    assert main(["servo", "scan", "--port", "/dev/nonexistent_port_h7"]) == 1
     assert "not found" in capsys.readouterr().err
 
 

@@ -55,7 +55,7 @@ def test_a_corrupt_file_is_refused_before_anything_is_sent(gaits, tmp_path, caps
     path = tmp_path / "bad.nvg"
     path.write_bytes(bad)
     with PtyRobot(PyBoard()) as robot:
-        assert main(["upload", str(path), "--port", robot.path, *FAST]) == 2
+        assert main(["upload", str(path), "--port", robot.path, *FAST]) == 1
         assert robot.received == b""
     err = capsys.readouterr().err
     assert "CRC-32 mismatch" in err and "Nothing was sent" in err
@@ -65,7 +65,7 @@ def test_a_gait_for_another_body_is_refused_naming_both(gaits, capsys):
     a, _ = gaits
     board = PyBoard(body_hash=body_hash("frog"), n_joints=4, n_terminals=30)
     with PtyRobot(board) as robot:
-        assert main(["upload", str(a), "--port", robot.path, *FAST]) == 2
+        assert main(["upload", str(a), "--port", robot.path, *FAST]) == 1
     err = capsys.readouterr().err
     assert "body signature mismatch" in err
     assert "'bench-quadruped-8j'" in err and "'frog'" in err
@@ -91,7 +91,7 @@ def test_a_cable_pulled_mid_upload_leaves_the_previous_gait_active(gaits, capsys
     board.silent_after_chunks = 4
     with PtyRobot(board) as robot:
         assert main(["upload", str(b), "--port", robot.path, "--timeout", "0.1",
-                     "--retries", "1"]) == 2
+                     "--retries", "1"]) == 1
     err = capsys.readouterr().err
     assert "upload stopped at byte 256 of" in err
     assert "the previous gait (slot 0, sequence 3) stays active" in err
@@ -104,7 +104,7 @@ def test_a_refused_commit_says_the_previous_gait_stays(gaits, capsys):
     board.preload(a.read_bytes(), slot=1, seq=2)
     board.fail_commit = "storage write failed"
     with PtyRobot(board) as robot:
-        assert main(["upload", str(b), "--port", robot.path, *FAST]) == 2
+        assert main(["upload", str(b), "--port", robot.path, *FAST]) == 1
     err = capsys.readouterr().err
     assert "storage write failed" in err and "previous gait (slot 1, sequence 2) stays active" in err
     assert board.info.active_slot == 1
@@ -116,7 +116,7 @@ def test_a_running_robot_is_asked_to_stop_first(gaits, capsys):
     board.preload(a.read_bytes())
     board.info.run_state = 2
     with PtyRobot(board) as robot:
-        assert main(["upload", str(b), "--port", robot.path, *FAST]) == 2
+        assert main(["upload", str(b), "--port", robot.path, *FAST]) == 1
     assert "nervo robot stop" in capsys.readouterr().err
 
 
@@ -126,7 +126,7 @@ def test_silence_is_wrong_port_or_firmware_not_running(gaits, capsys):
     board.silent = True
     with PtyRobot(board) as robot:
         assert main(["upload", str(a), "--port", robot.path, "--timeout", "0.1",
-                     "--retries", "1"]) == 2
+                     "--retries", "1"]) == 1
     err = capsys.readouterr().err
     assert "no answer to INFO" in err and "wrong port or baud rate" in err
 
@@ -135,14 +135,14 @@ def test_a_firmware_of_another_link_version_is_named(gaits, capsys):
     a, _ = gaits
     with PtyRobot(PyBoard(version=link.VERSION + 1)) as robot:
         assert main(["upload", str(a), "--port", robot.path, "--timeout", "0.1",
-                     "--retries", "1"]) == 2
+                     "--retries", "1"]) == 1
     err = capsys.readouterr().err
     assert f"the firmware speaks {link.VERSION + 1}, this nervo speaks {link.VERSION}" in err
 
 
 def test_port_errors_say_how_to_fix_them(gaits, capsys):
     a, _ = gaits
-    assert main(["upload", str(a), "--port", "/dev/ttyNERVO_NONE"]) == 2
+    assert main(["upload", str(a), "--port", "/dev/ttyNERVO_NONE"]) == 1
     assert "serial port /dev/ttyNERVO_NONE not found" in capsys.readouterr().err
     exc = serial.SerialException(13, "could not open port /dev/ttyACM0: [Errno 13] Permission denied")
     text = robot_port.port_open_error("/dev/ttyACM0", exc)
@@ -168,7 +168,7 @@ def test_line_damage_every_time_gives_up_and_keeps_the_old_gait(gaits, capsys):
     board.preload(a.read_bytes(), slot=0, seq=1)
     board.damage_chunks = set(range(1, 200))
     with PtyRobot(board) as robot:
-        assert main(["upload", str(b), "--port", robot.path, *FAST]) == 2
+        assert main(["upload", str(b), "--port", robot.path, *FAST]) == 1
     err = capsys.readouterr().err
     assert "CRC" in err and "previous gait (slot 0, sequence 1) stays active" in err
     assert board.commands.count(link.Cmd.UPLOAD_BEGIN) == 3

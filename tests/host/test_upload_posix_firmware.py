@@ -272,7 +272,7 @@ def test_a_gait_for_another_body_is_refused_by_name(fw, gaits, tmp_path, capsys)
     other.body_name = "another-robot"
     other.save(tmp_path / "other.nvg")
     capsys.readouterr()
-    assert main(["upload", str(tmp_path / "other.nvg"), "--port", f.path, *FAST]) == 2
+    assert main(["upload", str(tmp_path / "other.nvg"), "--port", f.path, *FAST]) == 1
     err = capsys.readouterr().err
     assert "'another-robot'" in err and "body signature mismatch" in err
     assert "previous gait (slot 0, sequence 1) stays active" in err

@@ -52,4 +52,4 @@ def test_bad_options(tmp_path, capsys):
     assert "thesis" in capsys.readouterr().err
     assert main(["evolve", "luxo2", "--generations", "1"]) == 2
     assert "--out" in capsys.readouterr().err
-    assert main(["evolve", "no_such_body", "--out", str(tmp_path / "y")]) == 2
+    assert main(["evolve", "no_such_body", "--out", str(tmp_path / "y")]) == 1

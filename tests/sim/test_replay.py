@@ -52,11 +52,11 @@ def test_render_gif_has_frames(gait, tmp_path, capsys):
 
 def test_errors(gait, tmp_path, capsys):
     path, _ = gait
-    assert main(["replay", str(tmp_path / "missing.gait")]) == 2
+    assert main(["replay", str(tmp_path / "missing.gait")]) == 1
     assert "no such gait" in capsys.readouterr().err
     assert main(["replay", str(path), "--render", str(tmp_path / "x.png")]) == 2
     assert ".gif or .mp4" in capsys.readouterr().err
-    assert main(["replay", str(path), "--body", "luxo2", "--seconds", "0.01"]) == 2
+    assert main(["replay", str(path), "--body", "luxo2", "--seconds", "0.01"]) == 1
     assert "cannot replay" in capsys.readouterr().err
 
 
@@ -105,7 +105,7 @@ def test_servo_slope_and_options(capsys):
     fine = _servo_run(capsys, "--seconds", "0.5", "--timestep-ms", "1")
     assert fine["ticks"] == 50 and fine["steps"] == 500          # 10 physics steps a tick
     # the shipped gait reads angles and velocities: with --loads the firmware refuses it
-    assert main(["replay", str(QUAD_GAIT), "--loads", "--seconds", "0.1"]) == 2
+    assert main(["replay", str(QUAD_GAIT), "--loads", "--seconds", "0.1"]) == 1
     assert "add or drop --loads" in capsys.readouterr().err
 
 
@@ -125,7 +125,7 @@ def test_servo_render_gif(tmp_path, capsys):
 
 def test_servo_refusals(tmp_path, capsys):
     thesis_gait = RESULTS / "luxo2" / "best.gait"
-    assert main(["replay", str(thesis_gait), "--body", SERVO, "--seconds", "0.1"]) == 2
+    assert main(["replay", str(thesis_gait), "--body", SERVO, "--seconds", "0.1"]) == 1
     err = capsys.readouterr().err
     assert "firmware would refuse" in err and "another body" in err and "luxo2" in err
     assert main(["replay", str(thesis_gait), "--loads", "--seconds", "0.1"]) == 2

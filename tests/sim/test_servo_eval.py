@@ -226,7 +226,7 @@ def test_cli_evolve_then_held_out_check(tmp_path, capsys):
     assert len(out["distance_m"]) == 3
     assert out["worst_m"] == pytest.approx(min(out["distance_m"]), abs=1e-4)
     assert cli.main(["evaluate-servo", str(run / "best.gait"), "--body", BODY, "--loads",
-                     "--trials", "1", "--duration", "0.1"]) == 2
+                     "--trials", "1", "--duration", "0.1"]) == 1
     assert "reads 16 terminals" in capsys.readouterr().err
 
 
