@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _one_line(text: str) -> str:
-    """The first line of a message; any further lines (a compiler's output) indented below."""
+    """The message on its line; any further lines (a compiler's output) indented below it."""
     first, *rest = str(text).strip().splitlines() or [""]
     return "\n".join([first] + ["    " + r for r in rest])
 
