@@ -247,7 +247,7 @@ def servo_cli(cmd: str, *args: str) -> int:
 
 def test_servo_tools_scan_set_and_calibrate(tmp_path, start_sim_bus, capsys, open_sdk_port):
     bus = start_sim_bus("frog")
-    assert servo_cli("set-baud", "--port", bus.port, "--id", "2", "--to", "57600") == 0
+    assert servo_cli("set-baud", "--port", bus.port, "--id", "2", "--new-baud", "57600") == 0
     assert servo_cli("set-id", "--port", bus.port, "--id", "4", "--new-id", "7") == 0
     assert servo_cli("set-return-delay", "--port", bus.port, "--id", "1", "--us", "0") == 0
     found = servo_tools.scan(bus.port, protocols=(2,), latency_ms=LATENCY_MS)  # every baud
@@ -262,7 +262,7 @@ def test_servo_tools_scan_set_and_calibrate(tmp_path, start_sim_bus, capsys, ope
     port = open_sdk_port(dxl, bus.port)
     dxl.PacketHandler(2.0).write1ByteTxRx(port, 1, ADDR_TORQUE, 1)
     port.closePort()
-    assert servo_cli("set-id", "--port", bus.port, "--id", "1", "--new-id", "9") == 2
+    assert servo_cli("set-id", "--port", bus.port, "--id", "1", "--new-id", "9") == 1
     assert "--torque-off" in capsys.readouterr().err
     assert servo_cli("set-id", "--port", bus.port, "--id", "1", "--new-id", "9",
                      "--torque-off") == 0
@@ -284,7 +284,7 @@ def test_servo_tools_scan_set_and_calibrate(tmp_path, start_sim_bus, capsys, ope
     assert [cal[n]["zero_offset_counts"] for n in man.joint_names] == [33, -13, 0, 65]
     capsys.readouterr()
     assert servo_cli("calibrate", "frog", "--port", bus2.port, "--pose", "zero",
-                     "--out", str(BODIES_DIR / "frog/manifest.json")) == 2
+                     "--out", str(BODIES_DIR / "frog/manifest.json")) == 1
     assert "shipped manifest" in capsys.readouterr().err
 
 

@@ -472,7 +472,7 @@ def test_a_gait_that_reads_the_servo_loads_runs_and_one_that_reads_the_imu_is_re
     # 3 J + the IMU's pitch, roll and their rates: refused at START, by what the board reads
     assert main(["virtual-robot", "quadruped_xl330", "--gait", str(gait(3 * nj + 4)),
                  "--seconds", "1", "--speed", "0", "--firmware-binary", str(firmware),
-                 "--json"]) == 2
+                 "--json"]) == 1
     err = capsys.readouterr().err
     assert "the firmware refused" in err and f"reads {3 * nj + 4} terminals" in err
     assert "angle, velocity and load" in err and "IMU" in err
@@ -573,7 +573,7 @@ def test_a_biped_gait_that_reads_the_imu_runs_on_the_simulated_imu(firmware, tmp
     q = tmp_path / "quad_imu.gait"
     q.write_bytes(img.to_bytes())
     assert main(["virtual-robot", "quadruped_xl330", "--gait", str(q), "--seconds", "1",
-                 "--speed", "0", "--firmware-binary", str(firmware), "--json"]) == 2
+                 "--speed", "0", "--firmware-binary", str(firmware), "--json"]) == 1
     err = capsys.readouterr().err
     assert "the firmware refused" in err and f"reads {2 * nj + 4} terminals" in err
     assert "has no IMU" in err, err

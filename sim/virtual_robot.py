@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import IO, Callable
 
 from nervo.host.atomic import atomic_path, write_atomic
-from nervo.host.errors import DeviceError
+from nervo.host.errors import DeviceError, UsageError
 
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE_REL = Path("build") / "posix" / "nervo-fw"
@@ -816,15 +816,15 @@ def cmd_virtual_robot(args) -> int:
 
         gait, _ = read_checked_image(args.gait)
     if (args.compare or args.plot) and (gait is None or args.seconds is None):
-        raise CliError("--compare and --plot need --gait G and --seconds S: they replay G for "
-                       "S seconds beside the firmware's run")
+        raise UsageError("--compare and --plot need --gait G and --seconds S: they replay G for "
+                         "S seconds beside the firmware's run")
     if args.compare or args.plot:
         from nervo.sim.servo_eval import is_servo_body
 
         if not is_servo_body(args.body):
-            raise CliError(f"--compare: {args.body} is a thesis body, which nervo replay runs "
-                           "at 1 ms without the firmware's loop; compare on a servo body "
-                           "(bodies/quadruped_xl330, bodies/biped_xl330)")
+            raise UsageError(f"--compare: {args.body} is a thesis body, which nervo replay runs "
+                             "at 1 ms without the firmware's loop; compare on a servo body "
+                             "(bodies/quadruped_xl330, bodies/biped_xl330)")
     driven = None
     if args.firmware == "qemu":
         # the Cortex-M4 image under qemu-system-arm, its clock on the lockstep UART3
