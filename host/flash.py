@@ -185,11 +185,18 @@ def cmd_flash(args) -> int:
                     wait_s=args.wait_s)
     except FlashError as exc:
         raise CliError(str(exc)) from None
-    print(f"flashed {BOARDS[args.board].title}: {' '.join(cmd)}")
+    if getattr(args, "json", False):
+        import json
+
+        print(json.dumps({"board": args.board, "flashed": True, "command": cmd}))
+    else:
+        print(f"flashed {BOARDS[args.board].title}: {' '.join(cmd)}")
     return 0
 
 
 def add_parser(sub) -> None:
+    from nervo.host.cli_args import float_range
+
     p = sub.add_parser(
         "flash", help="build the firmware for a board and flash it with the board's own loader",
         description="Build the firmware image for a board (make board-BOARD, against the "
@@ -203,6 +210,7 @@ def add_parser(sub) -> None:
                         "teensy41)")
     p.add_argument("--no-build", action="store_true",
                    help="flash build/boards/BOARD/ as it is, without running make")
-    p.add_argument("--wait-s", type=float, default=10.0,
+    p.add_argument("--wait-s", type=float_range(0.0, 600.0, lo_open=True), default=10.0,
                    help="how long to wait for the bootloader's port after the touch (default 10)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=cmd_flash)

@@ -517,18 +517,18 @@ def cmd_monitor(args) -> int:
 
 # ---- the parsers --------------------------------------------------------------------------------
 def add_parsers(sub) -> None:
+    from nervo.host.cli_args import float_range, int_range
+
     q = sub.add_parser("table", help="read a servo's whole control table",
                        description="Every item of the servo's control table: address, name, "
                                    "size, access, area, raw value, value in its unit, range.")
     add_common(q, torque_off=False)
     q.add_argument("--all", action="store_true", help="include the indirect addresses and data")
-    q.add_argument("--json", action="store_true")
     q.set_defaults(func=cmd_table)
 
     q = sub.add_parser("get", help="read control-table items by name")
     add_common(q, torque_off=False)
     q.add_argument("items", nargs="+", metavar="ITEM", help="item names, e.g. present_position")
-    q.add_argument("--json", action="store_true")
     q.set_defaults(func=cmd_get)
 
     q = sub.add_parser("set", help="write a control-table item by name (range checked)")
@@ -550,14 +550,14 @@ def add_parsers(sub) -> None:
                                    "Refused outside the servo's position limits.")
     add_common(q, torque_off=False)
     g = q.add_mutually_exclusive_group(required=True)
-    g.add_argument("--deg", type=float, help="absolute goal in degrees")
-    g.add_argument("--ticks", type=int, help="absolute goal in ticks")
-    g.add_argument("--by-deg", type=float, help="move this many degrees from where it is")
-    g.add_argument("--by-ticks", type=int, help="move this many ticks from where it is")
+    g.add_argument("--deg", type=float_range(-3600.0, 3600.0), help="absolute goal in degrees")
+    g.add_argument("--ticks", type=int_range(-(1 << 31), (1 << 31) - 1), help="absolute goal in ticks")
+    g.add_argument("--by-deg", type=float_range(-3600.0, 3600.0), help="move this many degrees from where it is")
+    g.add_argument("--by-ticks", type=int_range(-(1 << 31), (1 << 31) - 1), help="move this many ticks from where it is")
     q.add_argument("--torque-on", action="store_true", help="switch the torque on first")
-    q.add_argument("--wait", type=float, default=0.0,
+    q.add_argument("--wait", type=float_range(0.0, 3600.0), default=0.0,
                    help="wait up to this many seconds for the horn to arrive (default: no wait)")
-    q.add_argument("--tolerance-deg", type=float, default=1.0,
+    q.add_argument("--tolerance-deg", type=float_range(0.0, 360.0, lo_open=True), default=1.0,
                    help="arrived when this close (default 1 degree)")
     q.set_defaults(func=cmd_goal)
 
@@ -587,7 +587,6 @@ def add_parsers(sub) -> None:
     q.add_argument("--fields", default=None,
                    help="comma-separated items (default: present position, velocity, "
                         "current or load, temperature, voltage)")
-    q.add_argument("--rate-hz", type=float, default=10.0, help="samples a second (default 10)")
-    q.add_argument("--seconds", type=float, default=10.0, help="how long (default 10)")
+    q.add_argument("--rate-hz", type=float_range(0.0, 1000.0, lo_open=True), default=10.0, help="samples a second (default 10)")
+    q.add_argument("--seconds", type=float_range(0.0, 86400.0, lo_open=True), default=10.0, help="how long (default 10)")
     q.add_argument("--plot", default=None, metavar="FILE", help="write a plot (PNG, SVG, PDF)")
-    q.add_argument("--json", action="store_true", help="JSON lines, one a servo a sample")

@@ -31,6 +31,8 @@ TRIALS = 20
 
 
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import float_range, int_range, seed_int
+
     for name, helptext in (("evaluate", "held-out perturbed trials of a gait, on any body"),
                            ("evaluate-servo", "the older name of `nervo evaluate`")):
         p = subparsers.add_parser(
@@ -43,17 +45,17 @@ def add_parser(subparsers) -> None:
                                     "while a servo run goes on its best upright individual)")
         p.add_argument("--body", help="body name or manifest path (default: the one the image "
                                       "names)")
-        p.add_argument("--seed", type=int, default=sec.HELD_OUT_SEED,
+        p.add_argument("--seed", type=seed_int, default=sec.HELD_OUT_SEED,
                        help=f"trial seed (default {sec.HELD_OUT_SEED}, never a training seed)")
         p.add_argument("--json", action="store_true", help="print one JSON object")
         t = p.add_argument_group("thesis bodies")
-        t.add_argument("--steps", type=int, default=10_000,
+        t.add_argument("--steps", type=int_range(1, 10_000_000), default=10_000,
                        help="steps of 1 ms per trial (default 10000, the thesis's 10 s)")
-        t.add_argument("--start-joint-noise", type=float, metavar="RAD",
+        t.add_argument("--start-joint-noise", type=float_range(0.0, 1.0), metavar="RAD",
                        help="start pose offsets U(-a, a) per joint (default 0.02)")
-        t.add_argument("--start-velocity-noise", type=float, metavar="RAD_S",
+        t.add_argument("--start-velocity-noise", type=float_range(0.0, 100.0), metavar="RAD_S",
                        help="start joint velocities U(-a, a) (default 0.05)")
-        t.add_argument("--friction-scale", nargs=2, type=float, metavar=("LO", "HI"),
+        t.add_argument("--friction-scale", nargs=2, type=float_range(0.0, 100.0, lo_open=True), metavar=("LO", "HI"),
                        help="friction x U(lo, hi) (default 0.95 1.05)")
         sec.add_randomization_arguments(p)
         p.set_defaults(func=cmd_evaluate)

@@ -94,6 +94,7 @@ def evaluate_all(trials: int, seed: int, bodies=None, results_dir: Path = RESULT
     """Re-run the held-out trials of every shipped gait and write its records."""
     import argparse
 
+    from nervo.host.atomic import write_atomic
     from nervo.sim import evaluate_cli
 
     parser = argparse.ArgumentParser()
@@ -106,14 +107,13 @@ def evaluate_all(trials: int, seed: int, bodies=None, results_dir: Path = RESULT
                                       str(seed), "--terrain", t])
             out = evaluate_cli.evaluate_gait(args)
             out["gait"] = f"docs/results/{body}/best.gait"
-            tmp = record_path(body, t, results_dir).with_suffix(".json.tmp")
-            tmp.write_text(json.dumps(out) + "\n")
-            tmp.replace(record_path(body, t, results_dir))
+            write_atomic(record_path(body, t, results_dir), json.dumps(out) + "\n")
             if progress is not None:
                 progress(body, t, out)
 
 
 def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import int_range, seed_int
     from nervo.sim.evaluate_cli import TRIALS
     from nervo.sim.servo_eval_cli import HELD_OUT_SEED
 
@@ -125,8 +125,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--evaluate", action="store_true",
                    help=f"re-run the held-out trials of every shipped gait first (flat, ramp)")
     p.add_argument("--body", action="append", help="only this body (with --evaluate; repeat)")
-    p.add_argument("--trials", type=int, default=TRIALS)
-    p.add_argument("--seed", type=int, default=HELD_OUT_SEED)
+    p.add_argument("--trials", type=int_range(2, 1000), default=TRIALS,
+                   help=f"trials per gait and terrain (default {TRIALS})")
+    p.add_argument("--seed", type=seed_int, default=HELD_OUT_SEED,
+                   help=f"trial seed (default {HELD_OUT_SEED}, never a training seed)")
+    p.add_argument("--json", action="store_true",
+                   help="print what was written (or, with --check, whether it is current) as JSON")
     p.add_argument("--check", action="store_true",
                    help="write nothing; exit 1 if the page's table differs from the records")
     p.set_defaults(func=cmd_results)
@@ -147,10 +151,15 @@ def cmd_results(args) -> int:
     except (OSError, ValueError) as exc:
         raise CliError(str(exc)) from None
     if args.check:
-        if new != RESULTS_MD.read_text():
+        current = new == RESULTS_MD.read_text()
+        if args.json:
+            print(json.dumps({"page": str(RESULTS_MD), "current": current}))
+        if not current:
             print(f"{RESULTS_MD} differs from the records: run make results", file=sys.stderr)
             return 1
         return 0
-    RESULTS_MD.write_text(new)
-    print(f"wrote {RESULTS_MD}")
+    from nervo.host.atomic import write_atomic
+
+    write_atomic(RESULTS_MD, new)
+    print(json.dumps({"wrote": str(RESULTS_MD)}) if args.json else f"wrote {RESULTS_MD}")
     return 0

@@ -84,11 +84,11 @@ def test_the_port_is_found_by_usb_vid_pid(tmp_path, fake_loaders, board_pty, mon
 def test_no_board_and_two_boards_are_clear_errors(tmp_path, fake_loaders, monkeypatch, capsys):
     img = _image(tmp_path, ".bin")
     monkeypatch.setattr("serial.tools.list_ports.comports", lambda: [])
-    assert main(["flash", "--board", "openrb150", "--image", str(img)]) == 2
+    assert main(["flash", "--board", "openrb150", "--image", str(img)]) == 1
     assert "no ROBOTIS OpenRB-150 found (USB 2F5D:2202)" in capsys.readouterr().err
     two = [SimpleNamespace(device=f"/dev/ttyACM{k}", vid=0x2F5D, pid=0x2202) for k in (0, 1)]
     monkeypatch.setattr("serial.tools.list_ports.comports", lambda: two)
-    assert main(["flash", "--board", "openrb150", "--image", str(img)]) == 2
+    assert main(["flash", "--board", "openrb150", "--image", str(img)]) == 1
     assert "choose one with --port" in capsys.readouterr().err
     assert not fake_loaders.exists()   # the loader never ran
 
@@ -97,13 +97,13 @@ def test_wrong_image_kind_missing_loader_and_loader_failure(tmp_path, fake_loade
                                                             monkeypatch, capsys):
     port, _ = board_pty
     hexfile = _image(tmp_path, ".hex")
-    assert main(["flash", "--board", "openrb150", "--port", port, "--image", str(hexfile)]) == 2
+    assert main(["flash", "--board", "openrb150", "--port", port, "--image", str(hexfile)]) == 1
     assert "takes a .bin image" in capsys.readouterr().err
     monkeypatch.setenv("FAKE_LOADER_RC", "3")
-    assert main(["flash", "--board", "teensy41", "--port", port, "--image", str(hexfile)]) == 2
+    assert main(["flash", "--board", "teensy41", "--port", port, "--image", str(hexfile)]) == 1
     assert "teensy_loader_cli failed (exit 3)" in capsys.readouterr().err
     monkeypatch.setenv("PATH", str(tmp_path / "empty"))
-    assert main(["flash", "--board", "teensy41", "--port", port, "--image", str(hexfile)]) == 2
+    assert main(["flash", "--board", "teensy41", "--port", port, "--image", str(hexfile)]) == 1
     assert "apt-get install -y teensy-loader-cli" in capsys.readouterr().err
 
 
@@ -118,6 +118,6 @@ def test_openrb150_bootloader_that_never_appears(tmp_path, fake_loaders, monkeyp
     monkeypatch.setattr("serial.tools.list_ports.comports", comports)
     monkeypatch.setattr(fl, "touch", lambda port, baud: None)
     img = _image(tmp_path, ".bin")
-    assert main(["flash", "--board", "openrb150", "--image", str(img), "--wait-s", "0.3"]) == 2
+    assert main(["flash", "--board", "openrb150", "--image", str(img), "--wait-s", "0.3"]) == 1
     assert "bootloader did not show up" in capsys.readouterr().err
     assert not fake_loaders.exists()
