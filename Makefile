@@ -59,7 +59,7 @@ lock: $(VENV)/.stamp
 venv: $(VENV)/.stamp
 
 # pip install -e builds the extension once; rebuild it in place whenever the C changes.
-$(BUILD)/.ext-stamp: $(VENV)/.stamp $(CORE_SRC) $(CORE_HDR) $(BIND_SRC) \
+$(BUILD)/.ext-stamp: $(VENV)/.stamp $(CORE_SRC) $(CORE_HDR) $(BIND_SRC) $(wildcard sim/kernel/*.[ch]) \
                     firmware/app/nv_servo_map.c firmware/app/nv_servo_map.h setup.py
 	@mkdir -p $(BUILD)
 	$(VPY) setup.py -q build_ext --inplace

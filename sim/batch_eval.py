@@ -42,7 +42,7 @@ import numpy as np
 
 from nervo.host import gait_build
 from nervo.host.fixed import ONE
-from nervo.sim.episode import EpisodeStops, LoopTimes
+from nervo.sim.episode import EpisodeStops, LoopTimes, row_sum
 
 THESIS_STEPS = 10_000          # thesis table 5.1: 10,000 steps of h = 1 ms
 TRIAL_JOINT_NOISE_RAD = 0.02   # start-pose jitter of trials k >= 1 (default preset: 3 trials)
@@ -72,11 +72,13 @@ class PopulationEvaluator:
       trials: None uses batch.trials (the preset's); an int overrides it.
       fall_penalty: body lengths charged to an individual that falls (0: the thesis's S = D,
         a fall only ends the evaluation). Not the thesis: an option for the default preset.
+      kernel: run the episodes in the C kernel (sim/episode_kernel.py) when it is built;
+        False, or a record callback, runs the Python loop below (the reference).
     """
 
     def __init__(self, body: str, terrain: str = "flat", *, steps: int = THESIS_STEPS,
                  nthread: int = 2, energy_weight: float = 0.0, trials: int | None = None,
-                 fall_penalty: float = 0.0, stop_on_fall: bool = True):
+                 fall_penalty: float = 0.0, stop_on_fall: bool = True, kernel: bool = True):
         if steps < 1:
             raise ValueError(f"steps must be >= 1, got {steps}")
         if nthread < 1:
@@ -89,6 +91,7 @@ class PopulationEvaluator:
         self.trials = trials
         self.fall_penalty = float(fall_penalty)
         self.stop_on_fall = bool(stop_on_fall)
+        self.kernel = bool(kernel)
         self._lazy = None
 
     # picklable: drop the MuJoCo objects, rebuild them where evaluate() runs
@@ -143,11 +146,15 @@ class PopulationEvaluator:
             each step (replay uses it for frames; None in evolution).
           profile: optional dict; seconds spent in "sense" (terminals, fall rule, ctrl write),
             "tick" (CtrlBatch.tick) and "physics" (Batch.step) are added to it.
+
+        Without record, and with self.kernel, the C kernel runs the same loop
+        (sim/episode_kernel.py): the same Episode, bit for bit.
         """
         import mujoco
         import mujoco.batch
 
         from nervo import _nvcore
+        from nervo.sim import episode_kernel
 
         lazy = self._setup()
         body, terms, fall = lazy["body"], lazy["terminals"], lazy["fall"]
@@ -157,7 +164,9 @@ class PopulationEvaluator:
             return Episode(z, z.astype(bool), z.astype(np.int64), z, z, z)
         steps = self.steps if steps is None else int(steps)
         man = body.manifest
-        ctrl_batch = _nvcore.CtrlBatch(list(images), expect_body=man)
+        ctrl_batch = _nvcore.CtrlBatch(list(images), expect_body=man)   # checks every image
+        if record is None and self.kernel and episode_kernel.available():
+            return episode_kernel.run_thesis(self, images, joint_offsets_rad, steps, profile)
         b = self._batch(n)
         b.reset(keyframe=np.zeros(n, dtype=np.int32), stage=mujoco.mjtStage.mjSTAGE_NONE)
         qpos, ctrl = b.bind("qpos"), b.bind("ctrl")
@@ -194,7 +203,7 @@ class PopulationEvaluator:
             # every row, stopped ones too (they are not stepped): no fancy-indexed copy
             np.multiply(targets, scale, out=ctrl)
             if self.energy_weight:
-                energy[active] += np.abs(ctrl[active] - prev[active]).sum(axis=1)
+                energy[active] += row_sum(np.abs(ctrl[active] - prev[active]))
                 prev[active] = ctrl[active]
             t3 = clock()
             stops.step(sd[:, cog_x], stage=mujoco.mjtStage.mjSTAGE_VEL)

@@ -111,6 +111,19 @@ class EpisodeStops:
             self.x_end[last] = np.asarray(x_now)[last]
 
 
+def row_sum(a: np.ndarray) -> np.ndarray:
+    """(n, k) -> (n,): each row's sum, added left to right (column 0 + column 1 + ...).
+
+    The evaluators' energy terms use it instead of a.sum(axis=1), whose order of additions
+    numpy chooses (SIMD lanes, and on the array's alignment in memory, so the last bit can
+    change from call to call); the C episode kernel adds in this order too."""
+    a = np.asarray(a, dtype=np.float64)
+    out = a[:, 0].copy()
+    for j in range(1, a.shape[1]):
+        out += a[:, j]
+    return out
+
+
 class LoopTimes:
     """Wall seconds spent in an evaluation loop's parts: "sense" (terminals, fall rule, ctrl
     write), "tick" (CtrlBatch.tick) and "physics" (Batch.step); `nervo bench eval` reads
@@ -132,4 +145,4 @@ class LoopTimes:
                 profile[key] = profile.get(key, 0.0) + getattr(self, key)
 
 
-__all__ = ["EpisodeStops", "LoopTimes"]
+__all__ = ["EpisodeStops", "LoopTimes", "row_sum"]

@@ -61,7 +61,8 @@ from nervo.host import gait_build
 from nervo.host.fixed import ONE
 from nervo.host.servo_map_cli import DEFAULT_MAX_SPEED_RAD_S as MAX_SPEED_RAD_S
 from nervo.host.servo_map_cli import DEFAULT_SOFT_START_RAD_S as SOFT_START_RAD_S
-from nervo.sim.episode import EpisodeStops, LoopTimes
+from nervo.sim.counter_rng import VELOCITY_LANE, trial_noise
+from nervo.sim.episode import EpisodeStops, LoopTimes, row_sum
 
 DURATION_S = 10.0
 TIMESTEP_S = 0.002                 # physics step; implicitfast is stable here (FIELD_NOTES)
@@ -103,8 +104,10 @@ class Randomization:
         only the floor would be masked by the feet's 1.0.
     kp_scale: every servo's P gain x U(lo, hi), per servo (actuator gainprm / biasprm).
     latency_ticks: the bus latency, an integer in lo..hi control ticks (BusDelay).
-    angle_noise_ticks: std of Gaussian noise on the encoder before quantizing (ticks).
-    velocity_noise_rad_s: std of Gaussian noise on the reported velocity (rad/s).
+    angle_noise_ticks: std of the noise on the encoder before quantizing (ticks).
+    velocity_noise_rad_s: std of the noise on the reported velocity (rad/s). Both noises are
+        near-Gaussian (a sum of four uniforms, sim/counter_rng.py), drawn from (trial seed,
+        trial, tick, joint) alone.
     backlash_deg: each servo's gear play U(lo, hi) degrees. The XL330 reads its position on
         the output horn, so the play sits between the motor and the horn where the loop cannot
         see it: after a reversal the horn lags the motor by up to the play. It is modelled as a
@@ -187,6 +190,11 @@ class TrialParams:
     backlash_rad: np.ndarray      # (K, J)
     angle_noise_ticks: np.ndarray   # (K, ticks, J)
     velocity_noise_rad_s: np.ndarray  # (K, ticks, J)
+    # the noise's source (sim/counter_rng.py): the arrays above are
+    # std x unit_noise(trial_seed, k, tick, lane), which the C kernel computes as it goes
+    trial_seed: int = 0
+    angle_noise_std: float = 0.0
+    velocity_noise_std: float = 0.0
 
 
 @dataclass
@@ -220,6 +228,8 @@ class ServoPopulationEvaluator:
       time_scale: multiplies the genome's CPG time constants in the image (1: as decoded).
         The genome's T, tau come from real genes in [0.01, 15] s (thesis table 5.1): median
         tau about 5 s, an oscillator far too slow for a 10 s trial; 0.1 puts it near 0.5 s.
+      kernel: run the episodes in the C kernel (sim/episode_kernel.py) when it is built;
+        False, or a record / trace callback, runs the Python loop (the reference).
     """
 
     def __init__(self, body: str, terrain: str = "flat", *, duration_s: float = DURATION_S,
@@ -227,7 +237,8 @@ class ServoPopulationEvaluator:
                  aggregate: str = "mean", energy_weight: float = 0.0, fall_penalty: float = 0.0,
                  randomization: Randomization | None = Randomization(), loads: bool = False,
                  imu: bool = False, max_speed_rad_s: float = MAX_SPEED_RAD_S,
-                 soft_start_speed_rad_s: float = SOFT_START_RAD_S, time_scale: float = 1.0):
+                 soft_start_speed_rad_s: float = SOFT_START_RAD_S, time_scale: float = 1.0,
+                 kernel: bool = True):
         if aggregate not in ("mean", "worst"):
             raise ValueError(f"aggregate must be 'mean' or 'worst', got {aggregate!r}")
         if not duration_s > 0 or not timestep_s > 0:
@@ -240,6 +251,7 @@ class ServoPopulationEvaluator:
         if not 0 < time_scale <= 1e3:
             raise ValueError(f"time_scale must be in (0, 1000], got {time_scale}")
         self.time_scale = float(time_scale)
+        self.kernel = bool(kernel)
         self.body_name = str(body)
         self.terrain = terrain
         self.duration_s = float(duration_s)
@@ -337,9 +349,10 @@ class ServoPopulationEvaluator:
         body = lazy["body"]
         nb, nj, nt = body.model.nbody, body.manifest.n_joints, self.ticks
         r = self.randomization or Randomization.off(body.manifest.board.bus_latency_ticks)
-        out = {k: [] for k in ("m", "f", "kp", "lat", "bl", "an", "vn")}
+        out = {k: [] for k in ("m", "f", "kp", "lat", "bl")}
+        seed = int(trial_seed) & 0xFFFFFFFFFFFFFFFF
         for k in range(trials):
-            rng = np.random.default_rng([int(trial_seed) & 0xFFFFFFFFFFFFFFFF, _SEED_TAG, k])
+            rng = np.random.default_rng([seed, _SEED_TAG, k])
             m = rng.uniform(*r.mass_scale, size=nb)
             m[0] = 1.0
             out["m"].append(m)
@@ -347,11 +360,13 @@ class ServoPopulationEvaluator:
             out["kp"].append(rng.uniform(*r.kp_scale, size=nj))
             out["lat"].append(rng.integers(int(r.latency_ticks[0]), int(r.latency_ticks[1]) + 1))
             out["bl"].append(np.radians(rng.uniform(*r.backlash_deg, size=nj)))
-            out["an"].append(rng.standard_normal((nt, nj)) * r.angle_noise_ticks)
-            out["vn"].append(rng.standard_normal((nt, nj)) * r.velocity_noise_rad_s)
+        # sensor noise: counter-based (sim/counter_rng.py), so that the C kernel draws the same
+        # value for (trial, tick, joint) without these arrays
+        an = trial_noise(seed, trials, nt, nj, 0) * r.angle_noise_ticks
+        vn = trial_noise(seed, trials, nt, nj, VELOCITY_LANE) * r.velocity_noise_rad_s
         return TrialParams(np.array(out["m"]), np.array(out["f"]), np.array(out["kp"]),
-                           np.array(out["lat"], dtype=np.int64), np.array(out["bl"]),
-                           np.array(out["an"]), np.array(out["vn"]))
+                           np.array(out["lat"], dtype=np.int64), np.array(out["bl"]), an, vn,
+                           seed, float(r.angle_noise_ticks), float(r.velocity_noise_rad_s))
 
     def apply_params(self, b, params: TrialParams, trial_of: np.ndarray) -> None:
         """Write each simulation's trial parameters into the Batch's per-simulation fields."""
@@ -386,11 +401,15 @@ class ServoPopulationEvaluator:
           readings), "terminals_q16" (what the controller got: delayed), "running" (the
           controller ticked: the soft start is over), "goal_q16" (after the firmware's clamps)
           and "ctrl" (the actuators' goal, after the play) are appended.
+
+        Without record and trace, and with self.kernel, the C kernel runs the same loop
+        (sim/episode_kernel.py): the same ServoEpisode, bit for bit.
         """
         import mujoco
         import mujoco.batch
 
         from nervo import _nvcore
+        from nervo.sim import episode_kernel
         from nervo.sim.onboard_terminals import BusDelay
 
         lazy = self._setup()
@@ -411,6 +430,11 @@ class ServoPopulationEvaluator:
         ok_img = images[int(np.flatnonzero(~refused)[0])]
         images = [ok_img if r else img for r, img in zip(refused, images)]
         ctrl_batch = _nvcore.CtrlBatch(list(images), expect_body=man)
+        nstep, lo, hi, step = lazy["nstep"], lazy["lo_q16"], lazy["hi_q16"], lazy["step_q16"]
+        init_q16 = np.clip(initial_pose_q16(ctrl_batch, images), lo, hi)
+        if record is None and trace is None and self.kernel and episode_kernel.available():
+            return ServoEpisode(*episode_kernel.run_servo(self, images, params, trial_of,
+                                                          init_q16, refused, profile))
         b = self._batch(n)
         self.apply_params(b, params, trial_of)
         b.reset(keyframe=np.zeros(n, dtype=np.int32), stage=mujoco.mjtStage.mjSTAGE_VEL)
@@ -420,7 +444,6 @@ class ServoPopulationEvaluator:
         qd_cols = np.array([body.sensor_adr[f"{j}.qdot"][0] for j in man.joint_names])
         f_cols = np.array([body.sensor_adr[f"{j}.force"][0] for j in man.joint_names])
         delay = BusDelay(terms, params.latency_ticks[trial_of])
-        nstep, lo, hi, step = lazy["nstep"], lazy["lo_q16"], lazy["hi_q16"], lazy["step_q16"]
         half_play = 0.5 * params.backlash_rad[trial_of]
         an = params.angle_noise_ticks[trial_of]          # (n, ticks, J)
         vn = params.velocity_noise_rad_s[trial_of]
@@ -430,7 +453,6 @@ class ServoPopulationEvaluator:
         # the start (module doc): armed at the pose read on the first tick, then the soft
         # start to the initial pose; `running` once it is there
         goal_q16 = None
-        init_q16 = np.clip(initial_pose_q16(ctrl_batch, images), lo, hi)
         soft = lazy["soft_step_q16"]
         running = np.zeros(n, dtype=bool)
         motor_goal = ctrl.copy()
@@ -483,7 +505,7 @@ class ServoPopulationEvaluator:
                 trace.setdefault("goal_q16", []).append(goal_q16.copy())
                 trace.setdefault("ctrl", []).append(ctrl.copy())
             if self.energy_weight:
-                p = np.abs(sd[:, f_cols] * sd[:, qd_cols]).sum(axis=1)
+                p = row_sum(np.abs(sd[:, f_cols] * sd[:, qd_cols]))
                 energy[active] += p[active] * dt_tick
             t3 = clock()
             stops.step(sd[:, cog_x], nstep=nstep, stage=mujoco.mjtStage.mjSTAGE_VEL)
