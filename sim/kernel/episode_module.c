@@ -88,7 +88,18 @@ typedef struct {
     int nbuf;
     int *ids;
     int64_t *profile_ns;     /* cfg["profile_ns"]: the simulations' ns[], summed by run() */
+    int busy;                /* run() is in mjb_apply, the GIL released */
 } kernel_t;
+
+static int kernel_enter(kernel_t *k)
+{
+    if (k->busy) {
+        PyErr_SetString(PyExc_RuntimeError, "Kernel is running in another thread; use one "
+                        "Kernel per thread");
+        return -1;
+    }
+    return 0;
+}
 
 static void release(kernel_t *k)
 {
@@ -152,6 +163,7 @@ static PyObject *kernel_expand(kernel_t *k, PyObject *args)
 {
     const char *name;
     if (!PyArg_ParseTuple(args, "s", &name)) return NULL;
+    if (kernel_enter(k) < 0) return NULL;
     int size = 0, elemsize = 0;
     void *p = mjb_expand(k->b, name, &size, &elemsize);
     if (p == NULL) return PyErr_Format(PyExc_ValueError, "%s cannot be expanded", name);
@@ -163,10 +175,13 @@ static PyObject *kernel_expand(kernel_t *k, PyObject *args)
 static PyObject *kernel_set_const(kernel_t *k, PyObject *unused)
 {
     (void)unused;
+    if (kernel_enter(k) < 0) return NULL;
     int failed;
+    k->busy = 1;
     Py_BEGIN_ALLOW_THREADS
     failed = mjb_setConst(k->b, NULL, 0);
     Py_END_ALLOW_THREADS
+    k->busy = 0;
     if (failed) {
         const int *st = mjb_status(k->b);
         int s = 0;
@@ -388,6 +403,7 @@ static PyObject *kernel_start(kernel_t *k, PyObject *args)
 {
     PyObject *images, *cfg;
     if (!PyArg_ParseTuple(args, "OO!", &images, &PyDict_Type, &cfg)) return NULL;
+    if (kernel_enter(k) < 0) return NULL;
     release(k);
     if (parse_cfg(k, cfg) < 0) {
         release(k);
@@ -468,6 +484,7 @@ static PyObject *kernel_run(kernel_t *k, PyObject *args)
 {
     int until;
     if (!PyArg_ParseTuple(args, "i", &until)) return NULL;
+    if (kernel_enter(k) < 0) return NULL;
     if (!k->ready) {
         PyErr_SetString(PyExc_RuntimeError, "Kernel.run before start");
         return NULL;
@@ -478,9 +495,11 @@ static PyObject *kernel_run(kernel_t *k, PyObject *args)
         if (k->sim[s].active) k->ids[nid++] = s;
     run_arg_t a = {k, until};
     if (nid > 0) {
+        k->busy = 1;
         Py_BEGIN_ALLOW_THREADS
         mjb_apply(k->b, k->ids, nid, run_one, &a, 1);
         Py_END_ALLOW_THREADS
+        k->busy = 0;
         const int *st = mjb_status(k->b);
         for (int i = 0; i < nid; i++)
             if (st[k->ids[i]] != 0) nv_ep_raised(&k->sim[k->ids[i]], &k->out, k->ids[i]);
