@@ -410,7 +410,7 @@ CASES = [
     (["virtual-robot", "no_such_body", "--write-demo-gait", "{tmp}/d.gait"], 1, "no_such_body"),
     (["virtual-robot", "{tmp}/bad_manifest.json", "--write-demo-gait", "{tmp}/d.gait"], 1,
      "bad_manifest.json"),
-    (["bench", "eval", "quadruped_xl330"], 2, "nervo bench bus quadruped_xl330"),
+    (["bench", "eval", "quadruped_xl330", "--population", "0"], 2, "--population"),
     (["servo", "set-baud", "--port", "/dev/null", "--id", "1", "--new-baud", "0"], 2,
      "--new-baud"),
     (["servo", "set-id", "--port", "/dev/null", "--id", "300", "--new-id", "2"], 2, "--id"),
