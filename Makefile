@@ -138,7 +138,7 @@ firmware-size: cross
 pytest: ext
 	$(VPY) -m pytest
 
-test: system-deps ctest core-rules qemu-test firmware-builds arduino-pio-check pytest
+test: system-deps ctest core-rules qemu-test firmware-builds arduino-pio-check fuzz-ci pytest
 
 # The main job on the built-in simulated robot, in two minutes or so (out/ is git-ignored):
 # evolve a gait for the virtual Dynamixel quadruped, compile it, upload it over the host link to
@@ -286,3 +286,63 @@ $(MPS2_LOCKSTEP_FW): $(MPS2_LOCKSTEP_SRC) $(BM_DIR)/mps2_io.h $(CORE_SRC) $(CORE
 	    -o $@ $(MPS2_LOCKSTEP_SRC) $(CORE_SRC) $(APP_SRC)
 	$(ARM_SIZE) $@
 firmware-qemu-lockstep: $(MPS2_LOCKSTEP_FW)
+
+# --- libFuzzer targets (docs/fuzzing.md) ---
+# Five parsers of untrusted bytes, each a libFuzzer target under ASan + UBSan: the host-link
+# frame parser, the DYNAMIXEL status parser (both protocols), the gait image loader, the VM
+# verifier and the servo-map decoder. The corpus is seeded at build time from the test vectors
+# (firmware/tests/fuzz_seeds.c: the encoders' frames, the shipped gait images and their
+# programs) under build/fuzz/seeds. `make fuzz-ci` (part of `make test`) runs FUZZ_CI_RUNS
+# inputs each; `make fuzz` runs FUZZ_RUNS each (docs/fuzzing.md records one such run).
+FUZZ_CC      ?= clang
+FUZZ_CFLAGS  := -std=c11 -O1 -g $(WARN) -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
+                -Ifirmware/core -Ifirmware/hal -Ifirmware/app
+FUZZ_TARGETS := link dxl gait vm servo_map
+FUZZ_BIN     := $(patsubst %,$(BUILD)/fuzz/fuzz_%,$(FUZZ_TARGETS))
+FUZZ_CI_RUNS ?= 200000
+FUZZ_RUNS    ?= 10000000
+FUZZ_MAX_LEN_link := 1200
+FUZZ_MAX_LEN_dxl := 600
+FUZZ_MAX_LEN_gait := 4096
+FUZZ_MAX_LEN_vm := 600
+FUZZ_MAX_LEN_servo_map := 260
+FUZZ_GAITS   := $(wildcard docs/results/*/best.gait)
+FUZZ_SRC_link := firmware/core/nv_link.c firmware/core/nv_crc.c
+FUZZ_SRC_dxl := firmware/core/nv_dxl.c firmware/core/nv_crc.c
+FUZZ_SRC_gait := $(CORE_SRC)
+FUZZ_SRC_vm := firmware/core/nv_vm.c
+FUZZ_SRC_servo_map := firmware/app/nv_servo_map.c
+
+.PHONY: check-clang fuzz-ci fuzz
+check-clang:
+	@command -v $(FUZZ_CC) >/dev/null || { echo "error: $(FUZZ_CC) not found (libFuzzer). Install it with: apt-get install -y clang"; exit 1; }
+
+$(BUILD)/fuzz/fuzz_%: firmware/tests/fuzz_%.c $(CORE_SRC) $(CORE_HDR) $(APP_HDR) firmware/app/nv_servo_map.c | check-clang
+	@mkdir -p $(dir $@)
+	$(FUZZ_CC) $(FUZZ_CFLAGS) -o $@ $< $(FUZZ_SRC_$*)
+
+$(BUILD)/fuzz/seeds/.stamp: firmware/tests/fuzz_seeds.c $(CORE_SRC) $(CORE_HDR) $(APP_HDR) firmware/app/nv_servo_map.c $(FUZZ_GAITS)
+	@rm -rf $(BUILD)/fuzz/seeds && mkdir -p $(addprefix $(BUILD)/fuzz/seeds/,$(FUZZ_TARGETS))
+	$(CC) $(NATIVE_CFLAGS) -Ifirmware/app -o $(BUILD)/fuzz/fuzz_seeds firmware/tests/fuzz_seeds.c $(CORE_SRC) firmware/app/nv_servo_map.c
+	$(BUILD)/fuzz/fuzz_seeds $(BUILD)/fuzz/seeds $(FUZZ_GAITS)
+	@touch $@
+
+# run_fuzz(runs, log suffix): each target from its seeds, into a scratch corpus copy (so the
+# seeds stay the test vectors); a crash stops make with libFuzzer's report and the input.
+define run_fuzz
+	@set -e; for t in $(FUZZ_TARGETS); do \
+	  c=$(BUILD)/fuzz/corpus/$$t; mkdir -p $$c; cp -n $(BUILD)/fuzz/seeds/$$t/* $$c/ 2>/dev/null || true; \
+	  echo "== fuzz_$$t: $(1) runs"; \
+	  $(BUILD)/fuzz/fuzz_$$t -runs=$(1) -max_len=$$(case $$t in link) echo $(FUZZ_MAX_LEN_link);; dxl) echo $(FUZZ_MAX_LEN_dxl);; \
+	    gait) echo $(FUZZ_MAX_LEN_gait);; vm) echo $(FUZZ_MAX_LEN_vm);; *) echo $(FUZZ_MAX_LEN_servo_map);; esac) \
+	    -seed=1 -print_final_stats=1 -artifact_prefix=$(BUILD)/fuzz/crash-$$t- $$c \
+	    > $(BUILD)/fuzz/$$t$(2).log 2>&1 || { tail -40 $(BUILD)/fuzz/$$t$(2).log; exit 1; }; \
+	  grep -E '^stat::number_of_executed_units|^stat::peak_rss_mb|^Done' $(BUILD)/fuzz/$$t$(2).log | tr '\n' ' '; echo; \
+	done
+endef
+
+fuzz-ci: $(FUZZ_BIN) $(BUILD)/fuzz/seeds/.stamp
+	$(call run_fuzz,$(FUZZ_CI_RUNS),-ci)
+
+fuzz: $(FUZZ_BIN) $(BUILD)/fuzz/seeds/.stamp
+	$(call run_fuzz,$(FUZZ_RUNS),)

@@ -30,9 +30,10 @@
  *               them): a gait that reads loads is refused at START on them. */
 #define X_SERIES(num, nm, load_q32)                                                       \
     {num, 2, nm, 64, 116, 4, 126, 10, 0, 2, 6, 4, 4, false, false, 6588397, 42722830, 102996854, \
-     load_q32}
+     load_q32, 0, 4095}
 #define AX_SERIES(num, nm, load_q32)                                                      \
-    {num, 1, nm, 24, 30, 2, 36, 6, 4, 2, 0, 2, 2, true, true, 21961324, 12816849, 49924240, load_q32}
+    {num, 1, nm, 24, 30, 2, 36, 6, 4, 2, 0, 2, 2, true, true, 21961324, 12816849, 49924240, load_q32, \
+     0, 1023}
 
 static const nv_servo_model_t MODELS[] = {
     X_SERIES(1020, "XM430-W350", 0),
@@ -62,6 +63,7 @@ static int16_t rd_i16(const uint8_t *p) { return (int16_t)nv_rd16(p); }
 bool nv_servo_map_decode(const uint8_t *p, size_t n, nv_servo_map_t *m, const char **why)
 {
     memset(m, 0, sizeof *m);
+    m->error_joint = 0xFFu;
     if (n < NV_SERVO_MAP_HEADER_BYTES) {
         *why = "servo map shorter than its 20-byte header";
         return false;
@@ -110,6 +112,7 @@ bool nv_servo_map_decode(const uint8_t *p, size_t n, nv_servo_map_t *m, const ch
         s->min_ticks = rd_i16(q + 8);
         s->max_ticks = rd_i16(q + 10);
         const nv_servo_model_t *md = nv_servo_model_find(s->model);
+        m->error_joint = j;
         if (s->servo_id > 252u) {
             *why = "servo map: a servo ID is above 252";
             return false;
@@ -145,8 +148,28 @@ bool nv_servo_map_decode(const uint8_t *p, size_t n, nv_servo_map_t *m, const ch
             *why = "servo map: min ticks must be below max ticks";
             return false;
         }
+        if (s->min_ticks < md->range_min_ticks || s->max_ticks > md->range_max_ticks) {
+            *why = md->range_max_ticks == 1023
+                       ? "servo map: tick limits outside the servo model's range 0..1023"
+                       : "servo map: tick limits outside the servo model's range 0..4095";
+            return false;
+        }
     }
+    m->error_joint = 0xFFu;
     return true;
+}
+
+uint8_t nv_servo_map_check_gait(const nv_servo_map_t *m, const nv_ctrl_t *g)
+{
+    if (m->n_joints != g->n_joints) return 0xFFu;
+    for (uint8_t j = 0; j < m->n_joints; j++) {
+        const nv_servo_joint_t *s = &m->joint[j];
+        int32_t a = nv_servo_rad_to_ticks(s, g->joint[j].lo_rad);
+        int32_t b = nv_servo_rad_to_ticks(s, g->joint[j].hi_rad);
+        int32_t lo = (a < b ? a : b) - 1, hi = (a < b ? b : a) + 1;
+        if (s->min_ticks < lo || s->max_ticks > hi) return j;
+    }
+    return 0xFFu;
 }
 
 size_t nv_servo_map_encode(const nv_servo_map_t *m, uint8_t *out, size_t cap)

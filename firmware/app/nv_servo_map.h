@@ -54,6 +54,8 @@ typedef struct nv_servo_model {
     int64_t load_unit_q32;        /* N m per Present Current/Load unit, * 2^32 (the servo's
                                      torque, ours: the stall torque over its register count);
                                      0 if this firmware has no datasheet figure for the model */
+    int16_t range_min_ticks;      /* Goal Position range in position control mode: */
+    int16_t range_max_ticks;      /* X series 0..4095, AX-12A 0..1023 (the e-manual) */
 } nv_servo_model_t;
 
 /* NULL if the model number is not one this firmware knows. */
@@ -78,6 +80,8 @@ typedef struct nv_servo_map {
     uint16_t watchdog_ms;              /* a tick later than this past its deadline -> stop */
     uint16_t return_delay_us;          /* the servos' Return Delay Time, for timeouts */
     nv_servo_joint_t joint[NV_MAX_JOINTS];
+    uint8_t error_joint;               /* nv_servo_map_decode refused this joint (0xFF: none, or
+                                          a header field) */
 } nv_servo_map_t;
 
 /* Bus bit rate of a baud code: 0 9600, 1 57600, 2 115200, 3 1M, 4 2M, 5 3M, 6 4M, 7 4.5M
@@ -85,10 +89,19 @@ typedef struct nv_servo_map {
 uint32_t nv_servo_baud_bps(uint8_t baud_code);
 
 /* Decode and check a SERVO_MAP_SET payload. On an error returns false and points *why at a
- * static text saying what is wrong and how to fix it; *map is then unspecified. */
+ * static text saying what is wrong and how to fix it, and map->error_joint names the joint
+ * (0xFF for a header field); the rest of *map is then unspecified. Every joint's tick limits
+ * must lie inside its servo model's Goal Position range (range_min_ticks..range_max_ticks). */
 bool nv_servo_map_decode(const uint8_t *p, size_t n, nv_servo_map_t *map, const char **why);
 /* The payload for SERVO_MAP_GET (and for storage): returns its length, 0 if cap is too small. */
 size_t nv_servo_map_encode(const nv_servo_map_t *map, uint8_t *out, size_t cap);
+
+/* The gait's limits as data (docs/servo_map.md "Limits"): joint j's tick limits must lie
+ * inside the gait's joint limits [lo_rad, hi_rad] converted to ticks (nv_servo_rad_to_ticks,
+ * one tick of slack either side for the host's outward rounding). Returns the first joint
+ * that violates this, or 0xFF if none does; a map and a gait with different joint counts are
+ * not compared here (START refuses them). */
+uint8_t nv_servo_map_check_gait(const nv_servo_map_t *map, const nv_ctrl_t *gait);
 
 /* --- conversions for joint j (the model must be known: nv_servo_map_decode checks it) --- */
 q16_t nv_servo_ticks_to_rad(const nv_servo_joint_t *j, int32_t ticks);
