@@ -35,6 +35,12 @@ void nv_app_text_uint(char *buf, size_t cap, uint32_t v)
     nv_app_text_add(buf, cap, s);
 }
 
+void nv_app_text_int(char *buf, size_t cap, int32_t v)
+{
+    if (v < 0) nv_app_text_add(buf, cap, "-");
+    nv_app_text_uint(buf, cap, v < 0 ? 0u - (uint32_t)v : (uint32_t)v);
+}
+
 void nv_app_text_hex8(char *buf, size_t cap, uint8_t v)
 {
     static const char hex[] = "0123456789ABCDEF";
@@ -97,6 +103,56 @@ bool nv_app_map_store(nv_app_t *a, const nv_servo_map_t *m)
 
 /* ---- gait loading ---- */
 
+/* The gait against a servo map (docs/servo_map.md "Limits"): the same joint count, the same
+ * servo ID at each joint, and every joint's tick limits inside the gait's joint limits
+ * converted to ticks. Nothing to compare without a map (map NULL: START refuses to run
+ * without one). False with the text in a->text, naming the joint. */
+bool nv_app_gait_fits_map(nv_app_t *a, const nv_servo_map_t *map, const nv_ctrl_t *c,
+                          const nv_body_sig_t *body)
+{
+    if (map == NULL) return true;
+    nv_app_text_clear(a->text);
+    if (map->n_joints != c->n_joints) {
+        nv_app_text_add(a->text, sizeof a->text, "the servo map and the gait have different "
+                        "numbers of joints (map ");
+        nv_app_text_uint(a->text, sizeof a->text, map->n_joints);
+        nv_app_text_add(a->text, sizeof a->text, ", gait ");
+        nv_app_text_uint(a->text, sizeof a->text, c->n_joints);
+        nv_app_text_add(a->text, sizeof a->text, "): a gait for another body");
+        return false;
+    }
+    for (uint8_t j = 0; j < c->n_joints; j++) {
+        if (map->joint[j].servo_id == body->servo_id[j]) continue;
+        nv_app_text_add(a->text, sizeof a->text, "the servo map and the gait name different "
+                        "servo IDs at joint ");
+        nv_app_text_uint(a->text, sizeof a->text, j);
+        nv_app_text_add(a->text, sizeof a->text, " (map ");
+        nv_app_text_uint(a->text, sizeof a->text, map->joint[j].servo_id);
+        nv_app_text_add(a->text, sizeof a->text, ", gait ");
+        nv_app_text_uint(a->text, sizeof a->text, body->servo_id[j]);
+        nv_app_text_add(a->text, sizeof a->text, "): a gait for another body");
+        return false;
+    }
+    uint8_t j = nv_servo_map_check_gait(map, c);
+    if (j == 0xFFu) return true;
+    const nv_servo_joint_t *s = &map->joint[j];
+    int32_t t0 = nv_servo_rad_to_ticks(s, c->joint[j].lo_rad), t1 = nv_servo_rad_to_ticks(s, c->joint[j].hi_rad);
+    nv_app_text_add(a->text, sizeof a->text, "servo map joint ");
+    nv_app_text_uint(a->text, sizeof a->text, j);
+    nv_app_text_add(a->text, sizeof a->text, " (servo ID ");
+    nv_app_text_uint(a->text, sizeof a->text, s->servo_id);
+    nv_app_text_add(a->text, sizeof a->text, "): tick limits ");
+    nv_app_text_int(a->text, sizeof a->text, s->min_ticks);
+    nv_app_text_add(a->text, sizeof a->text, "..");
+    nv_app_text_int(a->text, sizeof a->text, s->max_ticks);
+    nv_app_text_add(a->text, sizeof a->text, " lie outside the gait's joint limits, ");
+    nv_app_text_int(a->text, sizeof a->text, t0 < t1 ? t0 : t1);
+    nv_app_text_add(a->text, sizeof a->text, "..");
+    nv_app_text_int(a->text, sizeof a->text, t0 < t1 ? t1 : t0);
+    nv_app_text_add(a->text, sizeof a->text, " ticks: set the map from the body's manifest");
+    return false;
+}
+
 nv_link_err_t nv_app_stage_image(nv_app_t *a, uint32_t len, const char **text)
 {
     nv_gait_detail_t det;
@@ -107,7 +163,14 @@ nv_link_err_t nv_app_stage_image(nv_app_t *a, uint32_t len, const char **text)
         a->load_err = e;
         return NV_LINK_E_IMAGE;
     }
+    /* the body signature and the limits before the gait may be stored, activated or booted */
+    if (!nv_app_gait_fits_map(a, a->map_valid ? &a->map : NULL, &a->staging_ctrl, &a->decoded.body)) {
+        *text = a->text;
+        a->load_err = NV_GAIT_ERR_BODY;
+        return NV_LINK_E_IMAGE;
+    }
     a->staging_period_us = a->decoded.params.step_us;
+    a->staging_len = len;
     return NV_LINK_OK;
 }
 
@@ -121,6 +184,7 @@ void nv_app_take_staged(nv_app_t *a, uint8_t slot)
     a->ctrl = a->staging_ctrl;
     a->body = a->decoded.body;
     a->period_us = a->staging_period_us;
+    a->image_len = a->staging_len;
     a->active_slot = slot;
     a->gait_loaded = true;
 }
@@ -142,8 +206,9 @@ static bool load_slot(nv_app_t *a, uint8_t slot)
     return true;
 }
 
-/* Newest valid slot, or the other one if the newest fails the gait verifier: never run a gait
- * that failed nv_gait_load. */
+/* The boot slot, or the other bootable one if the boot slot's gait fails the gait verifier or
+ * does not fit the servo map: never run a gait that failed nv_gait_load or the body check. A
+ * stored slot (committed, never activated) is never booted. */
 static void boot_gait(nv_app_t *a)
 {
     uint8_t first = nv_slots_pick(&a->slots, NV_SLOTS_NONE);
@@ -164,6 +229,7 @@ static void cb_info(void *ctx, nv_link_info_t *info)
     info->run_state = a->state;
     info->stop_reason = a->stop_reason;
     info->active_slot = a->gait_loaded ? a->active_slot : NV_SLOTS_NONE;
+    info->active_crc = a->gait_loaded && a->image_len >= 4u ? nv_rd32(a->image + a->image_len - 4u) : 0u;
     info->body_name_hash = a->gait_loaded ? a->body.name_hash : 0u;
     info->n_joints = a->gait_loaded ? a->ctrl.n_joints : 0u;
     info->n_terminals = a->gait_loaded ? a->ctrl.n_terminals : 0u;
@@ -174,6 +240,12 @@ static void cb_info(void *ctx, nv_link_info_t *info)
         k++;
     }
     info->board[k] = '\0';
+}
+
+static uint8_t cb_running_slot(void *ctx)
+{
+    nv_app_t *a = ctx;
+    return a->gait_loaded ? a->active_slot : NV_SLOTS_NONE;
 }
 
 /* Uploads go on while the robot moves unless the board's flash stalls the CPU as it writes;
@@ -314,6 +386,7 @@ void nv_app_init(nv_app_t *a, const nv_app_config_t *cfg)
                          .command = nv_app_command,
                          .info = cb_info,
                          .busy = cb_busy,
+                         .running_slot = cb_running_slot,
                          .verify = cb_verify,
                          .activate_check = cb_activate_check,
                          .activate_take = cb_activate_take};

@@ -98,6 +98,8 @@ typedef struct nv_app {
     bool gait_loaded;
     uint8_t active_slot;
     uint32_t period_us;              /* the gait's step_us */
+    uint32_t image_len;              /* bytes of the running gait's image */
+    uint32_t staging_len;            /* bytes of the staged one */
     nv_body_sig_t body;
     nv_ctrl_t ctrl;
     nv_ctrl_t staging_ctrl;

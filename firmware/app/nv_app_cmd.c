@@ -48,8 +48,28 @@ nv_link_err_t nv_app_command(void *ctx, uint8_t cmd, const uint8_t *payload, uin
         nv_servo_map_t m;
         const char *why;
         if (!nv_servo_map_decode(payload, n, &m, &why)) {
-            *text = why;
+            nv_app_text_clear(a->text);
+            nv_app_text_add(a->text, sizeof a->text, why);
+            if (m.error_joint != 0xFFu) {
+                nv_app_text_add(a->text, sizeof a->text, " (joint ");
+                nv_app_text_uint(a->text, sizeof a->text, m.error_joint);
+                nv_app_text_add(a->text, sizeof a->text, ", servo ID ");
+                nv_app_text_uint(a->text, sizeof a->text, m.joint[m.error_joint].servo_id);
+                nv_app_text_add(a->text, sizeof a->text, ")");
+            }
+            *text = a->text;
             return NV_LINK_E_PAYLOAD;
+        }
+        /* a map for the loaded gait's body must keep its ticks inside the gait's limits (a map
+         * for another body is taken: that gait then cannot START, nor be activated again) */
+        if (a->gait_loaded && m.n_joints == a->ctrl.n_joints) {
+            bool same_body = true;
+            for (uint8_t j = 0; j < m.n_joints; j++)
+                same_body = same_body && m.joint[j].servo_id == a->body.servo_id[j];
+            if (same_body && !nv_app_gait_fits_map(a, &m, &a->ctrl, &a->body)) {
+                *text = a->text;
+                return NV_LINK_E_PAYLOAD;
+            }
         }
         if (!nv_app_map_store(a, &m)) {
             *text = "could not write the servo map to storage";

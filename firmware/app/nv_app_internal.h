@@ -14,6 +14,9 @@ void nv_app_text_clear(char *buf);
 void nv_app_text_add(char *buf, size_t cap, const char *s);
 void nv_app_text_uint(char *buf, size_t cap, uint32_t v);
 void nv_app_text_hex8(char *buf, size_t cap, uint8_t v);
+void nv_app_text_int(char *buf, size_t cap, int32_t v);
+bool nv_app_gait_fits_map(nv_app_t *a, const nv_servo_map_t *map, const nv_ctrl_t *c,
+                          const nv_body_sig_t *body);
 bool nv_app_map_store(nv_app_t *a, const nv_servo_map_t *m);
 nv_link_err_t nv_app_stage_image(nv_app_t *a, uint32_t len, const char **text);
 void nv_app_take_staged(nv_app_t *a, uint8_t slot);

@@ -115,14 +115,11 @@ nv_link_err_t nv_app_start(nv_app_t *a, const char **text)
         return NV_LINK_E_STATE;
     }
     uint8_t n_j = a->ctrl.n_joints;
-    if (a->map.n_joints != n_j) {
-        *text = "the servo map and the gait have different numbers of joints";
+    /* the body signature and the limits again: the map may have changed since ACTIVATE */
+    if (!nv_app_gait_fits_map(a, &a->map, &a->ctrl, &a->body)) {
+        *text = a->text;
         return NV_LINK_E_STATE;
     }
-    for (uint8_t j = 0; j < n_j; j++)
-        if (a->map.joint[j].servo_id != a->body.servo_id[j])
-            return refuse_joint(a, "the servo map and the gait name different servo IDs at joint ",
-                                j, text);
     /* The onboard set (docs/firmware.md "Onboard terminal set", host/servo_manifest.py
      * onboard_terminal_names): 2J terminals (angles, velocities), 3J (and loads), then the
      * IMU's 4 after them: 2J + 4 or 3J + 4, on a board with an IMU. Any other count is a set

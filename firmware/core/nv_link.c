@@ -228,26 +228,36 @@ bool nv_link_rx_header_known(const nv_link_rx_t *rx)
 
 static uint16_t seq_next(uint16_t s) { return s == 0xFFFFu ? 1u : (uint16_t)(s + 1u); }
 
+uint32_t nv_link_request_crc(uint8_t cmd, const uint8_t *payload, size_t n)
+{
+    return nv_crc32(nv_crc32(0, &cmd, 1), payload, n);
+}
+
 void nv_link_session_init(nv_link_session_t *s)
 {
     s->open = false;
     s->last_seq = 0;
+    s->last_crc = 0;
 }
 
-nv_link_seq_t nv_link_session_check(nv_link_session_t *s, uint16_t seq)
+nv_link_seq_t nv_link_session_classify(const nv_link_session_t *s, uint16_t seq, uint32_t crc)
 {
-    if (seq == 0) {
-        s->open = true;
-        s->last_seq = 0;
-        return NV_LINK_SEQ_NEW;
-    }
+    if (seq == 0) return NV_LINK_SEQ_NEW;
     if (!s->open) return NV_LINK_SEQ_BAD;
-    if (seq == s->last_seq) return NV_LINK_SEQ_REPEAT;
-    if (seq == seq_next(s->last_seq)) {
-        s->last_seq = seq;
-        return NV_LINK_SEQ_NEW;
-    }
+    if (seq == s->last_seq) return crc == s->last_crc ? NV_LINK_SEQ_REPEAT : NV_LINK_SEQ_REUSED;
+    if (seq == seq_next(s->last_seq)) return NV_LINK_SEQ_NEW;
     return NV_LINK_SEQ_BAD;
+}
+
+nv_link_seq_t nv_link_session_check(nv_link_session_t *s, uint16_t seq, uint32_t crc)
+{
+    nv_link_seq_t r = nv_link_session_classify(s, seq, crc);
+    if (r == NV_LINK_SEQ_NEW) {
+        s->open = true;
+        s->last_seq = seq;
+        s->last_crc = crc;
+    }
+    return r;
 }
 
 uint16_t nv_link_session_expected(const nv_link_session_t *s)
@@ -257,7 +267,7 @@ uint16_t nv_link_session_expected(const nv_link_session_t *s)
 
 /* ---- payloads ---- */
 
-#define INFO_FIXED 44u
+#define INFO_FIXED 49u
 
 size_t nv_link_info_pack(uint8_t *out, size_t cap, const nv_link_info_t *info)
 {
@@ -276,21 +286,24 @@ size_t nv_link_info_pack(uint8_t *out, size_t cap, const nv_link_info_t *info)
     out[12] = info->n_terminals;
     for (size_t s = 0; s < 2; s++) {
         uint8_t *p = out + 13 + 13 * s;
-        p[0] = info->slot[s].valid ? 1u : 0u;
+        p[0] = info->slot[s].valid ? info->slot[s].state : (uint8_t)NV_LINK_SLOT_EMPTY;
         nv_le32(p + 1, info->slot[s].seq);
         nv_le32(p + 5, info->slot[s].len);
         nv_le32(p + 9, info->slot[s].crc);
     }
     nv_le16(out + 39, NV_LINK_MAX_CHUNK);
     nv_le16(out + 41, NV_LINK_MAX_PAYLOAD);
-    out[43] = (uint8_t)blen;
+    out[43] = info->boot_slot;
+    nv_le32(out + 44, info->active_crc);
+    out[48] = (uint8_t)blen;
     memcpy(out + INFO_FIXED, info->board, blen);
     return INFO_FIXED + blen;
 }
 
 bool nv_link_info_unpack(const uint8_t *p, size_t n, nv_link_info_t *info)
 {
-    if (n < INFO_FIXED || p[43] > 16u || n != INFO_FIXED + p[43]) return false;
+    if (n < INFO_FIXED || p[48] > 16u || n != INFO_FIXED + p[48]) return false;
+    if (p[13] > NV_LINK_SLOT_BOOTABLE || p[26] > NV_LINK_SLOT_BOOTABLE) return false;
     memset(info, 0, sizeof *info);
     info->fw_major = p[1];
     info->fw_minor = p[2];
@@ -303,12 +316,15 @@ bool nv_link_info_unpack(const uint8_t *p, size_t n, nv_link_info_t *info)
     info->n_terminals = p[12];
     for (size_t s = 0; s < 2; s++) {
         const uint8_t *q = p + 13 + 13 * s;
-        info->slot[s].valid = q[0] != 0;
+        info->slot[s].state = q[0];
+        info->slot[s].valid = q[0] != NV_LINK_SLOT_EMPTY;
         info->slot[s].seq = nv_rd32(q + 1);
         info->slot[s].len = nv_rd32(q + 5);
         info->slot[s].crc = nv_rd32(q + 9);
     }
-    memcpy(info->board, p + INFO_FIXED, p[43]);
-    info->board[p[43]] = '\0';
+    info->boot_slot = p[43];
+    info->active_crc = nv_rd32(p + 44);
+    memcpy(info->board, p + INFO_FIXED, p[48]);
+    info->board[p[48]] = '\0';
     return true;
 }

@@ -27,7 +27,8 @@
 
 #define NV_LINK_MAGIC0        0x4Eu   /* 'N' */
 #define NV_LINK_MAGIC1        0x4Cu   /* 'L' */
-#define NV_LINK_VERSION       1u
+#define NV_LINK_VERSION       2u   /* 2: the retry rule with a request CRC, INFO with
+                                        the boot slot and each slot's state */
 #define NV_LINK_HEADER_BYTES  8u
 #define NV_LINK_CRC_BYTES     4u
 #define NV_LINK_MAX_PAYLOAD   256u
@@ -42,7 +43,8 @@ enum nv_link_cmd {
     NV_LINK_INFO           = 0x01,  /* -> firmware, board, body signature, slots, state */
     NV_LINK_UPLOAD_BEGIN   = 0x02,  /* u32 size, u32 crc32 of the image -> u16 max chunk, u8 slot */
     NV_LINK_UPLOAD_CHUNK   = 0x03,  /* u32 offset, data -> ack: u32 next offset */
-    NV_LINK_UPLOAD_COMMIT  = 0x04,  /* -> u8 slot, u32 slot sequence (verified, boot gait) */
+    NV_LINK_UPLOAD_COMMIT  = 0x04,  /* -> u8 slot, u32 slot sequence (verified, stored; the boot
+                                       slot does not change) */
     NV_LINK_ACTIVATE       = 0x05,  /* u8 slot -> u8 slot: make it the boot gait and load it */
     NV_LINK_START          = 0x06,  /* soft start, then run the gait */
     NV_LINK_STOP           = 0x07,  /* stop as the manifest says (hold or torque off) */
@@ -138,22 +140,35 @@ bool nv_link_rx_header_known(const nv_link_rx_t *rx);
 
 /* --- sequence numbers (docs/host_link.md "Sequence numbers") ---
  * A host opens a session with seq 0 (any command). After that each request carries the next
- * number (65535 is followed by 1; 0 always reopens). A repeat of the last number is a retry
- * after a lost reply: the firmware sends its last reply again without acting twice. */
+ * number (65535 is followed by 1; 0 always reopens). A retry after a lost reply is the same
+ * number with the same request: the same command and payload, compared by the CRC-32 of the
+ * command byte and the payload (nv_link_request_crc). The firmware sends its last reply again
+ * without acting twice. The same number with another request is refused as reused (an error
+ * that says so), never answered with the other request's reply. ESTOP and STOP are acted on
+ * and answered whatever their number (nv_link_server.c). */
 
 typedef struct nv_link_session {
     bool open;
     uint16_t last_seq;
+    uint32_t last_crc;         /* nv_link_request_crc of the last accepted request */
 } nv_link_session_t;
 
 typedef enum nv_link_seq {
     NV_LINK_SEQ_NEW = 0,       /* act on it */
-    NV_LINK_SEQ_REPEAT = 1,    /* resend the last reply, do not act */
-    NV_LINK_SEQ_BAD = 2,       /* refuse with NV_LINK_E_SEQUENCE */
+    NV_LINK_SEQ_REPEAT = 1,    /* the same request again: resend the last reply, do not act */
+    NV_LINK_SEQ_BAD = 2,       /* refuse with NV_LINK_E_SEQUENCE: out of order, or no session */
+    NV_LINK_SEQ_REUSED = 3,    /* the last number with another request: refuse with
+                                  NV_LINK_E_SEQUENCE ("reused"), act on nothing */
 } nv_link_seq_t;
 
+/* CRC-32 of the command byte followed by the payload: what tells a retry from a new request. */
+uint32_t nv_link_request_crc(uint8_t cmd, const uint8_t *payload, size_t n);
+
 void nv_link_session_init(nv_link_session_t *s);
-nv_link_seq_t nv_link_session_check(nv_link_session_t *s, uint16_t seq);
+/* What a request with this seq and request CRC is, without changing the session. */
+nv_link_seq_t nv_link_session_classify(const nv_link_session_t *s, uint16_t seq, uint32_t crc);
+/* Classify, and take the request into the session if it is NEW. */
+nv_link_seq_t nv_link_session_check(nv_link_session_t *s, uint16_t seq, uint32_t crc);
 /* The sequence number the firmware expects next (for the E_SEQUENCE text). */
 uint16_t nv_link_session_expected(const nv_link_session_t *s);
 
@@ -163,8 +178,17 @@ size_t nv_link_version_text(char *out, size_t cap, uint8_t host_version);
 
 /* --- payloads (docs/host_link.md "Commands") --- */
 
+/* A slot's state in INFO (docs/storage.md): empty or invalid; stored (a committed upload no
+ * ACTIVATE has made bootable yet: boot never takes it); bootable (activated at some time). */
+enum nv_link_slot_state {
+    NV_LINK_SLOT_EMPTY = 0,
+    NV_LINK_SLOT_STORED = 1,
+    NV_LINK_SLOT_BOOTABLE = 2,
+};
+
 typedef struct nv_link_slot_info {
     bool valid;
+    uint8_t state;             /* enum nv_link_slot_state (valid == state != EMPTY) */
     uint32_t seq;              /* slot sequence number (higher = newer) */
     uint32_t len;              /* image bytes */
     uint32_t crc;              /* the image's own CRC-32 (its last 4 bytes), which names the
@@ -175,14 +199,17 @@ typedef struct nv_link_info {
     uint8_t fw_major, fw_minor, fw_patch;
     uint8_t run_state;         /* 0 idle, 1 soft start, 2 running, 3 stopped, 4 e-stopped */
     uint8_t stop_reason;       /* why it last stopped (control loop's code), 0 = none */
-    uint8_t active_slot;       /* slot loaded now, 0xFF = none */
+    uint8_t active_slot;       /* slot the running (loaded) gait came from, 0xFF = none */
+    uint8_t boot_slot;         /* slot a reset boots (the newest bootable one), 0xFF = none */
+    uint32_t active_crc;       /* the running gait's own CRC-32 (its last 4 bytes), 0 none */
     uint32_t body_name_hash;   /* body signature of the loaded gait (0 if none) */
     uint8_t n_joints, n_terminals;
     nv_link_slot_info_t slot[2];
     char board[17];            /* hal_board_name(), NUL-terminated, at most 16 chars */
 } nv_link_info_t;
 
-/* INFO reply payload: 44 + board length bytes. Returns the length (0 if cap is too small). */
+/* INFO reply payload: 49 + board length bytes (protocol 2). Returns the length (0 if cap is too
+ * small). */
 size_t nv_link_info_pack(uint8_t *out, size_t cap, const nv_link_info_t *info);
 bool nv_link_info_unpack(const uint8_t *p, size_t n, nv_link_info_t *info);
 

@@ -31,6 +31,7 @@ static nv_link_err_t slots_err(nv_slots_err_t e)
     case NV_SLOTS_ERR_OFFSET: return NV_LINK_E_OFFSET;
     case NV_SLOTS_ERR_VERIFY: return NV_LINK_E_IMAGE;
     case NV_SLOTS_ERR_STATE:
+    case NV_SLOTS_ERR_IN_USE:
     case NV_SLOTS_ERR_NO_SLOT: return NV_LINK_E_STATE;
     case NV_SLOTS_ERR_IO:
     case NV_SLOTS_ERR_GEOMETRY: return NV_LINK_E_STORAGE;
@@ -73,8 +74,12 @@ static nv_link_err_t act(nv_link_server_t *s, const nv_link_frame_t *f, uint8_t 
         memset(&info, 0, sizeof info);
         info.active_slot = NV_SLOTS_NONE;
         if (app->info) app->info(app->ctx, &info);
+        info.boot_slot = sl ? nv_slots_boot(sl) : NV_SLOTS_NONE;
         for (size_t k = 0; sl && k < NV_SLOTS_N; k++) {
             info.slot[k].valid = sl->hdr[k].valid;
+            info.slot[k].state = !sl->hdr[k].valid     ? NV_LINK_SLOT_EMPTY
+                                 : sl->hdr[k].bootable ? NV_LINK_SLOT_BOOTABLE
+                                                       : NV_LINK_SLOT_STORED;
             info.slot[k].seq = sl->hdr[k].seq;
             info.slot[k].len = sl->hdr[k].len;
             info.slot[k].crc = slot_image_crc(sl, (uint8_t)k);
@@ -96,7 +101,8 @@ static nv_link_err_t act(nv_link_server_t *s, const nv_link_frame_t *f, uint8_t 
             return NV_LINK_E_PAYLOAD;
         }
         uint8_t slot;
-        nv_slots_err_t se = nv_slots_begin(sl, len, crc, &slot);
+        uint8_t running = app->running_slot ? app->running_slot(app->ctx) : NV_SLOTS_NONE;
+        nv_slots_err_t se = nv_slots_begin(sl, len, crc, running, &slot);
         if (se != NV_SLOTS_OK) return slots_fail(se, text);
         nv_le16(p, NV_LINK_MAX_CHUNK);
         p[2] = slot;
@@ -193,6 +199,27 @@ static nv_link_err_t act(nv_link_server_t *s, const nv_link_frame_t *f, uint8_t 
     }
 }
 
+/* Act on f and encode its reply (or error reply) into out, which is s->last (kept for
+ * retries) or s->out. */
+static size_t answer(nv_link_server_t *s, const nv_link_frame_t *f, uint8_t *out,
+                     const uint8_t **reply)
+{
+    uint8_t p[NV_LINK_MAX_PAYLOAD];
+    uint16_t n = 0;
+    const char *text = NULL;
+    nv_link_err_t e = act(s, f, p, &n, &text);
+    size_t m;
+    if (e == NV_LINK_OK) {
+        m = nv_link_encode(out, NV_LINK_MAX_WIRE, NV_LINK_VERSION, (uint8_t)(f->cmd | NV_LINK_REPLY),
+                           f->seq, p, n);
+    } else {
+        s->count.errors_sent++;
+        m = nv_link_encode_error(out, NV_LINK_MAX_WIRE, f->seq, f->cmd, e, text);
+    }
+    *reply = out;
+    return m;
+}
+
 size_t nv_link_server_feed(nv_link_server_t *s, uint8_t byte, const uint8_t **reply)
 {
     nv_link_rx_result_t r = nv_link_rx_feed(&s->rx, byte);
@@ -213,15 +240,29 @@ size_t nv_link_server_feed(nv_link_server_t *s, uint8_t byte, const uint8_t **re
     /* a reply or a stream frame echoed back to us is not a request */
     if (f->cmd & NV_LINK_REPLY || f->cmd == NV_LINK_TELEMETRY_DATA)
         return send_error(s, f->seq, f->cmd, NV_LINK_E_COMMAND, "that is a reply code, not a request", reply);
-    switch (nv_link_session_check(&s->session, f->seq)) {
+    const uint32_t crc = nv_link_request_crc(f->cmd, f->payload, f->n);
+    const nv_link_seq_t sq = nv_link_session_classify(&s->session, f->seq, crc);
+    /* ESTOP and STOP are acted on and answered whatever their number: a stop must never be
+     * lost to a sequence error, nor taken for the retry of another request. Outside the
+     * session's order they leave the session (and the reply kept for retries) as it was. */
+    if ((f->cmd == NV_LINK_ESTOP || f->cmd == NV_LINK_STOP) && sq != NV_LINK_SEQ_NEW) {
+        s->count.requests++;
+        s->count.stops_out_of_order++;
+        return answer(s, f, s->out, reply);
+    }
+    switch (sq) {
     case NV_LINK_SEQ_REPEAT:
         s->count.repeats++;
         *reply = s->last;
         return s->last_n;
+    case NV_LINK_SEQ_REUSED:
     case NV_LINK_SEQ_BAD: {
-        char text[80];
+        char text[160];
         size_t k = 0;
-        const char *a = s->session.open ? "sequence out of order: expected " : "no session: send sequence 0 first";
+        const char *a = sq == NV_LINK_SEQ_REUSED ? "sequence number reused by another request "
+                        "(same number, other command or payload): expected "
+                        : s->session.open ? "sequence out of order: expected "
+                                          : "no session: send sequence 0 first";
         while (*a && k + 1 < sizeof text) text[k++] = *a++;
         if (s->session.open) {
             unsigned v = nv_link_session_expected(&s->session);
@@ -240,22 +281,11 @@ size_t nv_link_server_feed(nv_link_server_t *s, uint8_t byte, const uint8_t **re
     }
     case NV_LINK_SEQ_NEW: break;
     }
+    (void)nv_link_session_check(&s->session, f->seq, crc);
     s->count.requests++;
-    uint8_t p[NV_LINK_MAX_PAYLOAD];
-    uint16_t n = 0;
-    const char *text = NULL;
-    nv_link_err_t e = act(s, f, p, &n, &text);
-    size_t m;
-    if (e == NV_LINK_OK) {
-        m = nv_link_encode(s->last, sizeof s->last, NV_LINK_VERSION, (uint8_t)(f->cmd | NV_LINK_REPLY),
-                           f->seq, p, n);
-    } else {
-        s->count.errors_sent++;
-        m = nv_link_encode_error(s->last, sizeof s->last, f->seq, f->cmd, e, text);
-    }
     /* an accepted request's answer, error or not, is what a retry of it gets again */
+    size_t m = answer(s, f, s->last, reply);
     s->last_n = (uint16_t)m;
-    *reply = s->last;
     return m;
 }
 

@@ -30,13 +30,17 @@ typedef struct nv_link_app {
     nv_link_err_t (*command)(void *ctx, uint8_t cmd, const uint8_t *payload, uint16_t n,
                              uint8_t *reply, uint16_t cap, uint16_t *reply_n, const char **text);
     /* INFO: fill what the server does not know (firmware version, run state, stop reason,
-     * active slot, body signature, board name). The slots are filled by the server. */
+     * running slot and its gait's CRC, body signature, board name). The slots and the boot
+     * slot are filled by the server. */
     void (*info)(void *ctx, nv_link_info_t *info);
     /* True if cmd (NV_LINK_UPLOAD_BEGIN or NV_LINK_ACTIVATE) must be refused now with
      * NV_LINK_E_BUSY, e.g. an upload on a flash that stalls the loop while it writes, or an
      * ACTIVATE while the robot moves. Asked before any storage is touched, so a refused
      * command changes nothing (in particular, a refused ACTIVATE leaves the boot slot). */
     bool (*busy)(void *ctx, uint8_t cmd);
+    /* The slot the running (loaded) gait came from, NV_SLOTS_NONE if none: UPLOAD_BEGIN never
+     * writes it, nor the boot slot (nv_slots_upload_target). NULL: no gait runs from a slot. */
+    uint8_t (*running_slot)(void *ctx);
     /* Check the complete upload before it is sealed (e.g. nv_gait_load on a copy read with
      * nv_slots_read_pending). NV_LINK_OK or NV_LINK_E_IMAGE with a text. */
     nv_link_err_t (*verify)(void *ctx, const nv_slots_t *slots, uint32_t len, const char **text);
@@ -56,6 +60,7 @@ typedef struct nv_link_app {
 typedef struct nv_link_server_counters {
     uint32_t requests;         /* frames acted on */
     uint32_t repeats;          /* retries answered with the last reply */
+    uint32_t stops_out_of_order;   /* ESTOP/STOP acted on outside the session's order */
     uint32_t refused;          /* frames refused by the decoder */
     uint32_t errors_sent;      /* error replies of any kind */
 } nv_link_server_counters_t;

@@ -44,7 +44,9 @@ static void read_header(nv_slots_t *s, uint8_t slot)
     uint8_t b[NV_SLOTS_HEADER_BYTES];
     memset(h, 0, sizeof *h);
     if (!s->st.read(s->st.ctx, slot_base(s, slot), b, sizeof b)) return;
-    if (rd32(b) != NV_SLOTS_MAGIC || nv_crc32(0, b, 16) != rd32(b + 16)) return;
+    uint32_t magic = rd32(b);
+    if ((magic != NV_SLOTS_MAGIC && magic != NV_SLOTS_MAGIC_STORED) || nv_crc32(0, b, 16) != rd32(b + 16))
+        return;
     h->seq = rd32(b + 4);
     h->len = rd32(b + 8);
     h->crc = rd32(b + 12);
@@ -52,6 +54,7 @@ static void read_header(nv_slots_t *s, uint8_t slot)
     uint32_t crc;
     if (!crc_of(s, slot, h->len, &crc) || crc != h->crc) return;
     h->valid = true;
+    h->bootable = magic == NV_SLOTS_MAGIC;
 }
 
 nv_slots_err_t nv_slots_scan(nv_slots_t *s)
@@ -81,24 +84,43 @@ uint8_t nv_slots_pick(const nv_slots_t *s, uint8_t exclude)
 {
     uint8_t best = NV_SLOTS_NONE;
     for (uint8_t k = 0; k < NV_SLOTS_N; k++) {
-        if (k == exclude || !s->hdr[k].valid) continue;
+        if (k == exclude || !s->hdr[k].valid || !s->hdr[k].bootable) continue;
         if (best == NV_SLOTS_NONE || s->hdr[k].seq > s->hdr[best].seq) best = k;
     }
     return best;
 }
 
+uint8_t nv_slots_boot(const nv_slots_t *s) { return nv_slots_pick(s, NV_SLOTS_NONE); }
+
+/* The highest sequence number of any valid slot, stored or bootable: every header written
+ * gets a higher one, so the numbers stay unique. */
 static uint32_t newest_seq(const nv_slots_t *s)
 {
-    uint8_t k = nv_slots_pick(s, NV_SLOTS_NONE);
-    return k == NV_SLOTS_NONE ? 0u : s->hdr[k].seq;
+    uint32_t m = 0;
+    for (uint8_t k = 0; k < NV_SLOTS_N; k++)
+        if (s->hdr[k].valid && s->hdr[k].seq > m) m = s->hdr[k].seq;
+    return m;
 }
 
-nv_slots_err_t nv_slots_begin(nv_slots_t *s, uint32_t len, uint32_t crc, uint8_t *slot)
+uint8_t nv_slots_upload_target(const nv_slots_t *s, uint8_t running)
+{
+    uint8_t boot = nv_slots_boot(s), best = NV_SLOTS_NONE;
+    for (uint8_t k = 0; k < NV_SLOTS_N; k++) {
+        if (k == boot || k == running) continue;
+        /* of two free slots: an invalid one, else the older */
+        if (best == NV_SLOTS_NONE || (s->hdr[best].valid && (!s->hdr[k].valid || s->hdr[k].seq < s->hdr[best].seq)))
+            best = k;
+    }
+    return best;
+}
+
+nv_slots_err_t nv_slots_begin(nv_slots_t *s, uint32_t len, uint32_t crc, uint8_t running,
+                              uint8_t *slot)
 {
     if (s->slot_bytes == 0) return NV_SLOTS_ERR_GEOMETRY;
     if (len > nv_slots_capacity(s)) return NV_SLOTS_ERR_TOO_BIG;
-    uint8_t active = nv_slots_pick(s, NV_SLOTS_NONE);
-    uint8_t idle = active == 0 ? 1u : 0u;
+    uint8_t idle = nv_slots_upload_target(s, running);
+    if (idle == NV_SLOTS_NONE) return NV_SLOTS_ERR_IN_USE;
     /* step 1: the idle slot is invalid from now on, whatever its old header said */
     uint8_t zero[NV_SLOTS_HEADER_BYTES] = {0};
     s->writing = NV_SLOTS_NONE;
@@ -126,10 +148,11 @@ nv_slots_err_t nv_slots_write(nv_slots_t *s, uint32_t offset, const uint8_t *dat
 
 void nv_slots_abort(nv_slots_t *s) { s->writing = NV_SLOTS_NONE; }
 
-static bool write_header(nv_slots_t *s, uint8_t slot, uint32_t seq, uint32_t len, uint32_t crc)
+static bool write_header(nv_slots_t *s, uint8_t slot, uint32_t magic, uint32_t seq, uint32_t len,
+                         uint32_t crc)
 {
     uint8_t b[NV_SLOTS_HEADER_BYTES];
-    le32(b, NV_SLOTS_MAGIC);
+    le32(b, magic);
     le32(b + 4, seq);
     le32(b + 8, len);
     le32(b + 12, crc);
@@ -151,9 +174,10 @@ nv_slots_err_t nv_slots_commit(nv_slots_t *s, uint8_t *slot, uint32_t *seq)
     }
     uint32_t next = newest_seq(s) + 1u;
     if (next == 0xFFFFFFFFu) next = 1u;   /* 4 billion uploads later: start over */
-    /* step 4: the header last; until its final byte lands the old gait is the newest */
+    /* step 4: the header last, as a stored (not bootable) slot: only ACTIVATE makes a slot the
+     * boot slot, so the boot gait is the same before, during and after this write */
     s->writing = NV_SLOTS_NONE;
-    if (!write_header(s, k, next, s->w_len, s->w_crc)) return NV_SLOTS_ERR_IO;
+    if (!write_header(s, k, NV_SLOTS_MAGIC_STORED, next, s->w_len, s->w_crc)) return NV_SLOTS_ERR_IO;
     read_header(s, k);
     if (!s->hdr[k].valid) return NV_SLOTS_ERR_VERIFY;
     if (slot) *slot = k;
@@ -183,7 +207,7 @@ nv_slots_err_t nv_slots_read_pending(const nv_slots_t *s, uint32_t offset, uint8
 nv_slots_err_t nv_slots_activate(nv_slots_t *s, uint8_t slot)
 {
     if (slot >= NV_SLOTS_N || !s->hdr[slot].valid) return NV_SLOTS_ERR_STATE;
-    uint8_t newest = nv_slots_pick(s, NV_SLOTS_NONE);
+    uint8_t newest = nv_slots_boot(s);
     /* Already the boot slot: nothing to write. This comes before the upload check: an upload
      * begun and never committed (the host gave up, the cable was pulled) used to leave
      * `writing` set, and ACTIVATE of the very gait that was running and booting was then
@@ -196,7 +220,7 @@ nv_slots_err_t nv_slots_activate(nv_slots_t *s, uint8_t slot)
     uint32_t next = newest_seq(s) + 1u;
     if (next == 0xFFFFFFFFu) next = 1u;
     const nv_slot_header_t h = s->hdr[slot];
-    if (!write_header(s, slot, next, h.len, h.crc)) {
+    if (!write_header(s, slot, NV_SLOTS_MAGIC, next, h.len, h.crc)) {
         read_header(s, slot);
         return NV_SLOTS_ERR_IO;
     }
@@ -216,6 +240,7 @@ const char *nv_slots_strerror(nv_slots_err_t err)
     case NV_SLOTS_ERR_IO: return "storage read or write failed";
     case NV_SLOTS_ERR_VERIFY: return "read-back of the written image does not match its CRC";
     case NV_SLOTS_ERR_GEOMETRY: return "storage too small for two gait slots";
+    case NV_SLOTS_ERR_IN_USE: return "both slots are in use: one holds the running gait, the other the boot gait; ACTIVATE the running gait's slot (it becomes the boot gait) or reset, then upload";
     }
     return "unknown storage error";
 }

@@ -36,7 +36,7 @@ static void check_frame(const nv_link_frame_t *f)
         }
     }
     if (frames != 1) abort();
-    (void)nv_link_session_check(&session, f->seq);
+    (void)nv_link_session_check(&session, f->seq, nv_link_request_crc(f->cmd, payload_copy, f->n));
     nv_link_info_t info, back;
     if (nv_link_info_unpack(payload_copy, f->n, &info)) {
         uint8_t p[NV_LINK_MAX_PAYLOAD];

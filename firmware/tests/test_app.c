@@ -481,7 +481,10 @@ static int upload(const uint8_t *img, size_t len, uint8_t *slot_out)
 
 /* ================================ servo map ================================ */
 
-/* X series, zero at 2048, ticks [1024, 3072] (+-90 deg), max speed 2 rad/s, soft start 1 rad/s */
+/* X series, zero at 2048, max speed 2 rad/s, soft start 1 rad/s; tick limits the gait's joint
+ * limits (build_gait: [-0.5, 0.5] and [-0.3, 0.6] rad) at 4096 ticks a turn, rounded outward,
+ * as `nervo servo-map set --from-manifest` derives them: the firmware refuses a map wider than
+ * the gait (docs/servo_map.md "Limits") */
 static size_t build_map(uint8_t *p, uint8_t stop_mode, int8_t dir1)
 {
     nv_servo_map_t m;
@@ -493,10 +496,11 @@ static size_t build_map(uint8_t *p, uint8_t stop_mode, int8_t dir1)
     m.bus_fail_limit = 3;
     m.watchdog_ms = 100;
     m.return_delay_us = 0;
+    const int16_t lo[2] = {1722, dir1 > 0 ? 1852 : 1656}, hi[2] = {2374, dir1 > 0 ? 2440 : 2244};
     for (int j = 0; j < 2; j++) {
         m.joint[j] = (nv_servo_joint_t){.servo_id = (uint8_t)(j + 1), .direction = j ? dir1 : 1,
                                         .proto = 2, .baud_code = 3, .model = 1200,
-                                        .zero_ticks = 2048, .min_ticks = 1024, .max_ticks = 3072};
+                                        .zero_ticks = 2048, .min_ticks = lo[j], .max_ticks = hi[j]};
     }
     return nv_servo_map_encode(&m, p, NV_SERVO_MAP_MAX_BYTES);
 }
@@ -662,7 +666,7 @@ static void test_servo_map_codec(void)
 static void fresh_board(void)
 {
     memset(storage, 0xFF, sizeof storage);
-    servos_reset(2048 + 600, 2048 - 500);
+    servos_reset(2048 + 300, 2048 - 150);   /* inside the tick limits of build_map */
     now_us = 1000;
     boot();
 }
@@ -748,7 +752,7 @@ static void test_soft_start_and_clamps(void)
     reply_t r;
     setup_running(NV_STOP_HOLD);
     NV_CHECK_EQ_INT(app.state, NV_RUN_SOFT_START);
-    /* soft start: 1 rad/s from (600, -500) ticks off zero, i.e. 0.92 and 0.77 rad, to the
+    /* soft start: 1 rad/s from (300, -150) ticks off zero, i.e. 0.46 and -0.23 rad, to the
      * initial pose takes about a second; the oscillators must not have started before */
     run_ms(300);
     NV_CHECK_EQ_INT(app.state, NV_RUN_SOFT_START);
@@ -756,9 +760,9 @@ static void test_soft_start_and_clamps(void)
     NV_CHECK_EQ_INT(servo[0].table[64], 1);                 /* torque on */
     NV_CHECK(goal_log_n[0] > 10);
     /* the first goal was the present pose: no jump at torque on */
-    NV_CHECK_EQ_INT(goal_log[0][0], 2048 + 600);
-    NV_CHECK_EQ_INT(goal_log[1][0], 2048 - 500);
-    check_goal_log((q16_t)q16(1.0), 10000, 0, 1024, 3072);
+    NV_CHECK_EQ_INT(goal_log[0][0], 2048 + 300);
+    NV_CHECK_EQ_INT(goal_log[1][0], 2048 - 150);
+    check_goal_log((q16_t)q16(1.0), 10000, 0, 1722, 2374);
     size_t soft_n = goal_log_n[0];
     run_ms(1500);
     NV_CHECK_EQ_INT(app.state, NV_RUN_RUNNING);
@@ -776,8 +780,8 @@ static void test_soft_start_and_clamps(void)
     }
     NV_CHECK(mn >= lo0 && mx <= hi0);
     NV_CHECK(mx - mn > 200);                                /* it oscillates */
-    check_goal_log((q16_t)q16(2.0), 10000, 0, 1024, 3072);
-    check_goal_log((q16_t)q16(2.0), 10000, 1, 1024, 3072);
+    check_goal_log((q16_t)q16(2.0), 10000, 0, 1722, 2374);
+    check_goal_log((q16_t)q16(2.0), 10000, 1, 1852, 2440);
     /* the oscillator moves faster than 2 rad/s at gain 4: the speed clamp is what held it */
     int32_t max_seen = 0;
     for (size_t i = soft_n + 150; i < goal_log_n[0]; i++) {
@@ -986,8 +990,11 @@ static void test_corrupt_upload_while_running(void)
 
 /* Bug: the app allowed uploads while running through the one busy() callback, so the server
  * went on to nv_slots_activate before the app refused ACTIVATE: the refused slot had already
- * become the boot slot. Now the refusal comes first: a reboot on the same storage loads the
- * gait that was the boot gait before the refused ACTIVATE. */
+ * become the boot slot. Then (the second bug) UPLOAD_COMMIT itself made the upload the boot
+ * slot, with ACTIVATE refused (BUSY), a second upload during the same run overwrote the slot
+ * the running gait came from, INFO named the new image as active, and a reset booted a gait
+ * nobody activated. Now only ACTIVATE changes the boot slot, uploads never write the running
+ * gait's slot, and INFO tells the running gait, the boot slot and each slot's state apart. */
 static void test_refused_activate_while_running_keeps_the_boot_slot(void)
 {
     reply_t r;
@@ -995,29 +1002,101 @@ static void test_refused_activate_while_running_keeps_the_boot_slot(void)
     run_ms(500);
     NV_CHECK(app.state == NV_RUN_SOFT_START || app.state == NV_RUN_RUNNING);
     uint8_t slot_a = app.active_slot;
-    /* a second gait for another body, uploaded while running: it becomes the boot gait */
-    static uint8_t other[1024];
+    const uint32_t crc_a = rd32(gait + gait_len - 4);
+    /* a second gait (same servos), uploaded while running: stored, not the boot gait */
+    static uint8_t other[1024], third[1024];
     size_t other_len = build_gait(other, "other7");
+    size_t third_len = build_gait(third, "third9");
     uint8_t slot_b = 0xFF;
     NV_CHECK_EQ_INT(upload(other, other_len, &slot_b), 0);
     NV_CHECK(slot_b != slot_a && slot_b != 0xFF);
-    /* rolling back to the running gait's slot while running: refused */
-    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot_a, 1, &r), NV_LINK_E_BUSY);
+    NV_CHECK_EQ_INT(nv_slots_pick(&app.slots, NV_SLOTS_NONE), slot_a);
+    /* ACTIVATE while running: refused, nothing changes */
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot_b, 1, &r), NV_LINK_E_BUSY);
     NV_CHECK(strstr((const char *)r.p + 2, "STOP") != NULL);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot_a, 1, &r), NV_LINK_E_BUSY);
     NV_CHECK(app.state == NV_RUN_SOFT_START || app.state == NV_RUN_RUNNING);
-    NV_CHECK_EQ_INT(nv_slots_pick(&app.slots, NV_SLOTS_NONE), slot_b);
-    /* power cycle on the same storage: the newest upload boots, not the refused slot */
-    boot();
-    NV_CHECK(app.gait_loaded);
-    NV_CHECK_EQ_INT(app.active_slot, slot_b);
-    NV_CHECK_EQ_INT(app.body.name_hash, nv_crc32(0, (const uint8_t *)"other7", 6));
-    /* INFO names each slot's gait by the image's own CRC (its last 4 bytes) */
+    NV_CHECK_EQ_INT(nv_slots_pick(&app.slots, NV_SLOTS_NONE), slot_a);
+    /* a second upload during the same run goes to slot_b again, never to the running slot */
+    uint8_t slot_c = 0xFF;
+    NV_CHECK_EQ_INT(upload(third, third_len, &slot_c), 0);
+    NV_CHECK_EQ_INT(slot_c, slot_b);
+    NV_CHECK_EQ_INT(nv_slots_pick(&app.slots, NV_SLOTS_NONE), slot_a);
+    /* INFO: the running gait, the boot slot and every slot as they are */
     NV_CHECK_EQ_INT(request(NV_LINK_INFO, NULL, 0, &r), 0);
     nv_link_info_t info;
     NV_CHECK(nv_link_info_unpack(r.p, r.n, &info));
-    NV_CHECK_EQ_INT(info.slot[slot_a].crc, rd32(gait + gait_len - 4));
-    NV_CHECK_EQ_INT(info.slot[slot_b].crc, rd32(other + other_len - 4));
+    NV_CHECK_EQ_INT(info.active_slot, slot_a);
+    NV_CHECK_EQ_INT(info.active_crc, crc_a);
+    NV_CHECK_EQ_INT(info.boot_slot, slot_a);
+    NV_CHECK_EQ_INT(info.slot[slot_a].crc, crc_a);
+    NV_CHECK_EQ_INT(info.slot[slot_a].state, NV_LINK_SLOT_BOOTABLE);
+    NV_CHECK_EQ_INT(info.slot[slot_b].crc, rd32(third + third_len - 4));
+    NV_CHECK_EQ_INT(info.slot[slot_b].state, NV_LINK_SLOT_STORED);
     NV_CHECK(info.slot[slot_a].crc != info.slot[slot_b].crc);
+    /* power cycle on the same storage: the gait that was activated boots */
+    boot();
+    NV_CHECK(app.gait_loaded);
+    NV_CHECK_EQ_INT(app.active_slot, slot_a);
+    NV_CHECK_EQ_INT(app.body.name_hash, nv_crc32(0, (const uint8_t *)"biped2", 6));
+    /* stopped, ACTIVATE makes the stored gait the running and the boot gait */
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot_b, 1, &r), 0);
+    NV_CHECK_EQ_INT(app.active_slot, slot_b);
+    NV_CHECK_EQ_INT(nv_slots_pick(&app.slots, NV_SLOTS_NONE), slot_b);
+    NV_CHECK_EQ_INT(app.body.name_hash, nv_crc32(0, (const uint8_t *)"third9", 6));
+}
+
+/* Bug: the firmware never checked a gait's body signature against its servo map: a biped gait
+ * sent raw, bypassing the host's check, was committed as the quadruped's boot gait. Now a gait
+ * whose joint count or servo IDs differ from the map's is refused at UPLOAD_COMMIT, ACTIVATE
+ * and boot, naming the joint; so is a map for the loaded gait wider than its joint limits. */
+static void test_gait_for_another_body_is_refused(void)
+{
+    reply_t r;
+    setup_running(NV_STOP_HOLD);
+    NV_CHECK_EQ_INT(request(NV_LINK_STOP, NULL, 0, &r), 0);
+    uint8_t slot_a = app.active_slot;
+    static uint8_t other[1024];
+    size_t other_len = build_gait(other, "quad9");
+    /* joint 1 on servo 9: the servo IDs section is 4 bytes after the name */
+    size_t servo_off = rd32(other + 28);
+    other[servo_off + 1] = 9;
+    put32(other + other_len - 4, nv_crc32(0, other, other_len - 4));
+    uint8_t s = 0xFF;
+    NV_CHECK_EQ_INT(upload(other, other_len, &s), NV_LINK_E_IMAGE);
+    NV_CHECK(strstr((const char *)upload_reply.p + 2, "servo IDs at joint 1") != NULL);
+    NV_CHECK(strstr((const char *)upload_reply.p + 2, "(map 2, gait 9)") != NULL);
+    NV_CHECK_EQ_INT(app.active_slot, slot_a);
+    /* sealed raw into the other slot and made bootable (as a firmware without this check did):
+     * ACTIVATE refuses it, and boot falls back to the gait that fits */
+    uint8_t k, k2;
+    uint32_t seq;
+    NV_CHECK_EQ_INT(nv_slots_begin(&app.slots, (uint32_t)other_len, nv_crc32(0, other, other_len),
+                                   slot_a, &k), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_write(&app.slots, 0, other, other_len), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_commit(&app.slots, &k2, &seq), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &k2, 1, &r), NV_LINK_E_IMAGE);
+    NV_CHECK(strstr((const char *)r.p + 2, "servo IDs at joint 1") != NULL);
+    NV_CHECK_EQ_INT(nv_slots_pick(&app.slots, NV_SLOTS_NONE), slot_a);
+    NV_CHECK_EQ_INT(nv_slots_activate(&app.slots, k2), NV_SLOTS_OK);
+    boot();
+    NV_CHECK(app.gait_loaded);
+    NV_CHECK_EQ_INT(app.active_slot, slot_a);
+    NV_CHECK_EQ_INT(app.load_err, NV_GAIT_ERR_BODY);
+    /* a map wider than the loaded gait's joint limits is refused, naming the joint */
+    uint8_t p[NV_SERVO_MAP_MAX_BYTES];
+    size_t n = build_map(p, NV_STOP_HOLD, 1);
+    nv_le16(p + 20 + 12 + 8, 1000);                /* joint 1 min_ticks 1000 < 1852 */
+    NV_CHECK_EQ_INT(request(NV_LINK_SERVO_MAP_SET, p, n, &r), NV_LINK_E_PAYLOAD);
+    NV_CHECK(strstr((const char *)r.p + 2, "servo map joint 1 (servo ID 2): tick limits 1000..2440 "
+                                              "lie outside the gait's joint limits, 1852..2439 ticks") != NULL);
+    /* and one outside the servo model's range whatever the gait, naming the joint */
+    nv_le16(p + 20 + 8, (uint16_t)-30000);
+    nv_le16(p + 20 + 10, 30000);
+    NV_CHECK_EQ_INT(request(NV_LINK_SERVO_MAP_SET, p, n, &r), NV_LINK_E_PAYLOAD);
+    NV_CHECK(strstr((const char *)r.p + 2, "range 0..4095 (joint 0, servo ID 1)") != NULL);
+    NV_CHECK_EQ_INT(app.map.joint[0].min_ticks, 1722);   /* the stored map stays */
+    NV_CHECK_EQ_INT(request(NV_LINK_START, NULL, 0, &r), 0);
 }
 
 /* Bug: INFO carries the stop reason's code only. STATUS adds the text (and the servo). */
@@ -1054,6 +1133,7 @@ static void test_boot_fallback(void)
     fresh_board();
     uint8_t slot;
     NV_CHECK_EQ_INT(upload(gait, gait_len, &slot), 0);
+    NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
     /* write a bad gait straight into the other slot, sealed with a good slot CRC and a newer
      * sequence: only nv_gait_load can tell */
     uint8_t bad[1024];
@@ -1061,10 +1141,12 @@ static void test_boot_fallback(void)
     bad[gait_len - 1] ^= 1;                     /* the gait's own CRC */
     uint8_t s, s2;
     uint32_t seq;
-    NV_CHECK_EQ_INT(nv_slots_begin(&app.slots, (uint32_t)gait_len, nv_crc32(0, bad, gait_len), &s), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_begin(&app.slots, (uint32_t)gait_len, nv_crc32(0, bad, gait_len),
+                                   NV_SLOTS_NONE, &s), NV_SLOTS_OK);
     NV_CHECK_EQ_INT(nv_slots_write(&app.slots, 0, bad, gait_len), NV_SLOTS_OK);
     NV_CHECK_EQ_INT(nv_slots_commit(&app.slots, &s2, &seq), NV_SLOTS_OK);
     NV_CHECK(s2 != slot);
+    NV_CHECK_EQ_INT(nv_slots_activate(&app.slots, s2), NV_SLOTS_OK);   /* made bootable raw */
     boot();
     NV_CHECK(app.gait_loaded);
     NV_CHECK_EQ_INT(app.active_slot, slot);
@@ -1136,10 +1218,12 @@ static void test_refused_activate_keeps_the_boot_slot(void)
     bad[gait_len - 1] ^= 1;                     /* the gait's own CRC */
     uint8_t b;
     uint32_t seq;
-    NV_CHECK_EQ_INT(nv_slots_begin(&app.slots, (uint32_t)gait_len, nv_crc32(0, bad, gait_len), &b), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_begin(&app.slots, (uint32_t)gait_len, nv_crc32(0, bad, gait_len),
+                                   NV_SLOTS_NONE, &b), NV_SLOTS_OK);
     NV_CHECK_EQ_INT(nv_slots_write(&app.slots, 0, bad, gait_len), NV_SLOTS_OK);
     NV_CHECK_EQ_INT(nv_slots_commit(&app.slots, &b, &seq), NV_SLOTS_OK);
     NV_CHECK(b != good);
+    NV_CHECK_EQ_INT(nv_slots_activate(&app.slots, b), NV_SLOTS_OK);   /* made bootable raw */
     /* roll back to the good gait: it is the boot slot again */
     NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &good, 1, &r), 0);
     NV_CHECK_EQ_INT(nv_slots_pick(&app.slots, NV_SLOTS_NONE), good);
@@ -1383,13 +1467,14 @@ static void test_a_gait_that_reads_the_imu_runs(void)
 
 static void test_protocol1_ax12(void)
 {
-    /* two AX-12A on Protocol 1.0 at 1 Mbps: zero 512, ticks [200, 824], torque off on faults */
+    /* two AX-12A on Protocol 1.0 at 1 Mbps: zero 512, ticks [414, 610] and [453, 630] (the
+     * gait's joint limits), torque off on faults */
     reply_t r;
     fresh_board();
     fake_proto = 1;
     nv_dxl_rx_init(&servo_rx, NV_DXL_PROTO_1);
-    nv_le16(servo[0].table + 36, 512 + 100);
-    nv_le16(servo[1].table + 36, 512 - 100);
+    nv_le16(servo[0].table + 36, 512 + 90);
+    nv_le16(servo[1].table + 36, 512 - 50);
     nv_servo_map_t m;
     memset(&m, 0, sizeof m);
     m.n_joints = 2;
@@ -1398,10 +1483,11 @@ static void test_protocol1_ax12(void)
     m.soft_start_speed_rad_s = (q16_t)q16(1.0);
     m.bus_fail_limit = 3;
     m.watchdog_ms = 100;
+    const int16_t lo[2] = {414, 453}, hi[2] = {610, 630};   /* [-0.5, 0.5], [-0.3, 0.6] rad */
     for (int j = 0; j < 2; j++)
         m.joint[j] = (nv_servo_joint_t){.servo_id = (uint8_t)(j + 1), .direction = 1, .proto = 1,
                                         .baud_code = 3, .model = 12, .zero_ticks = 512,
-                                        .min_ticks = 200, .max_ticks = 824};
+                                        .min_ticks = lo[j], .max_ticks = hi[j]};
     uint8_t p[NV_SERVO_MAP_MAX_BYTES];
     size_t n = nv_servo_map_encode(&m, p, sizeof p);
     NV_CHECK_EQ_INT(request(NV_LINK_SERVO_MAP_SET, p, n, &r), 0);
@@ -1413,12 +1499,12 @@ static void test_protocol1_ax12(void)
     run_ms(4000);
     NV_CHECK_EQ_INT(app.state, NV_RUN_RUNNING);
     NV_CHECK_EQ_INT(servo[0].table[24], 1);
-    NV_CHECK_EQ_INT(goal_log[0][0], 612);                 /* armed at the present pose */
+    NV_CHECK_EQ_INT(goal_log[0][0], 602);                 /* armed at the present pose */
     /* joint 0 in [-0.5, 0.5] rad = 512 -+ 97.8 ticks (1024 per 300 degrees); 2 rad/s at
      * 10 ms is 3.9 ticks a tick */
     int out = 0, fast = 0;
     for (size_t i = 1; i < goal_log_n[0]; i++) {
-        /* the soft start begins at 612, outside the gait's range but inside the tick limits */
+        /* the soft start begins at 602, then moves at the soft-start speed */
         if (i > 10) out += goal_log[0][i] < 512 - 98 || goal_log[0][i] > 512 + 98;
         fast += abs(goal_log[0][i] - goal_log[0][i - 1]) > 4;
     }
@@ -1451,6 +1537,7 @@ int main(void)
     test_no_fast_servo();
     test_corrupt_upload_while_running();
     test_refused_activate_while_running_keeps_the_boot_slot();
+    test_gait_for_another_body_is_refused();
     test_status_gives_the_stop_text();
     test_boot_fallback();
     test_activate_the_boot_slot_after_an_abandoned_upload();

@@ -164,11 +164,11 @@ static void test_corpus(void)
     NV_CHECK(good_after());
 
     /* wrong version: refused before anything else is trusted, with seq and version readable */
-    n = raw_frame(raw, 2, NV_LINK_INFO, 0, 0, payload, 0);
+    n = raw_frame(raw, 3, NV_LINK_INFO, 0, 0, payload, 0);
     NV_CHECK_EQ_INT(feed(wire, wire_of(wire, sizeof wire, raw, n)), NV_LINK_RX_REFUSED);
     NV_CHECK_EQ_INT(nv_link_rx_last_error(&rx), NV_LINK_E_VERSION);
     NV_CHECK(nv_link_rx_header_known(&rx));
-    NV_CHECK_EQ_INT(rx.frame.version, 2);
+    NV_CHECK_EQ_INT(rx.frame.version, 3);
     NV_CHECK_EQ_INT(rx.frame.seq, 0);
     /* even a future version's longer frame layout is refused as a version, not as a CRC */
     raw[n - 1] ^= 0xFF;
@@ -176,9 +176,16 @@ static void test_corpus(void)
 
     /* the error reply a firmware sends for it names both versions */
     char text[96];
-    nv_link_version_text(text, sizeof text, 2);
-    NV_CHECK(strstr(text, "host speaks link protocol 2") != NULL);
-    NV_CHECK(strstr(text, "this firmware speaks 1") != NULL);
+    nv_link_version_text(text, sizeof text, 3);
+    NV_CHECK(strstr(text, "host speaks link protocol 3") != NULL);
+    NV_CHECK(strstr(text, "this firmware speaks 2") != NULL);
+    /* protocol 1 (before the retry rule with a request CRC): refused too */
+    n = raw_frame(raw, 1, NV_LINK_INFO, 0, 0, payload, 0);
+    NV_CHECK_EQ_INT(feed(wire, wire_of(wire, sizeof wire, raw, n)), NV_LINK_RX_REFUSED);
+    NV_CHECK_EQ_INT(nv_link_rx_last_error(&rx), NV_LINK_E_VERSION);
+    nv_link_version_text(text, sizeof text, 1);
+    NV_CHECK(strstr(text, "host speaks link protocol 1, this firmware speaks 2") != NULL);
+    n = raw_frame(raw, 3, NV_LINK_INFO, 0, 0, payload, 0);
     size_t m = nv_link_encode_error(wire, sizeof wire, 0, NV_LINK_INFO, NV_LINK_E_VERSION, text);
     NV_CHECK_EQ_INT(feed(wire, m), NV_LINK_RX_FRAME);
     NV_CHECK_EQ_INT(rx.frame.cmd, NV_LINK_ERROR);
@@ -220,20 +227,38 @@ static void test_corpus(void)
 static void test_sequence(void)
 {
     nv_link_session_t s;
+    const uint8_t off0[4] = {0, 0, 0, 0}, off1[4] = {252, 0, 0, 0};
+    const uint32_t info = nv_link_request_crc(NV_LINK_INFO, NULL, 0),
+                   status = nv_link_request_crc(NV_LINK_STATUS, NULL, 0),
+                   estop = nv_link_request_crc(NV_LINK_ESTOP, NULL, 0),
+                   chunk0 = nv_link_request_crc(NV_LINK_UPLOAD_CHUNK, off0, 4),
+                   chunk1 = nv_link_request_crc(NV_LINK_UPLOAD_CHUNK, off1, 4);
+    NV_CHECK(status != estop && chunk0 != chunk1);
     nv_link_session_init(&s);
-    NV_CHECK_EQ_INT(nv_link_session_check(&s, 5), NV_LINK_SEQ_BAD);   /* not opened with 0 */
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 5, info), NV_LINK_SEQ_BAD);   /* not opened with 0 */
     NV_CHECK_EQ_INT(nv_link_session_expected(&s), 0);
-    NV_CHECK_EQ_INT(nv_link_session_check(&s, 0), NV_LINK_SEQ_NEW);
-    NV_CHECK_EQ_INT(nv_link_session_check(&s, 1), NV_LINK_SEQ_NEW);
-    NV_CHECK_EQ_INT(nv_link_session_check(&s, 1), NV_LINK_SEQ_REPEAT);  /* lost reply: retry */
-    NV_CHECK_EQ_INT(nv_link_session_check(&s, 3), NV_LINK_SEQ_BAD);     /* skipped one */
-    NV_CHECK_EQ_INT(nv_link_session_check(&s, 0xFFFF), NV_LINK_SEQ_BAD);
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 0, info), NV_LINK_SEQ_NEW);
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 1, status), NV_LINK_SEQ_NEW);
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 1, status), NV_LINK_SEQ_REPEAT);  /* lost reply: retry */
+    /* the same number with another request is not a retry (the ESTOP that was answered with
+     * the STATUS reply and dropped) */
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 1, estop), NV_LINK_SEQ_REUSED);
+    NV_CHECK_EQ_INT(nv_link_session_classify(&s, 1, estop), NV_LINK_SEQ_REUSED);
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 3, status), NV_LINK_SEQ_BAD);     /* skipped one */
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 0xFFFF, status), NV_LINK_SEQ_BAD);
     NV_CHECK_EQ_INT(nv_link_session_expected(&s), 2);
-    NV_CHECK_EQ_INT(nv_link_session_check(&s, 2), NV_LINK_SEQ_NEW);
+    /* classify never changes the session */
+    NV_CHECK_EQ_INT(nv_link_session_classify(&s, 2, chunk0), NV_LINK_SEQ_NEW);
+    NV_CHECK_EQ_INT(nv_link_session_expected(&s), 2);
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 2, chunk0), NV_LINK_SEQ_NEW);
+    /* same command, other payload: reused too */
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 2, chunk1), NV_LINK_SEQ_REUSED);
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 2, chunk0), NV_LINK_SEQ_REPEAT);
     s.last_seq = 0xFFFF;
     NV_CHECK_EQ_INT(nv_link_session_expected(&s), 1);                    /* 0 is skipped */
-    NV_CHECK_EQ_INT(nv_link_session_check(&s, 1), NV_LINK_SEQ_NEW);
-    NV_CHECK_EQ_INT(nv_link_session_check(&s, 0), NV_LINK_SEQ_NEW);      /* reopen */
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 1, info), NV_LINK_SEQ_NEW);
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 0, info), NV_LINK_SEQ_NEW);      /* reopen */
+    NV_CHECK_EQ_INT(nv_link_session_check(&s, 0, info), NV_LINK_SEQ_NEW);      /* 0 always does */
     NV_CHECK_EQ_INT(nv_link_session_expected(&s), 1);
 }
 
@@ -250,16 +275,30 @@ static void test_info(void)
     a.n_joints = 8;
     a.n_terminals = 12;
     a.slot[1].valid = true;
+    a.slot[1].state = NV_LINK_SLOT_STORED;
+    a.boot_slot = 0;
+    a.active_crc = 0x12345678u;
+    a.slot[0].valid = false;
     a.slot[1].seq = 7;
     a.slot[1].len = 1234;
     a.slot[1].crc = 0xCAFEF00Du;
     strcpy(a.board, "mps2-an386");
     uint8_t p[NV_LINK_MAX_PAYLOAD];
     size_t n = nv_link_info_pack(p, sizeof p, &a);
-    NV_CHECK_EQ_INT(n, 44 + 10);
+    NV_CHECK_EQ_INT(n, 49 + 10);
+    NV_CHECK_EQ_INT(p[0], 2);                                /* protocol 2 */
     NV_CHECK(nv_link_info_unpack(p, n, &b));
     NV_CHECK_EQ_INT(b.body_name_hash, 0xDEADBEEFu);
     NV_CHECK(b.slot[1].valid && !b.slot[0].valid);
+    NV_CHECK_EQ_INT(b.slot[1].state, NV_LINK_SLOT_STORED);
+    NV_CHECK_EQ_INT(b.slot[0].state, NV_LINK_SLOT_EMPTY);
+    NV_CHECK_EQ_INT(b.boot_slot, 0);
+    NV_CHECK_EQ_INT(b.active_crc, 0x12345678u);
+    NV_CHECK_EQ_INT(p[43], 0);
+    NV_CHECK_EQ_INT(nv_rd32(p + 44), 0x12345678u);
+    p[26] = 3;                                               /* no such slot state */
+    NV_CHECK(!nv_link_info_unpack(p, n, &b));
+    p[26] = NV_LINK_SLOT_STORED;
     NV_CHECK_EQ_INT(b.slot[1].len, 1234);
     NV_CHECK(strcmp(b.board, "mps2-an386") == 0);
     NV_CHECK_EQ_INT(nv_rd16(p + 39), NV_LINK_MAX_CHUNK);

@@ -41,6 +41,7 @@ typedef struct robot {
     uint8_t refuse_slot;          /* activate_check refuses this slot (0xFF: none) */
     uint8_t boot_slot_at_check, boot_slot_at_take, taken_slot;
     bool uploads_while_running;   /* false: a flash that stalls the loop (uploads BUSY too) */
+    uint8_t loaded_slot;          /* the slot the running gait came from (0xFF: none) */
     int busy_asked;
 } robot_t;
 
@@ -103,7 +104,14 @@ static void app_activate_take(void *ctx, uint8_t slot)
     robot_t *r = ctx;
     r->activations++;
     r->taken_slot = slot;
+    r->loaded_slot = slot;
     r->boot_slot_at_take = nv_slots_pick(&slots, NV_SLOTS_NONE);
+}
+
+static uint8_t app_running_slot(void *ctx)
+{
+    robot_t *r = ctx;
+    return r->loaded_slot;
 }
 
 static robot_t robot;
@@ -147,9 +155,11 @@ static void setup(void)
     memset(mem, 0xFF, sizeof mem);
     memset(&robot, 0, sizeof robot);
     robot.refuse_slot = 0xFF;
+    robot.loaded_slot = 0xFF;
     nv_storage_t st = {.ctx = NULL, .size = sizeof mem, .read = st_read, .write = st_write};
     nv_slots_init(&slots, &st, 1);
     nv_link_app_t app = {.ctx = &robot, .command = app_command, .info = app_info, .busy = app_busy,
+                         .running_slot = app_running_slot,
                          .verify = app_verify, .activate_check = app_activate_check,
                          .activate_take = app_activate_take};
     nv_link_server_init(&srv, &slots, &app);
@@ -216,7 +226,9 @@ static void test_upload(void)
     request(NV_LINK_UPLOAD_CHUNK, ++seq, p, 12);
     request(NV_LINK_UPLOAD_COMMIT, ++seq, NULL, 0);
     NV_CHECK(is_error(NV_LINK_E_IMAGE));
-    NV_CHECK_EQ_INT(nv_slots_pick(&slots, NV_SLOTS_NONE), 0);
+    NV_CHECK(slots.hdr[0].valid && !slots.hdr[1].valid);
+    /* committed is stored: no boot slot until ACTIVATE */
+    NV_CHECK_EQ_INT(nv_slots_boot(&slots), NV_SLOTS_NONE);
     request(NV_LINK_UPLOAD_COMMIT, ++seq, NULL, 0);
     NV_CHECK(is_error(NV_LINK_E_STATE));
 
@@ -235,6 +247,9 @@ static void test_upload(void)
     request(NV_LINK_INFO, ++seq, NULL, 0);
     NV_CHECK(nv_link_info_unpack(last.payload, last.n, &info));
     NV_CHECK(info.slot[0].valid && info.slot[0].len == sizeof image && info.run_state == 2);
+    NV_CHECK_EQ_INT(info.slot[0].state, NV_LINK_SLOT_BOOTABLE);
+    NV_CHECK_EQ_INT(info.slot[1].state, NV_LINK_SLOT_EMPTY);
+    NV_CHECK_EQ_INT(info.boot_slot, 0);
 }
 
 /* Bad frames while the robot runs: each gets its error, the robot keeps ticking. */
@@ -259,15 +274,15 @@ static void test_bad_frames_while_running(void)
         uint8_t code = 0;
         size_t n = 0;
         switch (c) {
-        case 0: RAW(1, NV_LINK_INFO, 1, 4, 4); n = nv_cobs_encode(w, sizeof w, raw, 10); code = NV_LINK_E_TRUNCATED; break;
-        case 1: RAW(1, NV_LINK_INFO, 1, 300, 300); n = nv_cobs_encode(w, sizeof w, raw, 312); code = NV_LINK_E_OVERSIZE; break;
-        case 2: RAW(1, NV_LINK_INFO, 1, 0, 0); raw[9] ^= 1; n = nv_cobs_encode(w, sizeof w, raw, 12); code = NV_LINK_E_CRC; break;
-        case 3: RAW(2, NV_LINK_INFO, 0, 0, 0); n = nv_cobs_encode(w, sizeof w, raw, 12); code = NV_LINK_E_VERSION; break;
-        case 4: RAW(1, NV_LINK_INFO, 9, 0, 0); n = nv_cobs_encode(w, sizeof w, raw, 12); code = NV_LINK_E_SEQUENCE; break;
-        case 5: RAW(1, 0x33, 1, 0, 0); n = nv_cobs_encode(w, sizeof w, raw, 12); code = NV_LINK_E_COMMAND; break;
-        case 6: RAW(1, NV_LINK_INFO, 2, 3, 3); n = nv_cobs_encode(w, sizeof w, raw, 15); code = NV_LINK_E_PAYLOAD; break;
-        case 7: RAW(1, NV_LINK_INFO, 3, 2, 4); n = nv_cobs_encode(w, sizeof w, raw, 16); code = NV_LINK_E_LENGTH; break;
-        case 8: RAW(1, NV_LINK_INFO, 3, 0, 0); raw[0] = 'X'; n = nv_cobs_encode(w, sizeof w, raw, 12); code = NV_LINK_E_MAGIC; break;
+        case 0: RAW(NV_LINK_VERSION, NV_LINK_INFO, 1, 4, 4); n = nv_cobs_encode(w, sizeof w, raw, 10); code = NV_LINK_E_TRUNCATED; break;
+        case 1: RAW(NV_LINK_VERSION, NV_LINK_INFO, 1, 300, 300); n = nv_cobs_encode(w, sizeof w, raw, 312); code = NV_LINK_E_OVERSIZE; break;
+        case 2: RAW(NV_LINK_VERSION, NV_LINK_INFO, 1, 0, 0); raw[9] ^= 1; n = nv_cobs_encode(w, sizeof w, raw, 12); code = NV_LINK_E_CRC; break;
+        case 3: RAW(3, NV_LINK_INFO, 0, 0, 0); n = nv_cobs_encode(w, sizeof w, raw, 12); code = NV_LINK_E_VERSION; break;
+        case 4: RAW(NV_LINK_VERSION, NV_LINK_INFO, 9, 0, 0); n = nv_cobs_encode(w, sizeof w, raw, 12); code = NV_LINK_E_SEQUENCE; break;
+        case 5: RAW(NV_LINK_VERSION, 0x33, 1, 0, 0); n = nv_cobs_encode(w, sizeof w, raw, 12); code = NV_LINK_E_COMMAND; break;
+        case 6: RAW(NV_LINK_VERSION, NV_LINK_INFO, 2, 3, 3); n = nv_cobs_encode(w, sizeof w, raw, 15); code = NV_LINK_E_PAYLOAD; break;
+        case 7: RAW(NV_LINK_VERSION, NV_LINK_INFO, 3, 2, 4); n = nv_cobs_encode(w, sizeof w, raw, 16); code = NV_LINK_E_LENGTH; break;
+        case 8: RAW(NV_LINK_VERSION, NV_LINK_INFO, 3, 0, 0); raw[0] = 'X'; n = nv_cobs_encode(w, sizeof w, raw, 12); code = NV_LINK_E_MAGIC; break;
         }
         w[n++] = 0;
         int before = replies;
@@ -276,7 +291,7 @@ static void test_bad_frames_while_running(void)
         if (is_error(code)) right++;
         if (code == NV_LINK_E_VERSION) {
             const char *t = (const char *)last.payload + 2;
-            NV_CHECK(last.n > 2 && memcmp(t, "host speaks link protocol 2, this firmware speaks 1", 51) == 0);
+            NV_CHECK(last.n > 2 && memcmp(t, "host speaks link protocol 3, this firmware speaks 2", 51) == 0);
         }
     }
     NV_CHECK_EQ_INT(errors, 9);
@@ -303,9 +318,13 @@ static void test_bad_frames_while_running(void)
     request(NV_LINK_STOP, 3, NULL, 0);
     NV_CHECK_EQ_INT(last.cmd, NV_LINK_STOP | NV_LINK_REPLY);
     NV_CHECK(!robot.running);
+    /* an ESTOP out of order is still acted on and answered, and leaves the session alone */
     request(NV_LINK_ESTOP, 5, NULL, 0);
-    NV_CHECK(is_error(NV_LINK_E_SEQUENCE));
-    NV_CHECK_EQ_INT(robot.estops, 0);
+    NV_CHECK_EQ_INT(last.cmd, NV_LINK_ESTOP | NV_LINK_REPLY);
+    NV_CHECK_EQ_INT(last.seq, 5);
+    NV_CHECK_EQ_INT(robot.estops, 1);
+    request(NV_LINK_STATUS, 4, NULL, 0);
+    NV_CHECK_EQ_INT(last.cmd, NV_LINK_STATUS | NV_LINK_REPLY);
 
     /* a telemetry frame carries its own counter */
     const uint8_t *fr;
@@ -351,32 +370,46 @@ static void test_refused_activate_leaves_the_boot_slot(void)
     }
     request(NV_LINK_INFO, seq, NULL, 0);
     NV_CHECK_EQ_INT(upload_image(a, sizeof a), 0);
+    request(NV_LINK_ACTIVATE, ++seq, (const uint8_t[]){0}, 1);
+    NV_CHECK_EQ_INT(robot.activations, 1);
     request(NV_LINK_START, ++seq, NULL, 0);
     NV_CHECK(robot.running);
     NV_CHECK_EQ_INT(upload_image(b, sizeof b), 1);   /* allowed while running */
-    NV_CHECK_EQ_INT(nv_slots_pick(&slots, NV_SLOTS_NONE), 1);
-    uint8_t hdr0[20];
-    NV_CHECK(st_read(NULL, 0, hdr0, sizeof hdr0));
+    /* COMMIT did not make it the boot slot (the bug: it did, with ACTIVATE then refused) */
+    NV_CHECK_EQ_INT(nv_slots_pick(&slots, NV_SLOTS_NONE), 0);
+    uint8_t hdr1[20];
+    NV_CHECK(st_read(NULL, slots.slot_bytes, hdr1, sizeof hdr1));
     int asked = robot.busy_asked;
-    request(NV_LINK_ACTIVATE, ++seq, (const uint8_t[]){0}, 1);   /* a rollback to slot 0 */
+    request(NV_LINK_ACTIVATE, ++seq, (const uint8_t[]){1}, 1);
     NV_CHECK(is_error(NV_LINK_E_BUSY));
     NV_CHECK(last.n > 2 && strstr((const char *)last.payload + 2, "STOP") != NULL);
     NV_CHECK_EQ_INT(robot.busy_asked, asked + 1);
-    NV_CHECK_EQ_INT(robot.activations, 0);
-    /* nothing written: slot 0's header is as it was, and a reboot still picks slot 1 */
-    uint8_t now0[20];
-    NV_CHECK(st_read(NULL, 0, now0, sizeof now0));
-    NV_CHECK(memcmp(hdr0, now0, sizeof hdr0) == 0);
+    NV_CHECK_EQ_INT(robot.activations, 1);
+    /* nothing written: slot 1's header is as it was, and a reboot still picks slot 0 */
+    uint8_t now1[20];
+    NV_CHECK(st_read(NULL, slots.slot_bytes, now1, sizeof now1));
+    NV_CHECK(memcmp(hdr1, now1, sizeof hdr1) == 0);
     nv_storage_t st = {.ctx = NULL, .size = sizeof mem, .read = st_read, .write = st_write};
     nv_slots_t again;
     nv_slots_init(&again, &st, 1);
-    NV_CHECK_EQ_INT(nv_slots_pick(&again, NV_SLOTS_NONE), 1);
-    /* stopped, the same rollback goes through and sticks */
+    NV_CHECK_EQ_INT(nv_slots_pick(&again, NV_SLOTS_NONE), 0);
+    /* a second upload during the same run goes to slot 1 again, never to the running slot 0 */
+    static uint8_t slot0[sizeof mem / 2];
+    memcpy(slot0, mem, sizeof slot0);
+    NV_CHECK_EQ_INT(upload_image(a, sizeof a), 1);
+    NV_CHECK(memcmp(slot0, mem, sizeof slot0) == 0);
+    request(NV_LINK_INFO, ++seq, NULL, 0);
+    nv_link_info_t info;
+    NV_CHECK(nv_link_info_unpack(last.payload, last.n, &info));
+    NV_CHECK_EQ_INT(info.boot_slot, 0);
+    NV_CHECK_EQ_INT(info.slot[0].state, NV_LINK_SLOT_BOOTABLE);
+    NV_CHECK_EQ_INT(info.slot[1].state, NV_LINK_SLOT_STORED);
+    /* stopped, ACTIVATE of the stored slot goes through and sticks */
     request(NV_LINK_STOP, ++seq, NULL, 0);
-    request(NV_LINK_ACTIVATE, ++seq, (const uint8_t[]){0}, 1);
+    request(NV_LINK_ACTIVATE, ++seq, (const uint8_t[]){1}, 1);
     NV_CHECK_EQ_INT(last.cmd, NV_LINK_ACTIVATE | NV_LINK_REPLY);
     nv_slots_init(&again, &st, 1);
-    NV_CHECK_EQ_INT(nv_slots_pick(&again, NV_SLOTS_NONE), 0);
+    NV_CHECK_EQ_INT(nv_slots_pick(&again, NV_SLOTS_NONE), 1);
     /* STATUS is the application's command */
     request(NV_LINK_STATUS, ++seq, NULL, 0);
     NV_CHECK_EQ_INT(last.cmd, NV_LINK_STATUS | NV_LINK_REPLY);
@@ -399,8 +432,12 @@ static void test_activate_checks_the_gait_before_the_slot_becomes_the_boot_slot(
     }
     request(NV_LINK_INFO, seq, NULL, 0);
     NV_CHECK_EQ_INT(upload_image(a, sizeof a), 0);
+    request(NV_LINK_ACTIVATE, ++seq, (const uint8_t[]){0}, 1);
+    robot.loaded_slot = 0xFF;                          /* nothing runs */
     NV_CHECK_EQ_INT(upload_image(b, sizeof b), 1);
+    request(NV_LINK_ACTIVATE, ++seq, (const uint8_t[]){1}, 1);
     NV_CHECK_EQ_INT(nv_slots_pick(&slots, NV_SLOTS_NONE), 1);
+    robot.checks = robot.activations = 0;
     /* the app refuses slot 0's gait: an error with the app's text, storage byte for byte as
      * it was, the gait never taken, slot 1 still the boot slot after a reboot */
     static uint8_t before[sizeof mem];
@@ -453,8 +490,8 @@ static void test_slot_store_errors_carry_their_text(void)
     NV_CHECK(last.n > 2 && memcmp(last.payload + 2, nv_slots_strerror(NV_SLOTS_ERR_IO),
                                   strlen(nv_slots_strerror(NV_SLOTS_ERR_IO))) == 0);
     /* every slot store code has its own text */
-    for (int e = NV_SLOTS_OK; e <= NV_SLOTS_ERR_GEOMETRY; e++)
-        for (int f = e + 1; f <= NV_SLOTS_ERR_GEOMETRY; f++)
+    for (int e = NV_SLOTS_OK; e <= NV_SLOTS_ERR_IN_USE; e++)
+        for (int f = e + 1; f <= NV_SLOTS_ERR_IN_USE; f++)
             NV_CHECK(strcmp(nv_slots_strerror((nv_slots_err_t)e), nv_slots_strerror((nv_slots_err_t)f)) != 0);
     NV_CHECK(strstr(nv_slots_strerror(NV_SLOTS_ERR_STATE), "upload") != NULL);
 }
@@ -480,12 +517,89 @@ static void test_info_slot_crc_is_the_image_crc(void)
     NV_CHECK_EQ_INT(info.slot[0].crc, nv_crc32(0, g, sizeof g - 4));
     NV_CHECK_EQ_INT(info.slot[1].crc, nv_crc32(0, h, sizeof h - 4));
     NV_CHECK(info.slot[0].crc != info.slot[1].crc);
+    /* committed, never activated: stored, and no boot slot */
+    NV_CHECK_EQ_INT(info.slot[0].state, NV_LINK_SLOT_STORED);
+    NV_CHECK_EQ_INT(info.slot[1].state, NV_LINK_SLOT_STORED);
+    NV_CHECK_EQ_INT(info.boot_slot, NV_SLOTS_NONE);
     NV_CHECK(info.slot[0].crc != 0x2144DF1Cu);
     NV_CHECK_EQ_INT(nv_crc32(0, g, sizeof g), 0x2144DF1Cu);   /* what it used to report */
 }
 
+/* The retry rule. Bug: a request that reused the last accepted sequence number was taken for
+ * a retry whatever its command: INFO seq 0, STATUS seq 1, then ESTOP seq 1 was answered with
+ * the STATUS reply (0x8C) and the robot kept running. Two host programs on one port make this
+ * reachable. Now a retry is the same number with the same command and payload; ESTOP and
+ * STOP are acted on and answered whatever their number. */
+static void test_estop_with_a_reused_sequence_number_stops(void)
+{
+    setup();
+    request(NV_LINK_INFO, 0, NULL, 0);
+    request(NV_LINK_START, 1, NULL, 0);
+    request(NV_LINK_STATUS, 2, NULL, 0);
+    NV_CHECK_EQ_INT(last.cmd, NV_LINK_STATUS | NV_LINK_REPLY);
+    NV_CHECK(robot.running);
+    uint32_t t0 = robot.ticks;
+    request(NV_LINK_ESTOP, 2, NULL, 0);                 /* another program, the same number */
+    NV_CHECK_EQ_INT(last.cmd, NV_LINK_ESTOP | NV_LINK_REPLY);
+    NV_CHECK_EQ_INT(last.seq, 2);
+    NV_CHECK_EQ_INT(robot.estops, 1);
+    NV_CHECK(!robot.running);
+    uint32_t t1 = robot.ticks;
+    request(NV_LINK_STATUS, 3, NULL, 0);
+    NV_CHECK_EQ_INT(robot.ticks, t1);                   /* the ticks stopped advancing */
+    NV_CHECK(t1 >= t0);
+    /* the exact sequence: INFO 0, STATUS 1, ESTOP 1 */
+    setup();
+    request(NV_LINK_START, 0, NULL, 0);
+    request(NV_LINK_INFO, 0, NULL, 0);
+    request(NV_LINK_STATUS, 1, NULL, 0);
+    request(NV_LINK_ESTOP, 1, NULL, 0);
+    NV_CHECK_EQ_INT(last.cmd, NV_LINK_ESTOP | NV_LINK_REPLY);
+    NV_CHECK(!robot.running);
+    NV_CHECK_EQ_INT(robot.estops, 1);
+    /* a real retry of STATUS still gets its reply again, the session was left as it was */
+    request(NV_LINK_STATUS, 1, NULL, 0);
+    NV_CHECK_EQ_INT(last.cmd, NV_LINK_STATUS | NV_LINK_REPLY);
+    NV_CHECK_EQ_INT(srv.count.repeats, 1);
+    /* STOP too, with no session at all (the board rebooted) and with a skipped number */
+    setup();
+    request(NV_LINK_START, 0, NULL, 0);
+    nv_link_session_init(&srv.session);
+    request(NV_LINK_STOP, 77, NULL, 0);
+    NV_CHECK_EQ_INT(last.cmd, NV_LINK_STOP | NV_LINK_REPLY);
+    NV_CHECK(!robot.running);
+    NV_CHECK_EQ_INT(robot.stops, 1);
+    /* any other command with a reused number is refused, saying so, and not acted on */
+    setup();
+    request(NV_LINK_INFO, 0, NULL, 0);
+    request(NV_LINK_STATUS, 1, NULL, 0);
+    request(NV_LINK_START, 1, NULL, 0);
+    NV_CHECK(is_error(NV_LINK_E_SEQUENCE));
+    NV_CHECK(strstr((const char *)last.payload + 2, "reused") != NULL);
+    NV_CHECK(strstr((const char *)last.payload + 2, "expected 2") != NULL);
+    NV_CHECK_EQ_INT(robot.starts, 0);
+    /* the same command with another payload is another request too */
+    uint8_t p[12] = {0};
+    nv_le32(p, 10);
+    request(NV_LINK_UPLOAD_BEGIN, 2, p, 8);
+    NV_CHECK_EQ_INT(last.cmd, NV_LINK_UPLOAD_BEGIN | NV_LINK_REPLY);
+    nv_le32(p, 0);
+    memcpy(p + 4, "NVGI", 4);
+    request(NV_LINK_UPLOAD_CHUNK, 3, p, 8);
+    NV_CHECK_EQ_INT(nv_rd32(last.payload), 4);
+    nv_le32(p, 4);
+    request(NV_LINK_UPLOAD_CHUNK, 3, p, 8);             /* next chunk, old number */
+    NV_CHECK(is_error(NV_LINK_E_SEQUENCE));
+    NV_CHECK_EQ_INT(slots.w_done, 4);                   /* not written */
+    nv_le32(p, 0);
+    request(NV_LINK_UPLOAD_CHUNK, 3, p, 8);             /* the real retry */
+    NV_CHECK_EQ_INT(last.cmd, NV_LINK_UPLOAD_CHUNK | NV_LINK_REPLY);
+    NV_CHECK_EQ_INT(slots.w_done, 4);
+}
+
 int main(void)
 {
+    test_estop_with_a_reused_sequence_number_stops();
     test_upload();
     test_refused_activate_leaves_the_boot_slot();
     test_activate_checks_the_gait_before_the_slot_becomes_the_boot_slot();
