@@ -635,3 +635,85 @@ def test_telemetry_shows_what_the_firmware_reads_of_the_imu(firmware, tmp_path, 
     assert len({r["raw_deg16"][0] for r in imu}) > 1                # the pitch moves
     assert imu[0]["pitch_deg"] == imu[0]["raw_deg16"][0] / 16
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _wild_gait(body: str, *, limit_rad: float = 3.0, gain: float = 50.0) -> bytes:
+    """demo_gait with joint limits of +-limit_rad and gain `gain`: every joint target slams
+    into +-3 rad, far outside the manifest's limits. Only the servo map's tick limits, which
+    the firmware checks against the servo model and the gait and the host against the
+    manifest, keep the goals inside the body's range."""
+    from nervo.host.gait_image import GaitImage
+
+    g = GaitImage.from_bytes(demo_gait(body))
+    nj = g.n_joints
+    return GaitImage(body_name=g.body_name, servo_ids=list(g.servo_ids),
+                     n_terminals=g.n_terminals, step_us=g.step_us, tau_s=list(g.tau_s),
+                     T_s=list(g.T_s), w=[list(r) for r in g.w], b=g.b, u0=g.u0,
+                     joint_lo_rad=[-limit_rad] * nj, joint_hi_rad=[limit_rad] * nj,
+                     joint_gain=[gain] * nj, consts=list(g.consts)).to_bytes()
+
+
+def test_bug_a_hand_widened_servo_map_drove_a_joint_past_the_manifest(firmware, tmp_path, capsys):
+    """Bug: a servo map's tick limits were only checked to fit 16 bits, on both sides. `nervo
+    servo-map set --from-manifest quadruped_xl330 --file map_wide.json` with hip_fl
+    -30000..30000 was accepted, and a gait at +-3 rad drove servo 1 to tick 4004 (+3.0 rad),
+    where the manifest's limit is 3026 (+1.5 rad). Now the host refuses a map wider than the
+    manifest, the firmware refuses one outside the servo model's range or the gait's joint
+    limits (naming the joint), and no goal on the bus leaves the manifest's limits."""
+    import struct
+
+    from nervo.host.servo_map_cli import ServoMap
+
+    body = "quadruped_xl330"
+    h = Host(body, tmp_path, firmware)
+    try:
+        h.ser.close()
+        # the host refuses both widened maps before sending anything, naming the joint
+        for lo, hi, why in ((-30000, 30000, "range 0..4095"), (0, 4095, "wider than the manifest")):
+            wide = tmp_path / f"map_wide_{lo}.json"
+            wide.write_text(json.dumps({"joints": {"hip_fl": {"min_ticks": lo, "max_ticks": hi}}}))
+            rc = main(["servo-map", "set", "--port", h.path, "--from-manifest", body,
+                       "--file", str(wide)])
+            err = capsys.readouterr().err
+            assert rc != 0 and "hip_fl" in err and why in err, err
+            assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+        assert main(["servo-map", "set", "--port", h.path, "--from-manifest", body, "--json"]) == 0
+        capsys.readouterr()
+        h.ser = link.open_serial(h.path)
+        h.client = link.LinkClient(h.ser, timeout_s=2.0, retries=3)
+        honest = h.client.servo_map_get()
+
+        # the gait at +-3 rad with gain 50, uploaded and activated over the link
+        slot, _ = h.client.upload(_wild_gait(body))
+        h.client.activate(slot)
+
+        # the same widened maps sent raw, bypassing the host: the firmware refuses them
+        m = ServoMap.unpack(honest)
+        for lo, hi, why in ((-30000, 30000, "range 0..4095"),
+                            (0, 4095, "outside the gait's joint limits")):
+            m.joints[0].min_ticks, m.joints[0].max_ticks = lo, hi
+            raw = m.pack() if lo >= 0 else (honest[:20 + 8] + struct.pack("<hh", lo, hi)
+                                            + honest[20 + 12:])
+            with pytest.raises(link.RemoteError) as e:
+                h.client.servo_map_set(raw)
+            assert e.value.code == link.Err.PAYLOAD and why in e.value.text, e.value.text
+            assert "joint 0" in e.value.text and "servo ID 1" in e.value.text, e.value.text
+        assert h.client.servo_map_get() == honest
+
+        h.client.start()
+        h.wait_status(lambda s: s.run_state == RUNNING, "the soft start to end (RUNNING)")
+        h.wait_sim(h.after(1.5), "1.5 s of the wild gait")
+        h.client.stop()
+    finally:
+        assert h.close() == 0
+
+    man, fields = load_map_body(body)
+    limits = {j.servo_id: (j.min_ticks, j.max_ticks) for j in from_manifest(man, fields).joints}
+    goals = sync_writes_in_log(h.log_path, ADDR_GOAL_POSITION)
+    assert len(goals) > 8 * 100
+    outside = [(t, i, g) for t, i, g in goals if not limits[i][0] <= g <= limits[i][1]]
+    assert not outside, f"goals outside the manifest's limits: {outside[:5]}"
+    # the gait does push every joint to its limits: the test would see a wider map
+    for sid, (lo, hi) in limits.items():
+        mine = [g for _, i, g in goals if i == sid]
+        assert max(mine) >= hi - 2 or min(mine) <= lo + 2, (sid, min(mine), max(mine), lo, hi)

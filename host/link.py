@@ -27,7 +27,8 @@ from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
 MAGIC = b"NL"
-VERSION = 1
+VERSION = 2   # 2: the retry rule compares a CRC of the request; INFO has the boot slot,
+              # each slot's state and the running gait's CRC (docs/host_link.md)
 HEADER_BYTES = 8
 CRC_BYTES = 4
 MAX_PAYLOAD = 256
@@ -261,17 +262,28 @@ def error_payload(req_cmd: int, code: int, text: str | None = None) -> bytes:
 
 # --- payloads -----------------------------------------------------------------------------
 
+SLOT_EMPTY, SLOT_STORED, SLOT_BOOTABLE = 0, 1, 2   # nv_link_slot_state
+SLOT_STATES = ("empty", "stored", "bootable")
+
+
 @dataclass
 class SlotInfo:
     valid: bool = False
     seq: int = 0
     len: int = 0
     crc: int = 0    # the image's own CRC-32, its last 4 bytes: names the gait in the slot
+    # SLOT_STORED: committed by an upload, never activated (boot never takes it);
+    # SLOT_BOOTABLE: activated at some time. A valid slot given without a state is bootable.
+    state: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.state is None:
+            self.state = SLOT_BOOTABLE if self.valid else SLOT_EMPTY
 
 
 @dataclass
 class Info:
-    """INFO reply (docs/host_link.md): 44 bytes + the board name."""
+    """INFO reply (docs/host_link.md): 49 bytes + the board name (protocol 2)."""
 
     link_version: int = VERSION
     fw_major: int = 0
@@ -287,6 +299,10 @@ class Info:
     max_chunk: int = MAX_CHUNK
     max_payload: int = MAX_PAYLOAD
     board: str = ""
+    boot_slot: int = 0xFF          # the slot a reset boots (0xFF: none)
+    active_crc: int = 0            # the running gait's own CRC-32 (0: none loaded)
+
+    FIXED = 49
 
     RUN_STATES = ("idle", "soft start", "running", "stopped", "e-stopped")
 
@@ -294,15 +310,20 @@ class Info:
     def unpack(cls, p: bytes) -> "Info":
         # bytes after the board name are ignored: room for a later firmware to append fields
         # without a new link protocol version (docs/host_link.md "INFO reply")
-        if len(p) < 44 or p[43] > 16 or len(p) < 44 + p[43]:
-            raise ValueError(f"INFO payload of {len(p)} bytes is shorter than 44 + board name length")
+        n = cls.FIXED
+        if len(p) < n or p[n - 1] > 16 or len(p) < n + p[n - 1]:
+            raise ValueError(f"INFO payload of {len(p)} bytes is shorter than {n} + board name "
+                             "length")
         slots = []
         for k in range(2):
-            valid, seq, ln, crc = struct.unpack_from("<BIII", p, 13 + 13 * k)
-            slots.append(SlotInfo(bool(valid), seq, ln, crc))
+            state, seq, ln, crc = struct.unpack_from("<BIII", p, 13 + 13 * k)
+            if state > SLOT_BOOTABLE:
+                raise ValueError(f"INFO: slot {k} has state {state}, not 0..2")
+            slots.append(SlotInfo(state != SLOT_EMPTY, seq, ln, crc, state))
         return cls(p[0], p[1], p[2], p[3], p[4], p[5], p[6], struct.unpack_from("<I", p, 7)[0],
                    p[11], p[12], slots, *struct.unpack_from("<HH", p, 39),
-                   p[44:44 + p[43]].decode("ascii", "replace"))
+                   p[n:n + p[n - 1]].decode("ascii", "replace"), p[43],
+                   struct.unpack_from("<I", p, 44)[0])
 
     def pack(self) -> bytes:
         board = self.board.encode("ascii")[:16]
@@ -310,8 +331,10 @@ class Info:
                      self.run_state, self.stop_reason, self.active_slot])
         out += struct.pack("<IBB", self.body_name_hash, self.n_joints, self.n_terminals)
         for s in self.slots[:2]:
-            out += struct.pack("<BIII", int(s.valid), s.seq, s.len, s.crc)
-        return out + struct.pack("<HHB", self.max_chunk, self.max_payload, len(board)) + board
+            out += struct.pack("<BIII", s.state if s.valid else SLOT_EMPTY, s.seq, s.len, s.crc)
+        out += struct.pack("<HHBI", self.max_chunk, self.max_payload, self.boot_slot,
+                           self.active_crc)
+        return out + bytes([len(board)]) + board
 
 
 @dataclass
@@ -357,6 +380,11 @@ class LinkTimeout(Exception):
     """No reply after every retry."""
 
 
+class PortError(Exception):
+    """The serial port failed under a request: its other end went away (the board was
+    unplugged or reset, a pty closed) or another program took it. The text says which."""
+
+
 def _cmd_name(c: int) -> str:
     return Cmd(c).name if c in Cmd._value2member_map_ else f"command 0x{c:02X}"
 
@@ -372,10 +400,26 @@ class Port(Protocol):
 
 
 def open_serial(port: str, baud: int = 115200, timeout_s: float = 0.05):
-    """A pyserial port for LinkClient (USB CDC ignores the baud rate)."""
+    """A pyserial port for LinkClient (USB CDC ignores the baud rate), opened exclusively on
+    POSIX (pyserial's exclusive=True: an flock on the device), so a second program on the same
+    port is refused at open instead of stealing replies (docs/host_link.md)."""
+    import os
+
     import serial  # pyserial, imported here so the codec needs nothing
 
-    return serial.Serial(port, baudrate=baud, timeout=timeout_s)
+    kw = {"exclusive": True} if os.name == "posix" else {}
+    return serial.Serial(port, baudrate=baud, timeout=timeout_s, **kw)
+
+
+def port_failure_text(exc: BaseException, doing: str) -> str:
+    """The one line for a port that failed under a request (pyserial's SerialException is an
+    OSError)."""
+    text = str(exc) or type(exc).__name__
+    if "readiness to read but returned no data" in text or "disconnected" in text.lower():
+        why = "its other end went away (board unplugged or reset, or another program on the port)"
+    else:
+        why = text
+    return f"the serial port failed while {doing}: {why}"
 
 
 # Error codes the firmware's decoder gives a frame it could not read (docs/host_link.md "How a
@@ -423,13 +467,22 @@ class LinkClient:
         so asking for 256 made every reply wait the whole timeout: ask for in_waiting (at least
         1, which returns as soon as a byte comes). A port without in_waiting (see Port) returns
         what it has, so it is asked for a whole frame's worth."""
-        if not hasattr(self.port, "in_waiting"):
-            return self.port.read(MAX_WIRE)
         try:
-            waiting = self.port.in_waiting or 1
-        except OSError:
-            waiting = 1
-        return self.port.read(waiting)
+            if not hasattr(self.port, "in_waiting"):
+                return self.port.read(MAX_WIRE)
+            try:
+                waiting = self.port.in_waiting or 1
+            except OSError:
+                waiting = 1
+            return self.port.read(waiting)
+        except OSError as exc:   # pyserial's SerialException is an OSError
+            raise PortError(port_failure_text(exc, "reading a reply")) from None
+
+    def _write(self, data: bytes) -> None:
+        try:
+            self.port.write(data)
+        except OSError as exc:
+            raise PortError(port_failure_text(exc, "sending a request")) from None
 
     def _pump(self) -> bool:
         """One read into the queue; False if nothing came."""
@@ -460,7 +513,7 @@ class LinkClient:
         tries = line_tries = 0
         while tries <= self.retries:
             tries += 1
-            self.port.write(wire)
+            self._write(wire)
             deadline = self.clock() + self.timeout_s
             resend = False
             while not resend:
@@ -560,6 +613,11 @@ class LinkClient:
 
     def set_telemetry(self, period_ms: int) -> None:
         self.request(Cmd.TELEMETRY, struct.pack("<H", period_ms))
+
+    def read_frames(self) -> list:
+        """One read of what the port holds, decoded (Frame and Refused); PortError if the port
+        failed. For streams read outside a request (telemetry)."""
+        return self.decoder.feed(self._read_some())
 
     def read_telemetry(self, duration_s: float) -> list[bytes]:
         """Collect TELEMETRY_DATA payloads for duration_s (after set_telemetry(period_ms)),

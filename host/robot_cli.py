@@ -148,7 +148,7 @@ def plot_telemetry(records: list[dict], path: str) -> None:
 def stream_telemetry(robot: robot_port.Robot, *, seconds: float, period_ms: int,
                      emit, clock=time.monotonic) -> list[dict]:
     """Start the stream, hand each record to emit(rec) for `seconds`, stop the stream."""
-    client, ser = robot.client, robot.serial
+    client = robot.client
     client.set_telemetry(period_ms)
     records: list[dict] = []
     bad = 0
@@ -171,8 +171,7 @@ def stream_telemetry(robot: robot_port.Robot, *, seconds: float, period_ms: int,
     end = clock() + seconds
     try:
         while clock() < end:
-            waiting = getattr(ser, "in_waiting", 0) or 1
-            for ev in client.decoder.feed(ser.read(waiting)):
+            for ev in client.read_frames():
                 if isinstance(ev, link.Frame) and ev.cmd == link.Cmd.TELEMETRY_DATA:
                     take(ev.payload)
     except KeyboardInterrupt:
@@ -180,7 +179,7 @@ def stream_telemetry(robot: robot_port.Robot, *, seconds: float, period_ms: int,
     finally:
         try:
             client.set_telemetry(0)
-        except (link.LinkTimeout, link.RemoteError):
+        except (link.LinkTimeout, link.RemoteError, link.PortError):
             robot_port.warn("could not stop the telemetry stream; it stops when the board resets")
     for p in client.telemetry:      # records that arrived while the stream was stopped
         take(p)
@@ -192,12 +191,19 @@ def _print_info(d: dict) -> None:
     body = d["body"] or ("none loaded" if d["body_hash"] == "0x00000000" else "not in bodies/")
     print(f"board {d['board']}, firmware {d['firmware']}, link protocol {d['link_version']}")
     print(f"state {d['run_state']} (last stop: {d['stop_reason']})")
-    print(f"gait: body {body} (hash {d['body_hash']}), {d['joints']} joints, "
-          f"{d['terminals']} sensor terminals, active slot {d['active_slot']}")
+    if d["active_slot"] is None:
+        print("running gait: none loaded")
+    else:
+        print(f"running gait: from slot {d['active_slot']}, CRC-32 {d['active_crc32']}, body "
+              f"{body} (hash {d['body_hash']}), {d['joints']} joints, {d['terminals']} sensor "
+              "terminals")
+    print(f"boot gait: {'none' if d['boot_slot'] is None else 'slot ' + str(d['boot_slot'])}")
     for s in d["slots"]:
         if s["valid"]:
+            what = {"stored": "stored, not activated (a reset does not boot it)",
+                    "bootable": "activated"}.get(s["state"], s["state"])
             print(f"  slot {s['slot']}: sequence {s['sequence']}, {s['bytes']} bytes, "
-                  f"CRC-32 {s['crc32']}")
+                  f"CRC-32 {s['crc32']}, {what}")
         else:
             print(f"  slot {s['slot']}: empty")
 
@@ -226,10 +232,8 @@ def cmd_robot(args) -> int:
             try:
                 getattr(robot.client, method)()
                 info = robot.client.info()
-            except link.RemoteError as exc:
-                raise CliError(f"{robot_port.remote_error_text(exc)}") from None
-            except link.LinkTimeout:
-                raise CliError(robot_port.no_answer_text(args.port, args.baud, name)) from None
+            except (link.RemoteError, link.LinkTimeout, link.PortError) as exc:
+                raise CliError(robot_port.link_failure(exc, args.port, args.baud, name)) from None
             d = robot_port.info_dict(info)
             if args.json:
                 print(json.dumps({"command": action, "run_state": d["run_state"],
@@ -252,10 +256,9 @@ def cmd_robot(args) -> int:
         try:
             records = stream_telemetry(robot, seconds=args.seconds, period_ms=args.period_ms,
                                        emit=emit)
-        except link.RemoteError as exc:
-            raise CliError(robot_port.remote_error_text(exc)) from None
-        except link.LinkTimeout:
-            raise CliError(robot_port.no_answer_text(args.port, args.baud, "TELEMETRY")) from None
+        except (link.RemoteError, link.LinkTimeout, link.PortError) as exc:
+            raise CliError(robot_port.link_failure(exc, args.port, args.baud,
+                                                   "TELEMETRY")) from None
         if not records:
             robot_port.warn(f"no telemetry in {args.seconds:g} s: the firmware sends samples "
                             "while a gait is loaded; is one uploaded (nervo upload)?")
@@ -283,13 +286,13 @@ def _estop(args) -> int:
         except link.LinkTimeout:
             raise CliError(f"{robot_port.no_answer_text(args.port, args.baud, 'ESTOP')}. If the "
                            "robot moves, cut its servo power now") from None
-        except link.RemoteError as exc:
-            raise CliError(f"{robot_port.remote_error_text(exc)}. If the robot moves, cut its "
-                           "servo power now") from None
+        except (link.RemoteError, link.PortError) as exc:
+            raise CliError(f"{robot_port.link_failure(exc, args.port, args.baud, 'ESTOP')}. If "
+                           "the robot moves, cut its servo power now") from None
         try:
             d = robot_port.info_dict(client.info())
             state = d["run_state"]
-        except (link.LinkTimeout, link.RemoteError, ValueError):
+        except (link.LinkTimeout, link.RemoteError, link.PortError, ValueError):
             state = "unknown (INFO failed after ESTOP)"
         if args.json:
             print(json.dumps({"command": "estop", "run_state": state}))

@@ -29,6 +29,47 @@ def _available_ports() -> list[str]:
         return []
 
 
+def port_holders(port: str) -> list[str]:
+    """The processes that have `port` open, as "pid N (command)", where /proc tells (Linux);
+    empty elsewhere or when nothing can be read. This process is left out."""
+    import os
+
+    try:
+        target = os.path.realpath(port)
+        pids = [d for d in os.listdir("/proc") if d.isdigit()]
+    except OSError:
+        return []
+    out = []
+    for pid in pids:
+        if int(pid) == os.getpid():
+            continue
+        try:
+            fds = os.listdir(f"/proc/{pid}/fd")
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                if os.readlink(f"/proc/{pid}/fd/{fd}") != target:
+                    continue
+            except OSError:
+                continue
+            try:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    cmd = f.read().replace(b"\0", b" ").decode("utf-8", "replace").strip()
+            except OSError:
+                cmd = ""
+            out.append(f"pid {pid} ({cmd[:60] or '?'})")
+            break
+    return out
+
+
+def _busy_text(port: str) -> str:
+    holders = port_holders(port)
+    who = (f"{', '.join(holders)} holds it" if holders else
+           "another program holds it (a serial monitor, the Arduino IDE, another nervo)")
+    return f"{port} is busy: {who}. Close it and try again"
+
+
 def port_open_error(port: str, exc: BaseException) -> str:
     """The user's message for a failure to open `port` (pyserial's SerialException/OSError)."""
     code = getattr(exc, "errno", None)
@@ -42,9 +83,9 @@ def port_open_error(port: str, exc: BaseException) -> str:
         return (f"permission denied on {port}: your user may not open serial ports. On Linux add "
                 "yourself to the dialout group (sudo usermod -aG dialout $USER), then log out "
                 "and in again")
-    if code == errno.EBUSY or "busy" in text.lower():
-        return (f"{port} is busy: another program holds it (a serial monitor, the Arduino IDE, "
-                "another nervo). Close it and try again")
+    if (code in (errno.EBUSY, errno.EAGAIN, errno.EWOULDBLOCK) or "busy" in text.lower()
+            or "exclusively lock" in text):
+        return _busy_text(port)
     if "Inappropriate ioctl" in text or code == errno.ENOTTY:
         return f"{port} is not a serial port: give the board's port with --port"
     return f"cannot open {port}: {text}"
@@ -74,7 +115,8 @@ def remote_error_text(exc: link.RemoteError) -> str:
         link.Err.VERSION: "install the nervo that matches the firmware, or flash the firmware "
                           "of this nervo",
         link.Err.BUSY: "stop the robot first: nervo robot stop --port PORT",
-        link.Err.SEQUENCE: "the board restarted during the session: run the command again",
+        link.Err.SEQUENCE: "the board restarted during the session, or another program talks "
+                           "on the same port: run the command again",
         link.Err.STORAGE: "the board's storage failed: try again; if it repeats, the storage "
                           "may be worn",
         link.Err.IMAGE: "the gait was refused by the firmware's checks: rebuild it with nervo "
@@ -108,6 +150,9 @@ def connect(port: str, baud: int = DEFAULT_BAUD, *, timeout_s: float = 1.0, retr
     client = link.LinkClient(ser, timeout_s=timeout_s, retries=retries)
     try:
         info = client.info()
+    except link.PortError as exc:
+        _close(ser)
+        raise CliError(f"{port}: {exc}") from None
     except link.LinkTimeout:
         _close(ser)
         # A firmware of another protocol version answers in its own version, which this
@@ -181,14 +226,27 @@ def info_dict(info: link.Info) -> dict:
         "run_state": state,
         "stop_reason": STOP_REASONS.get(info.stop_reason, f"reason {info.stop_reason}"),
         "active_slot": None if info.active_slot == 0xFF else info.active_slot,
+        "active_crc32": f"0x{info.active_crc:08X}" if info.active_slot != 0xFF else None,
+        "boot_slot": None if info.boot_slot == 0xFF else info.boot_slot,
         "body_hash": f"0x{info.body_name_hash:08X}",
         "body": body_name_for_hash(info.body_name_hash) if info.body_name_hash else None,
         "joints": info.n_joints,
         "terminals": info.n_terminals,
-        "slots": [{"slot": k, "valid": s.valid, "sequence": s.seq, "bytes": s.len,
-                   "crc32": f"0x{s.crc:08X}"} for k, s in enumerate(info.slots)],
+        "slots": [{"slot": k, "valid": s.valid, "state": link.SLOT_STATES[s.state],
+                   "sequence": s.seq, "bytes": s.len, "crc32": f"0x{s.crc:08X}"}
+                  for k, s in enumerate(info.slots)],
         "max_chunk": info.max_chunk,
     }
+
+
+def link_failure(exc: BaseException, port: str, baud: int, what: str) -> str:
+    """The user's one line for a request that failed: an error reply, no reply, or a port
+    that failed under it (link.PortError)."""
+    if isinstance(exc, link.RemoteError):
+        return remote_error_text(exc)
+    if isinstance(exc, link.PortError):
+        return f"{port}: {exc}"
+    return no_answer_text(port, baud, what)
 
 
 def warn(text: str) -> None:

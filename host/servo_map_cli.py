@@ -41,17 +41,18 @@ class Model:
     protocol: int
     ticks_per_rad: float     # position ticks per radian (ROBOTIS e-manual)
     center_ticks: int        # the middle of the position range: the default zero offset
+    max_ticks: int           # Goal Position range 0..max_ticks in position control mode
 
 
 _X_TICKS = 4096 / (2 * math.pi)            # X series: 4096 ticks a turn
 _AX_TICKS = 1024 / math.radians(300)       # AX-12A: 1024 ticks over 300 degrees
 MODELS = {m.number: m for m in (
-    Model(1020, "XM430-W350", 2, _X_TICKS, 2048),
-    Model(1030, "XM430-W210", 2, _X_TICKS, 2048),
-    Model(1060, "XL430-W250", 2, _X_TICKS, 2048),
-    Model(1190, "XL330-M077", 2, _X_TICKS, 2048),
-    Model(1200, "XL330-M288", 2, _X_TICKS, 2048),
-    Model(12, "AX-12A", 1, _AX_TICKS, 512),
+    Model(1020, "XM430-W350", 2, _X_TICKS, 2048, 4095),
+    Model(1030, "XM430-W210", 2, _X_TICKS, 2048, 4095),
+    Model(1060, "XL430-W250", 2, _X_TICKS, 2048, 4095),
+    Model(1190, "XL330-M077", 2, _X_TICKS, 2048, 4095),
+    Model(1200, "XL330-M288", 2, _X_TICKS, 2048, 4095),
+    Model(12, "AX-12A", 1, _AX_TICKS, 512, 1023),
 )}
 
 # Defaults of a map derived from a manifest (docs/servo_map.md says why each).
@@ -135,6 +136,9 @@ class ServoMap:
             if not j.min_ticks < j.max_ticks:
                 raise ServoMapError(f"{where}: min_ticks {j.min_ticks} must be below max_ticks "
                                     f"{j.max_ticks}")
+            if j.min_ticks < 0 or j.max_ticks > m.max_ticks:
+                raise ServoMapError(f"{where}: tick limits {j.min_ticks}..{j.max_ticks} lie "
+                                    f"outside the {m.name}'s range 0..{m.max_ticks}")
         j0 = self.joints[0]
         if any((j.protocol, j.baud_bps) != (j0.protocol, j0.baud_bps) for j in self.joints):
             raise ServoMapError("all joints must share one protocol and baud rate: the loop "
@@ -326,6 +330,28 @@ def from_manifest(manifest, overrides: dict | None = None) -> ServoMap:
     return m
 
 
+def check_within_manifest(m: ServoMap, manifest) -> None:
+    """ServoMapError unless every joint's tick limits lie inside the manifest's joint limits
+    (lo_rad..hi_rad in the joint's own model, zero and direction, rounded outward as
+    from_manifest derives them): the firmware clamps every goal to the map's ticks, so a map
+    wider than the manifest would let a gait drive a joint past what the body allows."""
+    for k, j in enumerate(m.joints):
+        mdl = MODELS.get(j.model)
+        if mdl is None or k >= len(manifest.joint_lo_rad):
+            continue
+        lo_rad, hi_rad = manifest.joint_lo_rad[k], manifest.joint_hi_rad[k]
+        a = j.zero_ticks + j.direction * lo_rad * mdl.ticks_per_rad
+        b = j.zero_ticks + j.direction * hi_rad * mdl.ticks_per_rad
+        lo, hi = math.floor(min(a, b)), math.ceil(max(a, b))
+        if j.min_ticks < lo or j.max_ticks > hi:
+            name = j.name or manifest.joint_names[k]
+            raise ServoMapError(
+                f"joint {k} ({name}): tick limits {j.min_ticks}..{j.max_ticks} are wider than "
+                f"the manifest's joint limits {lo_rad:g}..{hi_rad:g} rad, {lo}..{hi} ticks: "
+                "give limits inside them, or widen the joint in the manifest (and evolve the "
+                "gait for it)")
+
+
 def _given_tick_fields(over: dict, names) -> list[set]:
     given = [set() for _ in names]
     joints = over.get("joints") if isinstance(over, dict) else None
@@ -408,8 +434,12 @@ def build_map(args) -> ServoMap:
                 # a servo body's manifest names every joint's servo: take it as written,
                 # then let the file override it
                 m = from_manifest(manifest, servo_fields)
-                return from_dict(overrides, m, args.file) if overrides else m
-            return from_manifest(manifest, overrides)
+                m = from_dict(overrides, m, args.file) if overrides else m
+            else:
+                m = from_manifest(manifest, overrides)
+            m.check()
+            check_within_manifest(m, manifest)
+            return m
         m = from_dict(overrides, None, args.file)
         m.check()
         return m
@@ -438,9 +468,9 @@ def cmd_servo_map(args) -> int:
                 raise CliError("no servo map on the board yet: set one with nervo servo-map set "
                                f"--port {args.port} --from-manifest BODY") from None
             raise CliError(robot_port.remote_error_text(exc)) from None
-        except link.LinkTimeout:
-            raise CliError(robot_port.no_answer_text(
-                args.port, args.baud, "SERVO_MAP_SET" if new else "SERVO_MAP_GET")) from None
+        except (link.LinkTimeout, link.PortError) as exc:
+            raise CliError(robot_port.link_failure(
+                exc, args.port, args.baud, "SERVO_MAP_SET" if new else "SERVO_MAP_GET")) from None
         try:
             got = ServoMap.unpack(back)
         except ServoMapError as exc:

@@ -6,11 +6,13 @@ Order, so that nothing is lost on a failure:
      GaitImage.verify); a corrupt file is refused before a byte is sent;
   2. INFO: the link version and the robot's body signature; a gait for another body is refused;
   3. UPLOAD_BEGIN, UPLOAD_CHUNK (each acknowledged with the next offset; a lost frame or reply
-     is sent again with the same sequence number, which the firmware answers without writing
-     twice, docs/host_link.md), UPLOAD_COMMIT: the firmware writes the idle slot, verifies it,
-     and only then seals it;
-  4. ACTIVATE that slot, and INFO again to show what runs now.
-Until COMMIT succeeds the previous gait's slot is untouched, so any failure leaves it active.
+     is sent again with the same sequence number and the same bytes, which the firmware answers
+     without writing twice, docs/host_link.md), UPLOAD_COMMIT: the firmware writes the slot
+     that is neither the running gait's nor the boot slot, verifies it, and seals it as stored;
+  4. ACTIVATE that slot (only ACTIVATE changes the boot gait; refused while the robot moves),
+     and INFO again to show what runs now.
+The upload never writes the running gait's slot or the boot slot (docs/storage.md), so a
+failure at any step leaves the running gait running and the boot gait as it was.
 """
 from __future__ import annotations
 
@@ -22,12 +24,22 @@ import zlib
 from nervo.host import link, robot_port
 
 
-def _previous_text(info: link.Info) -> str:
+def _boot_text(info: link.Info) -> str:
+    return ("no slot is the boot gait" if info.boot_slot == 0xFF
+            else f"slot {info.boot_slot} stays the boot gait")
+
+
+def _running_text(info: link.Info) -> str:
     if info.active_slot == 0xFF:
-        return "the robot had no gait loaded and still has none"
-    s = info.slots[info.active_slot] if info.active_slot < 2 else None
-    seq = f", sequence {s.seq}" if s else ""
-    return f"nothing is lost: the previous gait (slot {info.active_slot}{seq}) stays active"
+        return "the robot has no gait loaded"
+    return (f"the running gait (slot {info.active_slot}, CRC-32 0x{info.active_crc:08X}) keeps "
+            "running")
+
+
+def _previous_text(info: link.Info) -> str:
+    """What a failed upload left as it was: the firmware never writes the running gait's slot
+    nor the boot slot during an upload (docs/storage.md), so this holds whatever failed."""
+    return f"nothing is lost: {_running_text(info)}, and {_boot_text(info)}"
 
 
 def _body_text(name: str | None, h: int, joints: int, terminals: int) -> str:
@@ -81,8 +93,8 @@ def upload(robot: robot_port.Robot, data: bytes, *, progress=None, restarts: int
         try:
             slot, seq = robot.client.upload(data, progress=on_progress)
             break
-        except link.LinkTimeout:
-            silent = robot_port.no_answer_text(robot.port_name, robot.baud, "an upload frame")
+        except (link.LinkTimeout, link.PortError) as exc:
+            silent = robot_port.link_failure(exc, robot.port_name, robot.baud, "an upload frame")
             raise CliError(f"upload stopped at byte {done[0]} of {len(data)}: {silent}. "
                            f"{keep}; run the upload again") from None
         except link.RemoteError as exc:
@@ -104,22 +116,34 @@ def upload(robot: robot_port.Robot, data: bytes, *, progress=None, restarts: int
                            f"something unexpected ({exc}). {keep}; run the upload again") from None
     try:
         robot.client.activate(slot)
-    except (link.LinkTimeout, link.RemoteError) as exc:
-        why = (robot_port.remote_error_text(exc) if isinstance(exc, link.RemoteError)
-               else robot_port.no_answer_text(robot.port_name, robot.baud, "ACTIVATE"))
+    except (link.LinkTimeout, link.RemoteError, link.PortError) as exc:
+        why = robot_port.link_failure(exc, robot.port_name, robot.baud, "ACTIVATE")
+        busy = isinstance(exc, link.RemoteError) and exc.code == link.Err.BUSY
+        fix = (f"stop the robot (nervo robot stop --port {robot.port_name}) and run this upload "
+               "again to activate it" if busy else "run this upload again to activate it")
         raise CliError(f"the gait is stored and verified in slot {slot} (sequence {seq}) but "
-                       f"ACTIVATE failed: {why}. It becomes the running gait at the next reset; "
-                       f"until then {keep.split(': ', 1)[-1]}") from None
+                       f"not activated: {why}. A stored gait is not booted: "
+                       f"{_running_text(before)}, and {_boot_text(before)}; {fix}") from None
     try:
         after = robot.client.info()
-    except (link.LinkTimeout, link.RemoteError, ValueError):
+    except (link.LinkTimeout, link.RemoteError, link.PortError, ValueError):
         after = None
+    crc = struct.unpack("<I", data[-4:])[0] if len(data) >= 4 else 0
+    if after is not None and (after.active_slot != slot or after.active_crc != crc):
+        running = ("no gait" if after.active_slot == 0xFF else
+                   f"slot {after.active_slot} with CRC-32 0x{after.active_crc:08X}")
+        raise CliError(f"ACTIVATE of slot {slot} was answered, but INFO names {running} as the "
+                       f"running gait, not this one (CRC-32 0x{crc:08X}): check with nervo robot "
+                       f"info --port {robot.port_name} and run the upload again")
+    if after is not None and after.slots[slot].valid:
+        seq = after.slots[slot].seq   # ACTIVATE sealed it again, bootable, with the next number
     return {
         "slot": slot,
         "sequence": seq,
         "restarts": attempt,
         "active_slot": None if after is None or after.active_slot == 0xFF else after.active_slot,
         "previous_active_slot": None if before.active_slot == 0xFF else before.active_slot,
+        "boot_slot": None if after is None or after.boot_slot == 0xFF else after.boot_slot,
         "firmware_body_hash": None if after is None else f"0x{after.body_name_hash:08X}",
     }
 

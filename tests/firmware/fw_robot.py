@@ -121,14 +121,15 @@ class FakeServos:
         return self.table[sid][ADDR_TORQUE]
 
 
-def gait_image(step_us: int = 10000) -> bytes:
+def gait_image(step_us: int = 10000, lo_rad=(-0.5, -0.3), hi_rad=(0.5, 0.6)) -> bytes:
     """Two joints on servos 1 and 2: a Matsuoka pair each (tau 0.25 s, T 3 s, w 2.5, b 2.5,
-    u0 1), ranges [-0.5, 0.5] and [-0.3, 0.6] rad, gain 4; neuron 0 fed terminal 0 * c0."""
+    u0 1), ranges [-0.5, 0.5] and [-0.3, 0.6] rad (or lo_rad, hi_rad), gain 4; neuron 0 fed
+    terminal 0 * c0."""
     n = 4
     w = [[2.5 if (i // 2 == j // 2 and i != j) else 0.0 for j in range(n)] for i in range(n)]
     return GaitImage(body_name="biped2", servo_ids=[1, 2], n_terminals=4, step_us=step_us,
                      tau_s=[0.25] * n, T_s=[3.0] * n, w=w, b=2.5, u0=1.0,
-                     joint_lo_rad=[-0.5, -0.3], joint_hi_rad=[0.5, 0.6], joint_gain=[4.0, 4.0],
+                     joint_lo_rad=list(lo_rad), joint_hi_rad=list(hi_rad), joint_gain=[4.0, 4.0],
                      consts=[0.5, -1.0, 2.0, 0.125],
                      programs=[bytes([0x01, 0x00, 0x02, 0x00, 0x12]), b"", b"", b""]).to_bytes()
 
@@ -136,11 +137,12 @@ def gait_image(step_us: int = 10000) -> bytes:
 def servo_map(*, stop_mode: int = 0, max_speed: float = 3.0, soft_speed: float = 2.0,
               fail_limit: int = 5, watchdog_ms: int = 1000) -> bytes:
     """The SERVO_MAP_SET payload (docs/firmware.md "Servo map"): XL330-M288 on IDs 1 and 2 at
-    1 Mbps, zero 2048, ticks [1024, 3072]."""
+    1 Mbps, zero 2048, ticks [1722, 2374] and [1852, 2440]: gait_image's joint limits at 4096
+    ticks a turn, rounded outward (the firmware refuses a map wider than the gait)."""
     head = struct.pack("<BBBBiiHHHH", 1, 2, stop_mode, 0, round(max_speed * 65536),
                        round(soft_speed * 65536), fail_limit, watchdog_ms, 0, 0)
-    joints = b"".join(struct.pack("<BbBBHhhh", sid, 1, 2, 3, 1200, 2048, 1024, 3072)
-                      for sid in (1, 2))
+    joints = b"".join(struct.pack("<BbBBHhhh", sid, 1, 2, 3, 1200, 2048, lo, hi)
+                      for sid, lo, hi in ((1, 1722, 2374), (2, 1852, 2440)))
     return head + joints
 
 

@@ -66,7 +66,8 @@ def test_bug_request_waited_the_full_read_timeout_for_every_reply():
     cl.info()
     image = bytes((i * 29 + 5) & 0xFF for i in range(2000))
     assert cl.upload(image) == (0, 1)
-    assert c.link_server_boot_slot(port.board) == (0, 1, image)
+    cl.activate(0)
+    assert c.link_server_boot_slot(port.board) == (0, 2, image)
     # every reply was taken as soon as it was there: no read ever sat out its timeout
     # (the old read(256) waited READ_TIMEOUT_S on each of the 12 replies)
     assert port.timeouts == 0 and port.clock.t == 0.0
@@ -126,11 +127,12 @@ def test_bug_a_frame_refused_by_the_decoder_used_up_its_sequence_number():
     cl.info()
     image = bytes((i * 13 + 1) & 0xFF for i in range(600))
     assert cl.upload(image) == (0, 1)          # no RemoteError: resent transparently
-    assert c.link_server_boot_slot(port.board) == (0, 1, image)
+    cl.activate(0)
+    assert c.link_server_boot_slot(port.board) == (0, 2, image)
     assert cl.line_resends == 1
     seqs = frame_seqs(port.writes)
     assert seqs[3] == seqs[4] == (link.Cmd.UPLOAD_CHUNK, 3)   # the same frame, the same seq
-    assert [s for _, s in seqs] == [0, 1, 2, 3, 3, 4, 5]
+    assert [s for _, s in seqs] == [0, 1, 2, 3, 3, 4, 5, 6]   # 6: ACTIVATE
     assert cl.refused == []
 
 

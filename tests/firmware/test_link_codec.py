@@ -63,7 +63,8 @@ CORPUS = {
     "oversized-length-field": (_raw(payload=bytes(10), length=300), link.Err.OVERSIZE),
     "oversized-bytes": (_raw(payload=bytes(400), length=400), link.Err.OVERSIZE),
     "bad-crc": (_raw(crc_fix=0x10), link.Err.CRC),
-    "wrong-version": (_raw(version=2, seq=0), link.Err.VERSION),
+    "wrong-version": (_raw(version=3, seq=0), link.Err.VERSION),
+    "protocol-1": (_raw(version=1, seq=0), link.Err.VERSION),
     "length-too-small": (_raw(payload=b"abcdef", length=2), link.Err.LENGTH),
     "length-too-large": (_raw(payload=b"ab", length=6), link.Err.TRUNCATED),
     "wrong-magic": (link.cobs_encode(b"XL" + bytes(10)) + b"\x00", link.Err.MAGIC),
@@ -84,7 +85,7 @@ def test_wrong_version_refusal_keeps_seq_and_the_answer_names_both_versions():
     assert ev.header_known and ev.version == 3 and ev.seq == 0 and ev.cmd == link.Cmd.INFO
     text = c.link_version_text(3)
     assert text == link.version_text(3)
-    assert "host speaks link protocol 3" in text and "this firmware speaks 1" in text
+    assert "host speaks link protocol 3" in text and "this firmware speaks 2" in text
     reply = c.link_encode_error(0, link.Cmd.INFO, link.Err.VERSION, text)
     assert reply == link.encode_frame(link.Cmd.ERROR, 0, link.error_payload(link.Cmd.INFO, link.Err.VERSION, text))
 
@@ -114,6 +115,15 @@ def test_info_payload_packed_by_c_reads_in_python():
     assert info.pack() == p
     with pytest.raises(ValueError):
         link.Info.unpack(p[:-1])
+    # protocol 2: the boot slot, each slot's state, the running gait's CRC
+    fields.update(boot_slot=1, active_crc=0xFEEDF00D,
+                  slots=[{"valid": True, "state": link.SLOT_STORED, "seq": 4},
+                         {"valid": True, "seq": 3, "len": 1500, "crc": 0x1234}])
+    p = c.link_info_pack(fields)
+    info = link.Info.unpack(p)
+    assert (info.boot_slot, info.active_crc) == (1, 0xFEEDF00D)
+    assert info.slots[0].state == link.SLOT_STORED and info.slots[1].state == link.SLOT_BOOTABLE
+    assert len(p) == 49 + len("teensy41") and info.pack() == p
 
 
 # --- the client against a fake firmware ----------------------------------------------------
@@ -281,15 +291,23 @@ def test_client_uploads_to_the_c_server_and_the_image_boots():
     image = bytes((i * 7 + 3) & 0xFF for i in range(1000))
     slot, seq = cl.upload(image)
     assert (slot, seq) == (0, 1)
-    assert c.link_server_boot_slot(port.board) == (0, 1, image)
+    # COMMIT stores the image; only ACTIVATE makes it the boot gait (docs/storage.md)
+    assert c.link_server_boot_slot(port.board) is None
     info = cl.info()
     # INFO gives the image's own CRC: its last 4 bytes (for a gait image, its CRC-32)
-    assert info.slots[0] == link.SlotInfo(True, 1, len(image), struct.unpack("<I", image[-4:])[0])
-    # a second upload goes to the other slot and becomes the boot gait
-    assert cl.upload(image[::-1]) == (1, 2)
+    crc = struct.unpack("<I", image[-4:])[0]
+    assert info.slots[0] == link.SlotInfo(True, 1, len(image), crc, link.SLOT_STORED)
+    assert info.boot_slot == 0xFF
+    cl.activate(0)
+    assert c.link_server_boot_slot(port.board) == (0, 2, image)
+    assert cl.info().slots[0] == link.SlotInfo(True, 2, len(image), crc, link.SLOT_BOOTABLE)
+    # a second upload goes to the other slot and is stored; ACTIVATE makes it the boot gait
+    assert cl.upload(image[::-1]) == (1, 3)
+    assert c.link_server_boot_slot(port.board)[:2] == (0, 2)
+    cl.activate(1)
     assert c.link_server_boot_slot(port.board)[2] == image[::-1]
     cl.activate(0)
-    assert c.link_server_boot_slot(port.board)[:2] == (0, 3)
+    assert c.link_server_boot_slot(port.board)[:2] == (0, 5)
     with pytest.raises(link.RemoteError) as e:
         cl.start()   # this board serves no robot commands
     assert e.value.code == link.Err.COMMAND
@@ -297,10 +315,11 @@ def test_client_uploads_to_the_c_server_and_the_image_boots():
 
 def test_c_server_answers_another_version_with_both_versions():
     board = c.link_server_new()
-    rep = c.link_server_feed(board, link.encode_frame(link.Cmd.INFO, 0, b"", version=2))
-    (ev,) = link.Decoder().feed(rep)
-    assert ev.cmd == link.Cmd.ERROR and ev.payload[0] == link.Err.VERSION
-    assert ev.payload[2:].decode() == link.version_text(2)
+    for other in (1, 3):
+        rep = c.link_server_feed(board, link.encode_frame(link.Cmd.INFO, 0, b"", version=other))
+        (ev,) = link.Decoder().feed(rep)
+        assert ev.cmd == link.Cmd.ERROR and ev.payload[0] == link.Err.VERSION
+        assert ev.payload[2:].decode() == link.version_text(other)
 
 
 def test_c_server_refuses_an_upload_larger_than_a_slot():

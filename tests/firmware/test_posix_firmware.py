@@ -322,7 +322,8 @@ def test_servo_map_cli_set_get_then_start_and_status(firmware, tmp_path, capsys)
         try:
             client = LinkClient(ser, timeout_s=2.0, retries=2)
             assert client.servo_map_get() == want.pack()
-            slot, _ = client.upload(fw_robot.gait_image())
+            # a gait with luxo's joint limits: the firmware refuses a map wider than the gait
+            slot, _ = client.upload(fw_robot.gait_image(lo_rad=(-1.2, 0.0), hi_rad=(0.0, 2.2)))
             client.activate(slot)
             client.start()
             wait_for(lambda: servos.goal_writes > 50, "50 goal writes after START")

@@ -47,9 +47,10 @@ class PyBoard:
         self.info = link.Info(fw_major=fw[0], fw_minor=fw[1], fw_patch=fw[2],
                               body_name_hash=body_hash, n_joints=n_joints,
                               n_terminals=n_terminals, board=board)
-        self.slots = [None, None]            # (seq, bytes)
+        self.slots = [None, None]            # (seq, bytes, bootable)
         self.decoder = link.Decoder()
         self.session_last: int | None = None
+        self.session_req = b""               # command and payload of the last request
         self.last_reply = b""
         self.upload_buf: bytearray | None = None
         self.upload_len = 0
@@ -77,9 +78,10 @@ class PyBoard:
 
     def preload(self, image_bytes: bytes, slot: int = 0, seq: int = 1) -> None:
         """A gait stored and running before the test, as after an earlier upload."""
-        self.slots[slot] = (seq, bytes(image_bytes))
+        self.slots[slot] = (seq, bytes(image_bytes), True)
         g = GaitImage.from_bytes(image_bytes)
         self.info.active_slot = slot
+        self.info.active_crc = zlib.crc32(image_bytes[:-4])
         self.info.body_name_hash = g.body_hash
         self.info.n_joints, self.info.n_terminals = g.n_joints, g.n_terminals
 
@@ -110,10 +112,17 @@ class PyBoard:
                 and len(self.writes) >= self.silent_after_chunks):
             self.silent = True
             return b""
+        # the retry rule of protocol 2 (docs/host_link.md "Sequence numbers")
+        req = bytes([f.cmd]) + f.payload
+        in_order = f.seq == 0 or (self.session_last is not None and f.seq == self.session_last + 1)
+        if f.cmd in (link.Cmd.STOP, link.Cmd.ESTOP) and not in_order:
+            return self._act(f)                       # acted on whatever the number
         if f.seq != 0 and self.session_last is not None and f.seq == self.session_last:
-            return self.last_reply                    # a retry: answer again, do not act
-        if f.seq == 0 or (self.session_last is not None and f.seq == self.session_last + 1):
-            self.session_last = f.seq
+            if req == self.session_req:
+                return self.last_reply                # a retry: answer again, do not act
+            return self._error(f.seq, f.cmd, link.Err.SEQUENCE, "sequence number reused")
+        if in_order:
+            self.session_last, self.session_req = f.seq, req
         else:
             return self._error(f.seq, f.cmd, link.Err.SEQUENCE, "sequence out of order")
         n = self.seen.get(f.cmd, 0) + 1
@@ -131,7 +140,9 @@ class PyBoard:
         if f.cmd == C.INFO:
             for k, s in enumerate(self.slots):
                 self.info.slots[k] = (link.SlotInfo() if s is None else
-                                      link.SlotInfo(True, s[0], len(s[1]), zlib.crc32(s[1][:-4])))
+                                      link.SlotInfo(True, s[0], len(s[1]), zlib.crc32(s[1][:-4]),
+                                                    link.SLOT_BOOTABLE if s[2] else link.SLOT_STORED))
+            self.info.boot_slot = self._boot_slot()
             return self._frame(C.INFO | link.REPLY, seq, self.info.pack())
         if f.cmd == C.UPLOAD_BEGIN:
             if self.info.run_state in (1, 2):
@@ -161,14 +172,18 @@ class PyBoard:
                 return self._error(seq, f.cmd, E.IMAGE, exc.text[:200])
             k = self._idle_slot()
             newest = max((s[0] for s in self.slots if s), default=0)
-            self.slots[k] = (newest + 1, img)
+            self.slots[k] = (newest + 1, img, False)     # stored: only ACTIVATE boots it
             return self._frame(f.cmd | link.REPLY, seq, struct.pack("<BI", k, newest + 1))
         if f.cmd == C.ACTIVATE:
             k = p[0]
             if k > 1 or self.slots[k] is None:
                 return self._error(seq, f.cmd, E.STATE, "no valid gait in that slot")
             g = GaitImage.from_bytes(self.slots[k][1])
+            if self._boot_slot() != k:
+                newest = max((s[0] for s in self.slots if s), default=0)
+                self.slots[k] = (newest + 1, self.slots[k][1], True)
             self.info.active_slot = k
+            self.info.active_crc = zlib.crc32(self.slots[k][1][:-4])
             self.info.body_name_hash = g.body_hash
             self.info.n_joints, self.info.n_terminals = g.n_joints, g.n_terminals
             return self._frame(f.cmd | link.REPLY, seq, bytes([k]))
@@ -190,12 +205,15 @@ class PyBoard:
             return self._frame(f.cmd | link.REPLY, seq)
         return self._error(seq, f.cmd, E.COMMAND)
 
+    def _boot_slot(self) -> int:
+        boot = [k for k, s in enumerate(self.slots) if s and s[2]]
+        return max(boot, key=lambda k: self.slots[k][0]) if boot else 0xFF
+
     def _idle_slot(self) -> int:
-        if self.slots[0] is None:
-            return 0
-        if self.slots[1] is None:
-            return 1
-        return 0 if self.slots[0][0] < self.slots[1][0] else 1
+        """Neither the running gait's slot nor the boot slot (nv_slots_upload_target)."""
+        free = [k for k in (0, 1) if k not in (self._boot_slot(), self.info.active_slot)]
+        free.sort(key=lambda k: (self.slots[k] is not None, self.slots[k][0] if self.slots[k] else 0))
+        return free[0]
 
     # --- the stream ---
     def sample(self) -> bytes:

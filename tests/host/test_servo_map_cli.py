@@ -92,9 +92,9 @@ def test_a_servo_body_manifest_gives_its_servo_fields_as_written(monkeypatch, tm
     luxo = load_manifest("luxo")
     fields_ = {"return_delay_us": 0, "joints": [
         {"name": "b1_b2", "servo_id": 1, "direction": -1, "protocol": 2, "model": 1060,
-         "baud_bps": 57600, "zero_ticks": 2000, "min_ticks": 1900, "max_ticks": 2900},
+         "baud_bps": 57600, "zero_ticks": 2000, "min_ticks": 2050, "max_ticks": 2750},
         {"name": "b2_b3", "servo_id": 2, "direction": 1, "protocol": 2, "model": 1060,
-         "baud_bps": 57600, "zero_ticks": 2100, "min_ticks": 2000, "max_ticks": 3600}]}
+         "baud_bps": 57600, "zero_ticks": 2100, "min_ticks": 2150, "max_ticks": 3500}]}
     fake = types.SimpleNamespace(
         is_servo_manifest=lambda raw: raw.get("name") == "luxo",
         load_servo_manifest=lambda name: types.SimpleNamespace(
@@ -106,10 +106,17 @@ def test_a_servo_body_manifest_gives_its_servo_fields_as_written(monkeypatch, tm
     man, got = servo_map_cli.load_body("luxo")
     assert man is luxo and got is fields_
     over = tmp_path / "o.json"
-    over.write_text(json.dumps({"joints": {"b2_b3": {"max_ticks": 3500}}}))
+    over.write_text(json.dumps({"joints": {"b2_b3": {"max_ticks": 3400}}}))
     args = types.SimpleNamespace(from_manifest="luxo", file=str(over))
     m = servo_map_cli.build_map(args)
     j0, j1 = m.joints
-    assert (j0.direction, j0.zero_ticks, j0.min_ticks, j0.max_ticks) == (-1, 2000, 1900, 2900)
-    assert (j1.model, j1.baud_bps, j1.max_ticks) == (1060, 57600, 3500)
+    assert (j0.direction, j0.zero_ticks, j0.min_ticks, j0.max_ticks) == (-1, 2000, 2050, 2750)
+    assert (j1.model, j1.baud_bps, j1.max_ticks) == (1060, 57600, 3400)
+    # wider than the manifest's 0..2.2 rad (2100..3535 ticks at zero 2100): refused, named
+    from nervo.host.cli import CliError
+
+    over.write_text(json.dumps({"joints": {"b2_b3": {"max_ticks": 3600}}}))
+    with pytest.raises(CliError, match=r"joint 1 \(b2_b3\): tick limits 2150..3600 are wider "
+                                       r"than the manifest's joint limits 0..2.2 rad, 2100..3535"):
+        servo_map_cli.build_map(args)
     assert m.return_delay_us == 0 and m.stop_mode == "hold"

@@ -42,9 +42,9 @@ def test_upload_prints_slot_and_sequence_and_activates(gaits, capsys):
     with PtyRobot(board) as robot:
         assert main(["upload", str(b), "--port", robot.path, *FAST]) == 0
     out = capsys.readouterr()
-    assert "slot 1, sequence 8, active now" in out.out
+    assert "slot 1, sequence 9, active now" in out.out     # 8 at COMMIT, 9 once activated
     assert board.info.active_slot == 1 and board.slots[1][1] == b.read_bytes()
-    assert board.slots[0] == (7, a.read_bytes())          # the old gait kept for fallback
+    assert board.slots[0] == (7, a.read_bytes(), True)    # the old gait kept for fallback
     assert "upload" in out.err                             # tqdm's bar went to stderr
 
 
@@ -94,7 +94,7 @@ def test_a_cable_pulled_mid_upload_leaves_the_previous_gait_active(gaits, capsys
                      "--retries", "1"]) == 2
     err = capsys.readouterr().err
     assert "upload stopped at byte 256 of" in err
-    assert "the previous gait (slot 0, sequence 3) stays active" in err
+    assert "the running gait (slot 0, CRC-32 0x" in err and "slot 0 stays the boot gait" in err
     assert board.info.active_slot == 0 and board.slots[1] is None
 
 
@@ -106,7 +106,8 @@ def test_a_refused_commit_says_the_previous_gait_stays(gaits, capsys):
     with PtyRobot(board) as robot:
         assert main(["upload", str(b), "--port", robot.path, *FAST]) == 2
     err = capsys.readouterr().err
-    assert "storage write failed" in err and "previous gait (slot 1, sequence 2) stays active" in err
+    assert "storage write failed" in err and "the running gait (slot 1, CRC-32" in err
+    assert "slot 1 stays the boot gait" in err
     assert board.info.active_slot == 1
 
 
@@ -170,5 +171,6 @@ def test_line_damage_every_time_gives_up_and_keeps_the_old_gait(gaits, capsys):
     with PtyRobot(board) as robot:
         assert main(["upload", str(b), "--port", robot.path, *FAST]) == 2
     err = capsys.readouterr().err
-    assert "CRC" in err and "previous gait (slot 0, sequence 1) stays active" in err
+    assert "CRC" in err and "the running gait (slot 0, CRC-32" in err
+    assert "slot 0 stays the boot gait" in err
     assert board.commands.count(link.Cmd.UPLOAD_BEGIN) == 3

@@ -150,7 +150,9 @@ def test_first_upload_activates_and_survives_a_restart(fw, gaits, capsys):
     assert main(["upload", str(a), "--port", f.path, "--json", *FAST]) == 0
     rep = json.loads(capsys.readouterr().out)
     image = GaitImage.load(a)
-    assert (rep["slot"], rep["sequence"], rep["active_slot"]) == (0, 1, 0)
+    # sequence 1 at COMMIT, 2 once ACTIVATE sealed it bootable
+    assert (rep["slot"], rep["sequence"], rep["active_slot"]) == (0, 2, 0)
+    assert rep["boot_slot"] == 0
     assert rep["firmware_body_hash"] == f"0x{image.body_hash:08X}"
     f.close()
     g = fw()                                    # power cycle: the same storage file
@@ -172,13 +174,14 @@ def test_a_cut_upload_leaves_the_previous_gait_active_and_a_retry_succeeds(fw, g
     with pytest.raises(CliError) as exc:
         upload.upload(robot, data)
     robot.close()
-    assert "the previous gait (slot 0, sequence 1) stays active" in str(exc.value)
+    assert "the running gait (slot 0, CRC-32 0x" in str(exc.value)
+    assert "slot 0 stays the boot gait" in str(exc.value)
     assert main(["robot", "info", "--port", f.path, "--json", *FAST[:2]]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["active_slot"] == 0 and d["body_hash"] == f"0x{GaitImage.load(a).body_hash:08X}"
     assert main(["upload", str(b), "--port", f.path, "--json", *FAST]) == 0
     rep = json.loads(capsys.readouterr().out)
-    assert (rep["slot"], rep["sequence"], rep["active_slot"]) == (1, 2, 1)
+    assert (rep["slot"], rep["sequence"], rep["active_slot"]) == (1, 4, 1)
 
 
 def test_activating_the_boot_slot_again_after_a_cut_upload_succeeds(fw, gaits, capsys):
@@ -197,7 +200,7 @@ def test_activating_the_boot_slot_again_after_a_cut_upload_succeeds(fw, gaits, c
     robot.client.activate(0)
     robot.client.activate(0)                          # idempotent
     info = robot.client.info()
-    assert info.active_slot == 0 and info.slots[0].valid and info.slots[0].seq == 1
+    assert info.active_slot == 0 and info.slots[0].valid and info.slots[0].seq == 2
     assert not info.slots[1].valid                    # the cut upload's slot
     robot.close()
     # upload b to the other slot, then activate back, then the same slot again
@@ -207,7 +210,7 @@ def test_activating_the_boot_slot_again_after_a_cut_upload_succeeds(fw, gaits, c
     robot.client.activate(0)
     robot.client.activate(0)
     info = robot.client.info()
-    assert info.active_slot == 0 and [s.seq for s in info.slots] == [3, 2]
+    assert info.active_slot == 0 and [s.seq for s in info.slots] == [5, 4]
     robot.close()
 
 
@@ -224,7 +227,7 @@ def _seal_bad_gait_into_slot(storage: Path, slot: int) -> None:
     mem = bytearray(storage.read_bytes())
     base = SLOTS_OFFSET + slot * SLOT_BYTES
     magic, seq, length, _crc, _hcrc = struct.unpack_from("<5I", mem, base)
-    assert magic == 0x4C53564E and length > 4
+    assert magic == 0x4C53564E and length > 4       # "NVSL": an activated slot
     mem[base + DATA_OFF + length - 1] ^= 0x01
     image = bytes(mem[base + DATA_OFF:base + DATA_OFF + length])
     head = struct.pack("<4I", magic, seq, length, zlib.crc32(image))
@@ -248,13 +251,13 @@ def test_a_refused_activate_writes_nothing_and_the_boot_slot_stays(fw, gaits, tm
     g = fw()
     robot = robot_port.connect(g.path, timeout_s=0.5)
     info = robot.client.info()
-    assert info.active_slot == 1 and [s.seq for s in info.slots] == [1, 2]
+    assert info.active_slot == 1 and [s.seq for s in info.slots] == [2, 4]
     assert info.slots[0].valid                       # valid to the slot store
     with pytest.raises(link.RemoteError) as exc:
         robot.client.activate(0)
     assert exc.value.code == link.Err.IMAGE and "CRC" in exc.value.text
     info = robot.client.info()
-    assert info.active_slot == 1 and [s.seq for s in info.slots] == [1, 2]
+    assert info.active_slot == 1 and [s.seq for s in info.slots] == [2, 4]
     robot.close()
     assert storage.read_bytes()[SLOTS_OFFSET:] == before[SLOTS_OFFSET:]
     g.close()
@@ -275,7 +278,7 @@ def test_a_gait_for_another_body_is_refused_by_name(fw, gaits, tmp_path, capsys)
     assert main(["upload", str(tmp_path / "other.nvg"), "--port", f.path, *FAST]) == 2
     err = capsys.readouterr().err
     assert "'another-robot'" in err and "body signature mismatch" in err
-    assert "previous gait (slot 0, sequence 1) stays active" in err
+    assert "the running gait (slot 0, CRC-32 0x" in err and "slot 0 stays the boot gait" in err
 
 
 def test_estop_and_telemetry_against_the_firmware(fw, gaits, capsys):

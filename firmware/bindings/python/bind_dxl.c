@@ -454,10 +454,12 @@ static PyObject *py_link_info_pack(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "O!", &PyDict_Type, &d)) return NULL;
     nv_link_info_t info;
     memset(&info, 0, sizeof info);
+    info.boot_slot = 0xFF;
     static const char *const u8_keys[] = {"fw_major", "fw_minor", "fw_patch", "run_state", "stop_reason",
-                                          "active_slot", "n_joints", "n_terminals"};
+                                          "active_slot", "n_joints", "n_terminals", "boot_slot"};
     uint8_t *u8_fields[] = {&info.fw_major, &info.fw_minor, &info.fw_patch, &info.run_state,
-                            &info.stop_reason, &info.active_slot, &info.n_joints, &info.n_terminals};
+                            &info.stop_reason, &info.active_slot, &info.n_joints, &info.n_terminals,
+                            &info.boot_slot};
     for (size_t k = 0; k < sizeof u8_keys / sizeof u8_keys[0]; k++) {
         PyObject *v = PyDict_GetItemString(d, u8_keys[k]);
         if (v == NULL) continue;
@@ -468,6 +470,11 @@ static PyObject *py_link_info_pack(PyObject *self, PyObject *args)
     PyObject *h = PyDict_GetItemString(d, "body_name_hash");
     if (h != NULL) {
         info.body_name_hash = (uint32_t)PyLong_AsUnsignedLongMask(h);
+        if (PyErr_Occurred()) return NULL;
+    }
+    PyObject *ac = PyDict_GetItemString(d, "active_crc");
+    if (ac != NULL) {
+        info.active_crc = (uint32_t)PyLong_AsUnsignedLongMask(ac);
         if (PyErr_Occurred()) return NULL;
     }
     PyObject *b = PyDict_GetItemString(d, "board");
@@ -482,6 +489,9 @@ static PyObject *py_link_info_pack(PyObject *self, PyObject *args)
         if (s == NULL) return NULL;
         PyObject *v;
         if ((v = PyDict_GetItemString(s, "valid")) != NULL) info.slot[k].valid = PyObject_IsTrue(v) == 1;
+        /* a valid slot without a state is bootable (as link.SlotInfo) */
+        info.slot[k].state = info.slot[k].valid ? NV_LINK_SLOT_BOOTABLE : NV_LINK_SLOT_EMPTY;
+        if ((v = PyDict_GetItemString(s, "state")) != NULL) info.slot[k].state = (uint8_t)PyLong_AsLong(v);
         if ((v = PyDict_GetItemString(s, "seq")) != NULL) info.slot[k].seq = (uint32_t)PyLong_AsUnsignedLongMask(v);
         if ((v = PyDict_GetItemString(s, "len")) != NULL) info.slot[k].len = (uint32_t)PyLong_AsUnsignedLongMask(v);
         if ((v = PyDict_GetItemString(s, "crc")) != NULL) info.slot[k].crc = (uint32_t)PyLong_AsUnsignedLongMask(v);
@@ -500,6 +510,8 @@ typedef struct ram_board {
     nv_slots_t slots;
     uint32_t size;
     uint8_t *mem;
+    uint8_t loaded;       /* the slot ACTIVATE took (0xFF: none), as a firmware's running gait */
+    uint32_t loaded_crc;  /* its image's own CRC-32 (last 4 bytes) */
 } ram_board_t;
 
 static bool ram_read(void *ctx, uint32_t off, uint8_t *buf, size_t len)
@@ -529,12 +541,28 @@ static void ram_board_free(PyObject *cap)
 
 static void ram_info(void *ctx, nv_link_info_t *info)
 {
-    (void)ctx;
+    ram_board_t *b = ctx;
     strcpy(info->board, "python-ram");
+    info->active_slot = b->loaded;
+    info->active_crc = b->loaded == NV_SLOTS_NONE ? 0u : b->loaded_crc;
+}
+
+static uint8_t ram_running_slot(void *ctx) { return ((ram_board_t *)ctx)->loaded; }
+
+/* ACTIVATE took the slot: it is the "running" gait from now on (no controller here) */
+static void ram_activate_take(void *ctx, uint8_t slot)
+{
+    ram_board_t *b = ctx;
+    uint8_t crc[4] = {0};
+    uint32_t len = b->slots.hdr[slot].len;
+    b->loaded = slot;
+    b->loaded_crc = len >= 4 && nv_slots_read(&b->slots, slot, len - 4u, crc, 4) == NV_SLOTS_OK
+                        ? nv_rd32(crc) : 0u;
 }
 
 /* link_server_new(storage_bytes=8192) -> board: nv_link_server over erased RAM storage; only
- * INFO, UPLOAD_*, ACTIVATE are served (the robot commands answer E_COMMAND). */
+ * INFO, UPLOAD_*, ACTIVATE are served (the robot commands answer E_COMMAND). The slot ACTIVATE
+ * took counts as the running gait: INFO names it, uploads never write it. */
 static PyObject *py_link_server_new(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -555,7 +583,9 @@ static PyObject *py_link_server_new(PyObject *self, PyObject *args)
     b->size = (uint32_t)size;
     nv_storage_t st = {.ctx = b, .size = (uint32_t)size, .read = ram_read, .write = ram_write};
     nv_slots_init(&b->slots, &st, 1);
-    nv_link_app_t app = {.ctx = b, .info = ram_info};
+    b->loaded = NV_SLOTS_NONE;
+    nv_link_app_t app = {.ctx = b, .info = ram_info, .running_slot = ram_running_slot,
+                         .activate_take = ram_activate_take};
     nv_link_server_init(&b->srv, &b->slots, &app);
     PyObject *cap = PyCapsule_New(b, "nervo.link_server", ram_board_free);
     if (cap == NULL) {
