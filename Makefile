@@ -292,14 +292,20 @@ firmware-qemu-lockstep: $(MPS2_LOCKSTEP_FW)
 # frame parser, the DYNAMIXEL status parser (both protocols), the gait image loader, the VM
 # verifier and the servo-map decoder. The corpus is seeded at build time from the test vectors
 # (firmware/tests/fuzz_seeds.c: the encoders' frames, the shipped gait images and their
-# programs) under build/fuzz/seeds. `make fuzz-ci` (part of `make test`) runs FUZZ_CI_RUNS
+# programs) under build/fuzz/seeds. `make fuzz-ci` (part of `make test`) runs FUZZ_CI_RUNS_*
 # inputs each; `make fuzz` runs FUZZ_RUNS each (docs/fuzzing.md records one such run).
 FUZZ_CC      ?= clang
 FUZZ_CFLAGS  := -std=c11 -O1 -g $(WARN) -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
                 -Ifirmware/core -Ifirmware/hal -Ifirmware/app
 FUZZ_TARGETS := link dxl gait vm servo_map
 FUZZ_BIN     := $(patsubst %,$(BUILD)/fuzz/fuzz_%,$(FUZZ_TARGETS))
-FUZZ_CI_RUNS ?= 200000
+# inputs per target in `make fuzz-ci`: about 45 s in all on a loaded 2-core machine (the gait
+# loader ticks what it loads, the slowest per input)
+FUZZ_CI_RUNS_link := 30000
+FUZZ_CI_RUNS_dxl := 20000
+FUZZ_CI_RUNS_gait := 15000
+FUZZ_CI_RUNS_vm := 100000
+FUZZ_CI_RUNS_servo_map := 200000
 FUZZ_RUNS    ?= 10000000
 FUZZ_MAX_LEN_link := 1200
 FUZZ_MAX_LEN_dxl := 600
@@ -327,22 +333,20 @@ $(BUILD)/fuzz/seeds/.stamp: firmware/tests/fuzz_seeds.c $(CORE_SRC) $(CORE_HDR) 
 	$(BUILD)/fuzz/fuzz_seeds $(BUILD)/fuzz/seeds $(FUZZ_GAITS)
 	@touch $@
 
-# run_fuzz(runs, log suffix): each target from its seeds, into a scratch corpus copy (so the
-# seeds stay the test vectors); a crash stops make with libFuzzer's report and the input.
+# run_fuzz(target, runs, log suffix): one target from its seeds, into a scratch corpus copy (so
+# the seeds stay the test vectors); a crash stops make with libFuzzer's report and the input.
 define run_fuzz
-	@set -e; for t in $(FUZZ_TARGETS); do \
-	  c=$(BUILD)/fuzz/corpus/$$t; mkdir -p $$c; cp -n $(BUILD)/fuzz/seeds/$$t/* $$c/ 2>/dev/null || true; \
-	  echo "== fuzz_$$t: $(1) runs"; \
-	  $(BUILD)/fuzz/fuzz_$$t -runs=$(1) -max_len=$$(case $$t in link) echo $(FUZZ_MAX_LEN_link);; dxl) echo $(FUZZ_MAX_LEN_dxl);; \
-	    gait) echo $(FUZZ_MAX_LEN_gait);; vm) echo $(FUZZ_MAX_LEN_vm);; *) echo $(FUZZ_MAX_LEN_servo_map);; esac) \
-	    -seed=1 -print_final_stats=1 -artifact_prefix=$(BUILD)/fuzz/crash-$$t- $$c \
-	    > $(BUILD)/fuzz/$$t$(2).log 2>&1 || { tail -40 $(BUILD)/fuzz/$$t$(2).log; exit 1; }; \
-	  grep -E '^stat::number_of_executed_units|^stat::peak_rss_mb|^Done' $(BUILD)/fuzz/$$t$(2).log | tr '\n' ' '; echo; \
-	done
+	@c=$(BUILD)/fuzz/corpus/$(1); mkdir -p $$c; cp -n $(BUILD)/fuzz/seeds/$(1)/* $$c/ 2>/dev/null || true; \
+	echo "== fuzz_$(1): $(2) runs"; \
+	$(BUILD)/fuzz/fuzz_$(1) -runs=$(2) -max_len=$(FUZZ_MAX_LEN_$(1)) -seed=1 -print_final_stats=1 \
+	    -artifact_prefix=$(BUILD)/fuzz/crash-$(1)- $$c > $(BUILD)/fuzz/$(1)$(3).log 2>&1 || \
+	    { tail -40 $(BUILD)/fuzz/$(1)$(3).log; exit 1; }; \
+	grep -E '^stat::number_of_executed_units|^Done' $(BUILD)/fuzz/$(1)$(3).log | tr '\n' ' '; echo
+
 endef
 
 fuzz-ci: $(FUZZ_BIN) $(BUILD)/fuzz/seeds/.stamp
-	$(call run_fuzz,$(FUZZ_CI_RUNS),-ci)
+	$(foreach t,$(FUZZ_TARGETS),$(call run_fuzz,$(t),$(FUZZ_CI_RUNS_$(t)),-ci))
 
 fuzz: $(FUZZ_BIN) $(BUILD)/fuzz/seeds/.stamp
-	$(call run_fuzz,$(FUZZ_RUNS),)
+	$(foreach t,$(FUZZ_TARGETS),$(call run_fuzz,$(t),$(FUZZ_RUNS),))

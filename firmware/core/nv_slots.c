@@ -107,7 +107,7 @@ uint8_t nv_slots_upload_target(const nv_slots_t *s, uint8_t running)
     uint8_t boot = nv_slots_boot(s), best = NV_SLOTS_NONE;
     for (uint8_t k = 0; k < NV_SLOTS_N; k++) {
         if (k == boot || k == running) continue;
-        /* of two free slots: an invalid one, else the older */
+        /* of two candidate slots: an invalid one, else the older */
         if (best == NV_SLOTS_NONE || (s->hdr[best].valid && (!s->hdr[k].valid || s->hdr[k].seq < s->hdr[best].seq)))
             best = k;
     }

@@ -1,4 +1,4 @@
-/* fuzz_gait.c - libFuzzer target for the gait image loader (not part of `make ctest`).
+/* fuzz_gait.c - libFuzzer target for the gait image loader (docs/fuzzing.md: `make fuzz-ci`, `make fuzz`).
  *
  * Input: byte 0 = flags, the rest = an image. With flag bit 0 set the image's total length and
  * CRC are fixed up first, so the fuzzer reaches the checks after the CRC. Whatever loads is

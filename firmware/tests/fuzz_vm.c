@@ -1,4 +1,4 @@
-/* fuzz_vm.c - libFuzzer target for the VM verifier and interpreter (not part of `make ctest`).
+/* fuzz_vm.c - libFuzzer target for the VM verifier and interpreter (docs/fuzzing.md: `make fuzz-ci`, `make fuzz`).
  *
  * Input: byte 0 = n_terminals, the rest = a program. The verifier must never crash; a program
  * it accepts must run inside its arrays (ASan) and give the value of an independent,

@@ -479,6 +479,22 @@ static int upload(const uint8_t *img, size_t len, uint8_t *slot_out)
     return e;
 }
 
+/* Write img straight into the slot store, past the link server's checks (as a firmware
+ * without them, or another firmware version, would have left it), while the gait of slot
+ * `running` runs; made bootable too if `bootable`. Returns the slot written. */
+static uint8_t seal_raw(const uint8_t *img, size_t len, uint8_t running, bool bootable)
+{
+    uint8_t k = 0xFF, k2 = 0xFF;
+    uint32_t seq;
+    NV_CHECK_EQ_INT(nv_slots_begin(&app.slots, (uint32_t)len, nv_crc32(0, img, len), running, &k),
+                    NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_write(&app.slots, 0, img, len), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(nv_slots_commit(&app.slots, &k2, &seq), NV_SLOTS_OK);
+    NV_CHECK_EQ_INT(k2, k);
+    if (bootable) NV_CHECK_EQ_INT(nv_slots_activate(&app.slots, k2), NV_SLOTS_OK);
+    return k2;
+}
+
 /* ================================ servo map ================================ */
 
 /* X series, zero at 2048, max speed 2 rad/s, soft start 1 rad/s; tick limits the gait's joint
@@ -1069,12 +1085,7 @@ static void test_gait_for_another_body_is_refused(void)
     NV_CHECK_EQ_INT(app.active_slot, slot_a);
     /* sealed raw into the other slot and made bootable (as a firmware without this check did):
      * ACTIVATE refuses it, and boot falls back to the gait that fits */
-    uint8_t k, k2;
-    uint32_t seq;
-    NV_CHECK_EQ_INT(nv_slots_begin(&app.slots, (uint32_t)other_len, nv_crc32(0, other, other_len),
-                                   slot_a, &k), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(nv_slots_write(&app.slots, 0, other, other_len), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(nv_slots_commit(&app.slots, &k2, &seq), NV_SLOTS_OK);
+    uint8_t k2 = seal_raw(other, other_len, slot_a, false);
     NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &k2, 1, &r), NV_LINK_E_IMAGE);
     NV_CHECK(strstr((const char *)r.p + 2, "servo IDs at joint 1") != NULL);
     NV_CHECK_EQ_INT(nv_slots_pick(&app.slots, NV_SLOTS_NONE), slot_a);
@@ -1139,14 +1150,8 @@ static void test_boot_fallback(void)
     uint8_t bad[1024];
     memcpy(bad, gait, gait_len);
     bad[gait_len - 1] ^= 1;                     /* the gait's own CRC */
-    uint8_t s, s2;
-    uint32_t seq;
-    NV_CHECK_EQ_INT(nv_slots_begin(&app.slots, (uint32_t)gait_len, nv_crc32(0, bad, gait_len),
-                                   NV_SLOTS_NONE, &s), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(nv_slots_write(&app.slots, 0, bad, gait_len), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(nv_slots_commit(&app.slots, &s2, &seq), NV_SLOTS_OK);
+    uint8_t s2 = seal_raw(bad, gait_len, NV_SLOTS_NONE, true);
     NV_CHECK(s2 != slot);
-    NV_CHECK_EQ_INT(nv_slots_activate(&app.slots, s2), NV_SLOTS_OK);   /* made bootable raw */
     boot();
     NV_CHECK(app.gait_loaded);
     NV_CHECK_EQ_INT(app.active_slot, slot);
@@ -1216,14 +1221,8 @@ static void test_refused_activate_keeps_the_boot_slot(void)
     uint8_t bad[1024];
     memcpy(bad, gait, gait_len);
     bad[gait_len - 1] ^= 1;                     /* the gait's own CRC */
-    uint8_t b;
-    uint32_t seq;
-    NV_CHECK_EQ_INT(nv_slots_begin(&app.slots, (uint32_t)gait_len, nv_crc32(0, bad, gait_len),
-                                   NV_SLOTS_NONE, &b), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(nv_slots_write(&app.slots, 0, bad, gait_len), NV_SLOTS_OK);
-    NV_CHECK_EQ_INT(nv_slots_commit(&app.slots, &b, &seq), NV_SLOTS_OK);
+    uint8_t b = seal_raw(bad, gait_len, NV_SLOTS_NONE, true);
     NV_CHECK(b != good);
-    NV_CHECK_EQ_INT(nv_slots_activate(&app.slots, b), NV_SLOTS_OK);   /* made bootable raw */
     /* roll back to the good gait: it is the boot slot again */
     NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &good, 1, &r), 0);
     NV_CHECK_EQ_INT(nv_slots_pick(&app.slots, NV_SLOTS_NONE), good);

@@ -4,8 +4,9 @@
  * access or overflow aborts), checking after every byte that the parser stays inside its
  * buffer, and that good packets mixed into the noise still come out.
  *
- * libFuzzer is not installed here; this is the equivalent, deterministic (fixed seeds) so a
- * failure reproduces. NV_FUZZ_BYTES scales it (default 5,000,000 bytes per parser natively,
+ * Deterministic (fixed seeds) so a failure reproduces, and it runs under QEMU too; the
+ * coverage-guided libFuzzer targets of the same parsers are fuzz_link.c and fuzz_dxl.c
+ * (docs/fuzzing.md). NV_FUZZ_BYTES scales it (default 5,000,000 bytes per parser natively,
  * a tenth under QEMU). */
 #include <string.h>
 
