@@ -140,7 +140,7 @@ firmware-size: cross
 pytest: ext
 	$(VPY) -m pytest
 
-test: system-deps ctest core-rules qemu-test firmware-builds arduino-pio-check boards pytest
+test: system-deps ctest core-rules qemu-test firmware-builds arduino-pio-check boards fuzz-ci pytest
 
 # The main job on the built-in simulated robot, in two minutes or so (out/ is git-ignored):
 # evolve a gait for the virtual Dynamixel quadruped, compile it, upload it over the host link to
@@ -297,3 +297,66 @@ firmware-qemu-lockstep: $(MPS2_LOCKSTEP_FW)
 
 # --- real boards: the firmware against the vendors' Arduino cores (boards.mk) ---
 include boards.mk
+# --- libFuzzer targets (docs/fuzzing.md) ---
+# Five parsers of untrusted bytes, each a libFuzzer target under ASan + UBSan: the host-link
+# frame parser, the DYNAMIXEL status parser (both protocols), the gait image loader, the VM
+# verifier and the servo-map decoder. The corpus is seeded at build time from the test vectors
+# (firmware/tests/fuzz_seeds.c: the encoders' frames, the shipped gait images and their
+# programs) under build/fuzz/seeds. `make fuzz-ci` (part of `make test`) runs FUZZ_CI_RUNS_*
+# inputs each; `make fuzz` runs FUZZ_RUNS each (docs/fuzzing.md records one such run).
+FUZZ_CC      ?= clang
+FUZZ_CFLAGS  := -std=c11 -O1 -g $(WARN) -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
+                -Ifirmware/core -Ifirmware/hal -Ifirmware/app
+FUZZ_TARGETS := link dxl gait vm servo_map
+FUZZ_BIN     := $(patsubst %,$(BUILD)/fuzz/fuzz_%,$(FUZZ_TARGETS))
+# inputs per target in `make fuzz-ci`: about 45 s in all on a loaded 2-core machine (the gait
+# loader ticks what it loads, the slowest per input)
+FUZZ_CI_RUNS_link := 30000
+FUZZ_CI_RUNS_dxl := 20000
+FUZZ_CI_RUNS_gait := 15000
+FUZZ_CI_RUNS_vm := 100000
+FUZZ_CI_RUNS_servo_map := 200000
+FUZZ_RUNS    ?= 10000000
+FUZZ_MAX_LEN_link := 1200
+FUZZ_MAX_LEN_dxl := 600
+FUZZ_MAX_LEN_gait := 4096
+FUZZ_MAX_LEN_vm := 600
+FUZZ_MAX_LEN_servo_map := 260
+FUZZ_GAITS   := $(wildcard docs/results/*/best.gait)
+FUZZ_SRC_link := firmware/core/nv_link.c firmware/core/nv_crc.c
+FUZZ_SRC_dxl := firmware/core/nv_dxl.c firmware/core/nv_crc.c
+FUZZ_SRC_gait := $(CORE_SRC)
+FUZZ_SRC_vm := firmware/core/nv_vm.c
+FUZZ_SRC_servo_map := firmware/app/nv_servo_map.c
+
+.PHONY: check-clang fuzz-ci fuzz
+check-clang:
+	@command -v $(FUZZ_CC) >/dev/null || { echo "error: $(FUZZ_CC) not found (libFuzzer). Install it with: apt-get install -y clang"; exit 1; }
+
+$(BUILD)/fuzz/fuzz_%: firmware/tests/fuzz_%.c $(CORE_SRC) $(CORE_HDR) $(APP_HDR) firmware/app/nv_servo_map.c | check-clang
+	@mkdir -p $(dir $@)
+	$(FUZZ_CC) $(FUZZ_CFLAGS) -o $@ $< $(FUZZ_SRC_$*)
+
+$(BUILD)/fuzz/seeds/.stamp: firmware/tests/fuzz_seeds.c $(CORE_SRC) $(CORE_HDR) $(APP_HDR) firmware/app/nv_servo_map.c $(FUZZ_GAITS)
+	@rm -rf $(BUILD)/fuzz/seeds && mkdir -p $(addprefix $(BUILD)/fuzz/seeds/,$(FUZZ_TARGETS))
+	$(CC) $(NATIVE_CFLAGS) -Ifirmware/app -o $(BUILD)/fuzz/fuzz_seeds firmware/tests/fuzz_seeds.c $(CORE_SRC) firmware/app/nv_servo_map.c
+	$(BUILD)/fuzz/fuzz_seeds $(BUILD)/fuzz/seeds $(FUZZ_GAITS)
+	@touch $@
+
+# run_fuzz(target, runs, log suffix): one target from its seeds, into a scratch corpus copy (so
+# the seeds stay the test vectors); a crash stops make with libFuzzer's report and the input.
+define run_fuzz
+	@c=$(BUILD)/fuzz/corpus/$(1); mkdir -p $$c; cp -n $(BUILD)/fuzz/seeds/$(1)/* $$c/ 2>/dev/null || true; \
+	echo "== fuzz_$(1): $(2) runs"; \
+	$(BUILD)/fuzz/fuzz_$(1) -runs=$(2) -max_len=$(FUZZ_MAX_LEN_$(1)) -seed=1 -print_final_stats=1 \
+	    -artifact_prefix=$(BUILD)/fuzz/crash-$(1)- $$c > $(BUILD)/fuzz/$(1)$(3).log 2>&1 || \
+	    { tail -40 $(BUILD)/fuzz/$(1)$(3).log; exit 1; }; \
+	grep -E '^stat::number_of_executed_units|^Done' $(BUILD)/fuzz/$(1)$(3).log | tr '\n' ' '; echo
+
+endef
+
+fuzz-ci: $(FUZZ_BIN) $(BUILD)/fuzz/seeds/.stamp
+	$(foreach t,$(FUZZ_TARGETS),$(call run_fuzz,$(t),$(FUZZ_CI_RUNS_$(t)),-ci))
+
+fuzz: $(FUZZ_BIN) $(BUILD)/fuzz/seeds/.stamp
+	$(foreach t,$(FUZZ_TARGETS),$(call run_fuzz,$(t),$(FUZZ_RUNS),))

@@ -345,6 +345,7 @@ class KnownModel:
     protocol: int
     counts_per_rev: float
     center_count: int
+    max_count: int = 4095       # Goal Position range 0..max_count in position control mode
     table: Model | None = None
 
     @property
@@ -352,8 +353,9 @@ class KnownModel:
         return self.counts_per_rev / (2.0 * math.pi)
 
 
-def _known(m: Model, short: str) -> KnownModel:
-    return KnownModel(m.model_number, short, m.protocol, m.counts_per_rev, m.center_count, m)
+def _known(m: Model, short: str, max_count: int = 4095) -> KnownModel:
+    return KnownModel(m.model_number, short, m.protocol, m.counts_per_rev, m.center_count,
+                      max_count, m)
 
 
 KNOWN_MODELS: dict[int, KnownModel] = {k.number: k for k in (
@@ -362,7 +364,7 @@ KNOWN_MODELS: dict[int, KnownModel] = {k.number: k for k in (
     _known(XL430_W250, "XL430-W250"),
     KnownModel(1190, "XL330-M077", 2, 4096.0, 2048),
     _known(XL330_M288, "XL330-M288"),
-    _known(AX_12A, "AX-12A"),
+    _known(AX_12A, "AX-12A", 1023),       # 1024 counts over 300 degrees
 )}
 
 # Model Number -> name, for what a scan finds (e-manual "Model Number" of each model)

@@ -43,10 +43,12 @@ class Model:
     protocol: int
     ticks_per_rad: float     # position ticks per radian (ROBOTIS e-manual)
     center_ticks: int        # the middle of the position range: the default zero offset
+    max_ticks: int           # Goal Position range 0..max_ticks in position control mode
 
 
 # The models the firmware drives, from the one control table (host/control_table.py)
-MODELS = {k.number: Model(k.number, k.name, k.protocol, k.ticks_per_rad, k.center_count)
+MODELS = {k.number: Model(k.number, k.name, k.protocol, k.ticks_per_rad, k.center_count,
+                          k.max_count)
           for k in KNOWN_MODELS.values()}
 
 # Defaults of a map derived from a manifest (docs/servo_map.md says why each).
@@ -130,6 +132,9 @@ class ServoMap:
             if not j.min_ticks < j.max_ticks:
                 raise ServoMapError(f"{where}: min_ticks {j.min_ticks} must be below max_ticks "
                                     f"{j.max_ticks}")
+            if j.min_ticks < 0 or j.max_ticks > m.max_ticks:
+                raise ServoMapError(f"{where}: tick limits {j.min_ticks}..{j.max_ticks} lie "
+                                    f"outside the {m.name}'s range 0..{m.max_ticks}")
         j0 = self.joints[0]
         if any((j.protocol, j.baud_bps) != (j0.protocol, j0.baud_bps) for j in self.joints):
             raise ServoMapError("all joints must share one protocol and baud rate: the loop "
@@ -321,6 +326,28 @@ def from_manifest(manifest, overrides: dict | None = None) -> ServoMap:
     return m
 
 
+def check_within_manifest(m: ServoMap, manifest) -> None:
+    """ServoMapError unless every joint's tick limits lie inside the manifest's joint limits
+    (lo_rad..hi_rad in the joint's own model, zero and direction, rounded outward as
+    from_manifest derives them): the firmware clamps every goal to the map's ticks, so a map
+    wider than the manifest would let a gait drive a joint past what the body allows."""
+    for k, j in enumerate(m.joints):
+        mdl = MODELS.get(j.model)
+        if mdl is None or k >= len(manifest.joint_lo_rad):
+            continue
+        lo_rad, hi_rad = manifest.joint_lo_rad[k], manifest.joint_hi_rad[k]
+        a = j.zero_ticks + j.direction * lo_rad * mdl.ticks_per_rad
+        b = j.zero_ticks + j.direction * hi_rad * mdl.ticks_per_rad
+        lo, hi = math.floor(min(a, b)), math.ceil(max(a, b))
+        if j.min_ticks < lo or j.max_ticks > hi:
+            name = j.name or manifest.joint_names[k]
+            raise ServoMapError(
+                f"joint {k} ({name}): tick limits {j.min_ticks}..{j.max_ticks} are wider than "
+                f"the manifest's joint limits {lo_rad:g}..{hi_rad:g} rad, {lo}..{hi} ticks: "
+                "give limits inside them, or widen the joint in the manifest (and evolve the "
+                "gait for it)")
+
+
 def _given_tick_fields(over: dict, names) -> list[set]:
     given = [set() for _ in names]
     joints = over.get("joints") if isinstance(over, dict) else None
@@ -403,8 +430,12 @@ def build_map(args) -> ServoMap:
                 # a servo body's manifest names every joint's servo: take it as written,
                 # then let the file override it
                 m = from_manifest(manifest, servo_fields)
-                return from_dict(overrides, m, args.file) if overrides else m
-            return from_manifest(manifest, overrides)
+                m = from_dict(overrides, m, args.file) if overrides else m
+            else:
+                m = from_manifest(manifest, overrides)
+            m.check()
+            check_within_manifest(m, manifest)
+            return m
         m = from_dict(overrides, None, args.file)
         m.check()
         return m
@@ -433,9 +464,9 @@ def cmd_servo_map(args) -> int:
                 raise CliError("no servo map on the board yet: set one with nervo servo-map set "
                                f"--port {args.port} --from-manifest BODY") from None
             raise CliError(robot_port.remote_error_text(exc)) from None
-        except link.LinkTimeout:
-            raise CliError(robot_port.no_answer_text(
-                args.port, args.baud, "SERVO_MAP_SET" if new else "SERVO_MAP_GET")) from None
+        except (link.LinkTimeout, link.PortError) as exc:
+            raise CliError(robot_port.link_failure(
+                exc, args.port, args.baud, "SERVO_MAP_SET" if new else "SERVO_MAP_GET")) from None
         try:
             got = ServoMap.unpack(back)
         except ServoMapError as exc:

@@ -61,7 +61,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--repeat", type=int_range(1, 1000), default=1,
                    help="run both R times, alternating, and keep the fastest of each "
                         "(steadier figures on shared cores; default 1)")
-    p.add_argument("--trials", type=int, default=3,
+    p.add_argument("--trials", type=int_range(1, 100), default=3,
                    help="servo bodies: randomized trials per individual (default 3)")
     p.add_argument("--python", action="store_true",
                    help="run the evaluator's Python loop (the reference) instead of the C kernel")
