@@ -29,6 +29,7 @@ COMMAND_MODULES: list[str] = [
     "nervo.sim.replay",
     "nervo.sim.virtual_robot",
     "nervo.sim.servo_eval_cli",
+    "nervo.host.dashboard",
 ]
 
 

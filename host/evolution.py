@@ -14,7 +14,10 @@ written to a temporary file, fsynced, renamed over the old one, then the directo
 killed at any instant (SIGKILL during a write included) resumes from the last complete
 checkpoint and redoes at most one generation, reaching exactly the uninterrupted run's result.
 The JSON-lines log DIR/log.jsonl is rewritten from the checkpoint's history on resume, so it
-never holds a generation twice.
+never holds a generation twice. Each line: generation, best, mean, worst (NaN counted as the
+worst finite value), best_ever, evaluations, wall_s; the checkpoint's meta also keeps the
+generations the run was asked for (target_generations), which `nervo dashboard` reads for its
+ETA.
 
 API for `nervo evolve` (sim side):
 
@@ -180,10 +183,12 @@ def _atomic_write(path: Path, data: bytes) -> None:
     _fsync_dir(path.parent)
 
 
-def _save(out_dir: Path, state: _State, spec: GenomeSpec, preset: Preset, seed: int) -> None:
+def _save(out_dir: Path, state: _State, spec: GenomeSpec, preset: Preset, seed: int,
+          target_generations: int | None = None) -> None:
     meta = {
         "version": CHECKPOINT_VERSION,
         "generation": state.generation,
+        "target_generations": target_generations,   # what the run was asked for (dashboards)
         "seed": seed,
         "spec": spec.to_dict(),
         "preset": preset.to_dict(),
@@ -311,13 +316,13 @@ def run_evolution(evaluator: Any, spec: GenomeSpec, preset: Preset, *, generatio
                 best_genes, best_f, best_gen = population[k].copy(), float(clean[k]), gen
             evals += population.shape[0] * preset.trials
             entry = {"generation": gen, "best": float(clean[k]), "mean": float(clean.mean()),
-                     "best_ever": best_f, "evaluations": evals,
+                     "worst": float(clean.min()), "best_ever": best_f, "evaluations": evals,
                      "wall_s": round(time.perf_counter() - t0, 6)}
             history = history + [entry]
             state = _State(gen + 1, population, np.asarray(fitness, dtype=np.float64), rng,
                            consts, best_genes, best_f, best_gen, evals, history)
             if out is not None:
-                _save(out, state, spec, preset, seed)
+                _save(out, state, spec, preset, seed, generations)
                 _append_log(out, entry)
             if on_generation is not None:
                 on_generation(entry)
@@ -325,3 +330,31 @@ def run_evolution(evaluator: Any, spec: GenomeSpec, preset: Preset, *, generatio
         executor.close()
     return RunResult(state.generation, state.population, state.fitness, state.best_genes,
                      state.best_fitness, state.best_generation, state.consts, state.history)
+
+
+def seconds_per_generation(history: list[dict], window: int = 10) -> float | None:
+    """Mean wall seconds of the last `window` generations' log entries (their wall_s), None
+    before the first one."""
+    walls = [float(h["wall_s"]) for h in history[-window:] if "wall_s" in h]
+    return sum(walls) / len(walls) if walls else None
+
+
+def eta_s(history: list[dict], target_generations: int | None, window: int = 10) -> float | None:
+    """Seconds until target_generations are done at the recent rate (seconds_per_generation);
+    None when the target or the rate is unknown."""
+    per = seconds_per_generation(history, window)
+    if per is None or not target_generations:
+        return None
+    return max(0, int(target_generations) - len(history)) * per
+
+
+def format_duration(seconds: float | None) -> str:
+    """'1 h 05 min', '3 min 20 s', '12 s', or '?' for None."""
+    if seconds is None:
+        return "?"
+    s = int(round(seconds))
+    if s >= 3600:
+        return f"{s // 3600} h {s % 3600 // 60:02d} min"
+    if s >= 60:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s} s"

@@ -8,7 +8,8 @@ Writes, in DIR:
   checkpoint.npz, log.jsonl   the engine's (nervo.host.evolution)
   best.gait                   the gait image of the best individual (see "best" below)
   best.json                   its parameters and formulas, readable
-  fitness.png                 best and mean fitness per generation
+  fitness.png                 best, mean and worst fitness per generation (rewritten every
+                              FITNESS_PNG_EVERY generations while the run goes on)
   gaits.jsonl                 per generation: the best upright individual's distance, and
                               whether it is a gait (>= one body length without falling)
   first_gait.json             the first generation that held a gait, with the wall time to it
@@ -197,16 +198,26 @@ def write_best(out: Path, spec, genes, consts, manifest, info: dict) -> None:
     (out / "best.json").write_text(json.dumps(doc, indent=1) + "\n")
 
 
+FITNESS_PNG_EVERY = 5     # generations between two rewrites of fitness.png while a run goes on
+
+
 def plot_fitness(history: list[dict], path: Path, title: str) -> None:
+    """Best, mean, worst (logs that have it) and best-ever fitness per generation, written
+    atomically (a temporary file, then os.replace): a viewer never sees half a PNG."""
+    import os
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    path = Path(path)
     g = [h["generation"] for h in history]
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
     ax.plot(g, [h["best"] for h in history], label="best")
     ax.plot(g, [h["mean"] for h in history], label="mean")
+    if history and all("worst" in h for h in history):
+        ax.plot(g, [h["worst"] for h in history], alpha=0.6, label="worst")
     ax.plot(g, [h["best_ever"] for h in history], ":", label="best ever")
     ax.set_xlabel("generation")
     ax.set_ylabel("fitness (m forward)")
@@ -214,8 +225,24 @@ def plot_fitness(history: list[dict], path: Path, title: str) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    try:
+        fig.savefig(tmp, format="png")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
+
+
+def progress_line(entry: dict, history: list[dict], target: int, elapsed_s: float) -> str:
+    """The per-generation line: fitness, the rate and the ETA (host/evolution.py eta_s)."""
+    from nervo.host.evolution import eta_s, format_duration, seconds_per_generation
+
+    per = seconds_per_generation(history)
+    rate = f"{60.0 / per:.2f} gen/min" if per else "? gen/min"
+    return (f"gen {entry['generation'] + 1}/{target} best {entry['best']:.3f} "
+            f"mean {entry['mean']:.3f} best ever {entry['best_ever']:.3f} "
+            f"({elapsed_s:.0f} s, {rate}, ETA {format_duration(eta_s(history, target))})")
 
 
 def cmd_evolve(args) -> int:
@@ -276,8 +303,13 @@ def cmd_evolve(args) -> int:
         bar = tqdm(total=args.generations, initial=len(prior), unit="gen", file=sys.stderr,
                    desc=manifest.name, dynamic_ncols=True)
     last = {"t": time.perf_counter(), "evals": prior[-1]["evaluations"] if prior else 0}
+    history = list(prior)
+    title = f"{manifest.name}, preset {preset.name}, seed {args.seed}"
 
     def on_generation(entry):
+        history.append(entry)
+        if len(history) % FITNESS_PNG_EVERY == 0:
+            plot_fitness(history, out / "fitness.png", title)
         now = time.perf_counter()
         rate = (entry["evaluations"] - last["evals"]) / max(now - last["t"], 1e-9)
         last.update(t=now, evals=entry["evaluations"])
@@ -309,8 +341,7 @@ def cmd_evolve(args) -> int:
             "best_generation": result.best_generation, "generations": result.generation,
             "options": options}
     write_best(out, spec, genes, result.consts, manifest, info)
-    plot_fitness(result.history, out / "fitness.png",
-                 f"{manifest.name}, preset {preset.name}, seed {args.seed}")
+    plot_fitness(result.history, out / "fitness.png", title)
     gens_here = result.generation - len(prior)
     summary = {"out": str(out), "generations": result.generation,
                "best_fitness": result.best_fitness, "best_generation": result.best_generation,

@@ -254,6 +254,18 @@ def _gait_of(path, ev):
         raise CliError(f"{p}: {exc} (add or drop --loads / --imu as in the run)") from None
 
 
+def versions() -> dict:
+    """The versions a run was made with (run.json's "versions")."""
+    import platform
+
+    import mujoco
+
+    from nervo import __version__
+
+    return {"nervo": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__,
+            "python": platform.python_version()}
+
+
 def write_best_servo(out: Path, ev, spec, genes, consts, info: dict) -> None:
     """best.gait (CPG step = the control period) and best.json, as evolve_cli.write_best."""
     from nervo.sim import evolve_cli
@@ -313,18 +325,25 @@ def cmd_evolve_servo(args) -> int:
     from nervo.host.gait_build import RUN_FILE
 
     run = {"kind": "evolve-servo", "manifest": args.body, "loads": ev.loads, "imu": ev.imu,
-           "step_us": ev.control_period_us, "time_scale": ev.time_scale}
+           "step_us": ev.control_period_us, "time_scale": ev.time_scale,
+           "generations": args.generations, "options": options, "versions": versions()}
     tmp = out / (RUN_FILE + ".tmp")
     tmp.write_text(json.dumps(run, indent=1) + "\n")
     tmp.replace(out / RUN_FILE)
 
+    history = list(prior)
+    title = f"{man.name}, preset {preset.name}, seed {args.seed}, randomized"
+
     def on_generation(entry):
+        history.append(entry)
         if watch.records:
             with open(out / "gaits.jsonl", "a", encoding="utf-8") as fh:
                 fh.write(json.dumps(watch.records[-1]) + "\n")
+        if len(history) % evolve_cli.FITNESS_PNG_EVERY == 0:
+            evolve_cli.plot_fitness(history, out / "fitness.png", title)
         if not args.no_progress:
-            print(f"gen {entry['generation']} best {entry['best']:.3f} mean {entry['mean']:.3f} "
-                  f"best ever {entry['best_ever']:.3f} ({time.perf_counter() - t0:.0f} s)",
+            print(evolve_cli.progress_line(entry, history, args.generations,
+                                           time.perf_counter() - t0),
                   file=sys.stderr, flush=True)
 
     try:
@@ -340,8 +359,7 @@ def cmd_evolve_servo(args) -> int:
             "best_generation": result.best_generation, "generations": result.generation,
             "options": options}
     write_best_servo(out, ev, spec, genes, result.consts, info)
-    evolve_cli.plot_fitness(result.history, out / "fitness.png",
-                            f"{man.name}, preset {preset.name}, seed {args.seed}, randomized")
+    evolve_cli.plot_fitness(result.history, out / "fitness.png", title)
     print(json.dumps({"out": str(out), "generations": result.generation,
                       "best_fitness": result.best_fitness, "selected": which,
                       "wall_s": round(time.perf_counter() - t0, 1),
