@@ -24,8 +24,10 @@ applied when the image is built), so replay has no --time-scale. An image the fi
 refuse (another body, another terminal set, corrupt) is refused with nv_gait's reason.
 
 --render draws offscreen, headless: MUJOCO_GL=osmesa when the OSMesa library is found, else EGL
-(an MUJOCO_GL already set is respected). A tracking camera follows the body from the side.
-GIF through imageio; MP4 through imageio-ffmpeg.
+(an MUJOCO_GL already set is respected). A tracking camera follows the body from the side
+over a checker floor, which is drawn only (render_model: the physics model is never changed),
+and each frame shows the time and the distance so far (PIL). GIF through imageio; MP4 through
+imageio-ffmpeg.
 """
 from __future__ import annotations
 
@@ -59,6 +61,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--render", metavar="OUT", help="write frames to OUT.gif or OUT.mp4")
     p.add_argument("--size", default="320x240", help="render size WxH (default 320x240)")
     p.add_argument("--fps", type=int, default=FPS, help=f"render frames per second ({FPS})")
+    p.add_argument("--camera", default="auto", choices=CAMERAS,
+                   help="fixed: the whole walk in one view; track: follow the body over the "
+                        f"checker floor; auto (default): fixed up to {FIXED_MAX_LENGTHS:g} "
+                        "body lengths of walk, else track")
+    p.add_argument("--no-overlay", action="store_true",
+                   help="no time and distance drawn into the frames")
     p.add_argument("--viewer", action="store_true",
                    help="open MuJoCo's interactive viewer (a servo body: the run played back "
                         "in real time)")
@@ -208,22 +216,110 @@ def frame_every_ticks(fps: int, period_us: int) -> int:
     return max(1, int(round(1e6 / (max(fps, 1) * period_us))))
 
 
+CHECKER_RGB = ((0.86, 0.87, 0.84), (0.52, 0.56, 0.52))   # the floor's two squares, for drawing
+CAMERAS = ("auto", "fixed", "track")
+FIXED_MAX_LENGTHS = 8.0      # camera auto: fixed for a walk up to this many body lengths
+
+
+def checker_square_m(size_m: float) -> float:
+    """The floor's checker square for a body of size_m: about a third of a body length, on a
+    1-2-5 step (a quadruped of 0.18 m: 0.05 m; a thesis body of 1 m: 0.5 m)."""
+    target = max(size_m, 1e-3) / 3.0
+    best = 1.0
+    for decade in (0.001, 0.01, 0.1, 1.0, 10.0):
+        for step in (1.0, 2.0, 5.0):
+            v = step * decade
+            if abs(np.log(v / target)) < abs(np.log(best / target)):
+                best = v
+    return best
+
+
+def render_model(body, square_m: float, start_x_m: float | None = None):
+    """The body's world compiled again for drawing only: the MJCF the physics model was
+    compiled from (body.xml) with a checker texture and material added to the floor, nothing
+    else changed. The replay's physics never runs on it (frames are qpos recorded from the
+    evaluator's own model), so the floor's look cannot change a distance; its qpos layout is
+    checked against the physics model, so a frame means the same pose in both. start_x_m: also
+    a red line across the floor there (drawn only, it touches nothing)."""
+    import mujoco
+
+    spec = mujoco.MjSpec.from_string(body.xml)
+    spec.add_texture(name="nervo_checker", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=list(CHECKER_RGB[0]),
+                     rgb2=list(CHECKER_RGB[1]), width=256, height=256)
+    mat = spec.add_material(name="nervo_checker")
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "nervo_checker"
+    mat.texuniform = True
+    mat.texrepeat = [1.0 / (2.0 * square_m)] * 2      # the texture holds 2 x 2 squares
+    floor = spec.geom("floor")
+    floor.material = "nervo_checker"
+    floor.rgba = [1.0, 1.0, 1.0, 1.0]
+    if start_x_m is not None:
+        # a red start line on the floor, touching nothing (contype = conaffinity = 0)
+        spec.worldbody.add_geom(name="nervo_start_line", type=mujoco.mjtGeom.mjGEOM_BOX,
+                                size=[0.02 * square_m + 0.002, 2.0 * body.size_m, 0.0005],
+                                pos=[start_x_m, 0.0, 0.0005], rgba=[0.85, 0.1, 0.1, 1.0],
+                                contype=0, conaffinity=0)
+    m = spec.compile()
+    ref = body.model
+    if (m.nq, m.nbody, m.njnt) != (ref.nq, ref.nbody, ref.njnt) or \
+            not np.array_equal(m.jnt_qposadr, ref.jnt_qposadr):
+        raise RuntimeError("the render model's layout differs from the physics model's")
+    return m
+
+
+def _overlay(image: np.ndarray, lines: list[str]) -> np.ndarray:
+    """Text drawn into the top-left corner of an RGB frame (PIL, on a light box)."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    h = image.shape[0]
+    size = max(8, int(round(h / 16)))
+    font = ImageFont.load_default(size=size)
+    im = Image.fromarray(image)
+    draw = ImageDraw.Draw(im, "RGBA")
+    text = "\n".join(lines)
+    x0, y0, x1, y1 = draw.multiline_textbbox((6, 4), text, font=font, spacing=2)
+    draw.rectangle((x0 - 3, y0 - 2, x1 + 3, y1 + 3), fill=(255, 255, 255, 190))
+    draw.multiline_text((6, 4), text, font=font, fill=(20, 20, 20, 255), spacing=2)
+    return np.asarray(im)
+
+
 def render_frames(body, frames, path: Path, size=(320, 240), fps: int = FPS, *,
                   distance_m: float | None = None, elevation_deg: float = -12.0,
                   azimuth_deg: float = 90.0, lookat_z_m: float | None = None,
-                  track_body: int = 1, keep_rgba_prefix: str | None = None) -> int:
+                  track_body: int = 1, keep_rgba_prefix: str | None = None,
+                  frame_dt_s: float | None = None, overlay: bool = True,
+                  camera: str = "auto") -> int:
     """Render qpos frames with a side tracking camera into a GIF or MP4; returns frame count.
 
-    The camera tracks body track_body (the root), looks along +y at azimuth 90 (the sagittal
-    plane, x to the right) from distance_m (default 2.2 body lengths + 0.5 m, the thesis
-    bodies' framing), its initial look-at point at height lookat_z_m (default 0.4 x the start
-    pose's height). Geoms of the world keep their colours, the body's become light orange,
-    except geoms whose name starts with keep_rgba_prefix (a servo body's housings)."""
+    The floor is a checker (render_model: drawing only, square checker_square_m), so the
+    ground visibly passes under the tracked body. The camera tracks body track_body (the
+    root), looks along +y at azimuth 90 (the sagittal plane, x to the right) from distance_m
+    (default 2.2 body lengths + 0.5 m, the thesis bodies' framing), its initial look-at point
+    at height lookat_z_m (default 0.4 x the start pose's height). Geoms of the world keep their
+    colours, the body's become light orange, except geoms whose name starts with
+    keep_rgba_prefix (a servo body's housings). overlay: each frame shows its time (frame k at
+    k x frame_dt_s) and the distance so far, the centre of mass's x against the first frame's,
+    as the evaluators measure it.
+
+    camera: "fixed" frames the whole walk (the root's x range over all frames and a body length
+    either side) from no closer than distance_m, so the body crosses the picture; "track"
+    follows the root; "auto" (default) is fixed for a walk of up to FIXED_MAX_LENGTHS body
+    lengths and tracking beyond (the body would be too small to see). A red line marks the
+    start on the floor either way."""
     _choose_gl()
     import imageio.v2 as imageio
     import mujoco
 
-    m = copy.copy(body.model)  # colours and lights are changed on a copy
+    if camera not in CAMERAS:
+        raise ValueError(f"camera must be one of {', '.join(CAMERAS)}, got {camera!r}")
+    square = checker_square_m(body.size_m)
+    xs = [float(q[body.root_qpos_adr[0]]) for q in frames] or [0.0]
+    x_start = float(body.qpos_start[body.root_qpos_adr[0]])
+    span = max(xs) - min(xs)
+    if camera == "auto":
+        camera = "fixed" if span <= FIXED_MAX_LENGTHS * body.size_m else "track"
+    m = render_model(body, square, x_start)  # colours, lights and the floor's look on a copy
     d = mujoco.MjData(m)
     w, h = size
     # the body in a light orange, the terrain left as it is; a brighter headlight
@@ -239,21 +335,39 @@ def render_frames(body, frames, path: Path, size=(320, 240), fps: int = FPS, *,
     m.vis.global_.offwidth = max(m.vis.global_.offwidth, w)
     m.vis.global_.offheight = max(m.vis.global_.offheight, h)
     cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-    cam.trackbodyid = track_body             # the root body (planar or free root)
     cam.distance = 2.2 * body.size_m + 0.5 if distance_m is None else distance_m
     cam.azimuth = azimuth_deg                # 90: look along +y, the sagittal plane
     cam.elevation = elevation_deg
-    cam.lookat[:] = (body.qpos_start[body.root_qpos_adr[0]], 0.0,
-                     0.4 * body.extent_z_m if lookat_z_m is None else lookat_z_m)
+    z = 0.4 * body.extent_z_m if lookat_z_m is None else lookat_z_m
+    if camera == "track":
+        cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+        cam.trackbodyid = track_body         # the root body (planar or free root)
+        cam.lookat[:] = (x_start, 0.0, z)
+    else:
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        half_w = 0.5 * span + body.size_m    # the walk and a body length either side
+        tan_h = np.tan(np.radians(m.vis.global_.fovy) / 2.0) * w / h
+        cam.distance = max(cam.distance, half_w / tan_h)
+        cam.lookat[:] = (0.5 * (min(xs) + max(xs)), 0.0, z)
     images = []
+    com0 = None
     renderer = mujoco.Renderer(m, height=h, width=w)
     try:
-        for q in frames:
+        for k, q in enumerate(frames):
             d.qpos[:] = q
             mujoco.mj_forward(m, d)
             renderer.update_scene(d, camera=cam)
-            images.append(renderer.render().copy())
+            img = renderer.render().copy()
+            if overlay:
+                com = float(d.subtree_com[track_body][0])
+                com0 = com if com0 is None else com0
+                lines = [f"distance {com - com0:+.2f} m"]
+                if frame_dt_s:
+                    lines.insert(0, f"t {k * frame_dt_s:5.2f} s")
+                if h >= 200:
+                    lines.append(f"squares {square * 100:g} cm")
+                img = _overlay(img, lines)
+            images.append(img)
     finally:
         renderer.close()
     suffix = path.suffix.lower()
@@ -345,15 +459,15 @@ def _rerun(args, gl: str) -> int:
     env = dict(os.environ, MUJOCO_GL=gl, NERVO_REPLAY_RERUN="1")
     argv = ["replay", args.gait, "--terrain", args.terrain, "--seconds",
             repr(args.seconds), "--render", args.render, "--size", args.size, "--fps",
-            str(args.fps), "--timestep-ms", repr(args.timestep_ms), "--max-speed",
+            str(args.fps), "--camera", args.camera, "--timestep-ms", repr(args.timestep_ms), "--max-speed",
             repr(args.max_speed), "--soft-start-speed", repr(args.soft_start_speed)]
     if args.body:
         argv += ["--body", args.body]
     if args.slope_deg is not None:
         argv += ["--slope-deg", repr(args.slope_deg)]
-    for flag in ("json", "loads", "imu"):
+    for flag in ("json", "loads", "imu", "no_overlay"):
         if getattr(args, flag):
-            argv.append("--" + flag)
+            argv.append("--" + flag.replace("_", "-"))
     runner = "import sys; from nervo.host.cli import main; sys.exit(main(sys.argv[1:]))"
     r = subprocess.run([sys.executable, "-c", runner, *argv], env=env,
                        capture_output=True, text=True)
@@ -494,10 +608,12 @@ def cmd_replay(args) -> int:
             # backend, which it fixes at import: render in a fresh interpreter instead
             return _rerun(args, gl)
     poses: list = []
-    camera: dict = {}
+    view: dict = {}
     if servo:
         res, frames, poses, ev = _run_servo(args, image, body, out_path is not None)
-        camera = _servo_camera(ev.body)
+        view = _servo_camera(ev.body)
+        view["frame_dt_s"] = frame_every_ticks(args.fps, ev.control_period_us) * \
+            ev.control_period_us * 1e-6
     else:
         every = max(1, int(round(1000 / max(args.fps, 1)))) if out_path else 0
         opts = {"slope_deg": args.slope_deg} if args.slope_deg is not None else None
@@ -506,13 +622,16 @@ def cmd_replay(args) -> int:
                                      opts)
         except (ManifestError, ValueError) as exc:
             raise CliError(f"cannot replay {args.gait} on {body}: {exc}") from None
+        view["frame_dt_s"] = every * float(ev.body.model.opt.timestep)
     res["body"] = ev.body.name
     res["terrain"] = args.terrain
     res["body_length_m"] = round(ev.body.size_m, 6)
     if out_path is not None:
         out_path.parent.mkdir(parents=True, exist_ok=True)
         try:
-            res["frames"] = render_frames(ev.body, frames, out_path, (w, h), args.fps, **camera)
+            res["frames"] = render_frames(ev.body, frames, out_path, (w, h), args.fps,
+                                          camera=args.camera, overlay=not args.no_overlay,
+                                          **view)
         except (mujoco_errors() or ()) as exc:
             if not user_gl and os.environ.get("MUJOCO_GL") == "osmesa" and \
                     not os.environ.get("NERVO_REPLAY_RERUN"):

@@ -177,3 +177,72 @@ def test_servo_viewer_plays_the_recorded_run(monkeypatch, capsys):
     assert res["ticks"] == n_ticks
     assert len(synced) == n_ticks + 1                         # the start pose, then each tick
     assert not np.array_equal(synced[0], synced[-1])          # the robot moved
+
+
+# --- what the frames show: checker floor, camera, overlay (drawing only) --------------------
+
+def _orange_x(frame) -> float:
+    """Mean column of the body's light-orange pixels (not the red start line)."""
+    f = np.asarray(frame)[..., :3].astype(int)
+    mask = (f[..., 0] > 150) & (f[..., 1] > 90) & (f[..., 1] < 190) & (f[..., 2] < 100)
+    assert mask.mean() > 0.005, "no body drawn"
+    return float(np.nonzero(mask)[1].mean())
+
+
+def test_rendering_leaves_the_replay_bit_for_bit(gait, tmp_path, capsys):
+    """The checker floor and the start line live in a render model only: a replay's numbers
+    with --render are the same floats as without."""
+    path, _ = gait
+    assert main(["replay", str(path), "--seconds", "0.4", "--json"]) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert main(["replay", str(path), "--seconds", "0.4", "--json", "--render",
+                 str(tmp_path / "a.gif"), "--size", "64x48"]) == 0
+    drawn = json.loads(capsys.readouterr().out)
+    assert {k: drawn[k] for k in plain} == plain
+    servo = _servo_run(capsys, "--seconds", "1")
+    servo_drawn = _servo_run(capsys, "--seconds", "1", "--render", str(tmp_path / "q.gif"),
+                             "--size", "64x48", "--fps", "10")
+    assert {k: servo_drawn[k] for k in servo} == servo
+
+
+def test_the_render_model_has_a_checker_floor_and_the_physics_model_has_not():
+    import mujoco
+
+    from nervo.sim.body import load_body
+    from nervo.sim.replay import checker_square_m, render_model
+
+    b = load_body("luxo")
+    before = b.model.geom_rgba.copy(), b.model.ngeom, b.model.nmat, b.model.ntex
+    m = render_model(b, checker_square_m(b.size_m), 0.0)
+    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    assert m.geom_matid[floor] >= 0 and m.ntex == b.model.ntex + 1
+    assert m.nq == b.model.nq and np.array_equal(m.jnt_qposadr, b.model.jnt_qposadr)
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "nervo_start_line") >= 0
+    assert (b.model.geom_rgba == before[0]).all()
+    assert (b.model.ngeom, b.model.nmat, b.model.ntex) == before[1:]
+    assert checker_square_m(0.18) == 0.05 and checker_square_m(1.0) == 0.5
+
+
+def test_a_fixed_camera_shows_the_walk_and_the_overlay_says_how_far(tmp_path, capsys):
+    """The shipped quadruped gait for 3 s: with the fixed camera the body crosses the picture
+    (to the right, +x); with the tracking one it stays put while the checker passes. The
+    overlay box is drawn in the top-left corner unless --no-overlay."""
+    runs = {}
+    for cam in ("fixed", "track"):
+        out = tmp_path / f"{cam}.gif"
+        _servo_run(capsys, "--seconds", "3", "--render", str(out), "--size", "160x120",
+                   "--fps", "5", "--camera", cam)
+        runs[cam] = imageio.mimread(out)
+    fixed, track = runs["fixed"], runs["track"]
+    assert _orange_x(fixed[-1]) - _orange_x(fixed[0]) > 20          # pixels, of 160
+    assert abs(_orange_x(track[-1]) - _orange_x(track[0])) < 15
+    # the tracked floor moves under the body: the bottom rows change
+    assert np.abs(np.asarray(track[0])[-20:].astype(int) -
+                  np.asarray(track[-1])[-20:].astype(int)).mean() > 5
+    out = tmp_path / "plain.gif"
+    _servo_run(capsys, "--seconds", "3", "--render", str(out), "--size", "160x120",
+               "--fps", "5", "--no-overlay", "--camera", "fixed")
+    plain = np.asarray(imageio.mimread(out)[0])[..., :3].astype(int)
+    drawn = np.asarray(fixed[0])[..., :3].astype(int)
+    assert np.abs(drawn[:20, :60] - plain[:20, :60]).mean() > 30     # the text box, top left
+    assert np.abs(drawn[60:] - plain[60:]).mean() < 2                # the rest as it was
