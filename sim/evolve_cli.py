@@ -234,15 +234,17 @@ def plot_fitness(history: list[dict], path: Path, title: str) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def progress_line(entry: dict, history: list[dict], target: int, elapsed_s: float) -> str:
-    """The per-generation line: fitness, the rate and the ETA (host/evolution.py eta_s)."""
-    from nervo.host.evolution import eta_s, format_duration, seconds_per_generation
+def progress_line(entry: dict, done_here: int, target: int, elapsed_s: float) -> str:
+    """The per-generation line: fitness, the rate and the ETA, from the wall time of the
+    done_here generations this process has run (checkpointing and plotting included)."""
+    from nervo.host.evolution import format_duration
 
-    per = seconds_per_generation(history)
+    per = elapsed_s / done_here if done_here else None
     rate = f"{60.0 / per:.2f} gen/min" if per else "? gen/min"
+    left = max(0, target - (entry["generation"] + 1))
     return (f"gen {entry['generation'] + 1}/{target} best {entry['best']:.3f} "
             f"mean {entry['mean']:.3f} best ever {entry['best_ever']:.3f} "
-            f"({elapsed_s:.0f} s, {rate}, ETA {format_duration(eta_s(history, target))})")
+            f"({elapsed_s:.0f} s, {rate}, ETA {format_duration(left * per if per else None)})")
 
 
 def cmd_evolve(args) -> int:

@@ -342,7 +342,7 @@ def cmd_evolve_servo(args) -> int:
         if len(history) % evolve_cli.FITNESS_PNG_EVERY == 0:
             evolve_cli.plot_fitness(history, out / "fitness.png", title)
         if not args.no_progress:
-            print(evolve_cli.progress_line(entry, history, args.generations,
+            print(evolve_cli.progress_line(entry, len(history) - len(prior), args.generations,
                                            time.perf_counter() - t0),
                   file=sys.stderr, flush=True)
 
