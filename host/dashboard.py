@@ -229,12 +229,11 @@ class RobotSession:
 
     def _poll_status(self) -> None:
         from nervo.host import robot_port
+        from nervo.host.robot_cli import _state_name
 
         st = self.robot.client.status()
-        states = self.robot.info.RUN_STATES
         self.status = {
-            "run_state": states[st.run_state] if st.run_state < len(states)
-            else f"state {st.run_state}",
+            "run_state": _state_name(st.run_state),
             "stop_reason": robot_port.STOP_REASONS.get(st.stop_reason,
                                                        f"reason {st.stop_reason}"),
             "stop_text": st.text, "stop_servo_id": st.stop_servo_id, "ticks": st.ticks,
