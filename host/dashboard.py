@@ -107,7 +107,7 @@ def run_state(root: Path, name: str) -> dict:
             heldout[p.stem[len("heldout_"):]] = {
                 k: d.get(k) for k in ("mean_m", "median_m", "worst_m", "trials", "terrain",
                                       "seed")}
-    gifs = sorted(run.glob("*.gif"), key=lambda p: p.stat().st_mtime)
+    gifs = sorted(run.glob("*.gif"), key=lambda p: p.stat().st_mtime)   # replaced, not removed
     settings = {}
     if meta is not None:
         settings.update({"seed": meta.get("seed"), "preset": meta.get("preset"),
@@ -133,9 +133,19 @@ def run_state(root: Path, name: str) -> dict:
         if gifs else None,
         "settings": settings,
         "versions": run_json.get("versions"),
-        "updated_s": max((p.stat().st_mtime for p in run.iterdir() if p.is_file()),
-                         default=None),
+        "updated_s": _newest_mtime(run),
     }
+
+
+def _newest_mtime(run: Path) -> float | None:
+    newest = None
+    for p in run.iterdir():
+        try:
+            t = p.stat().st_mtime
+        except OSError:         # a temporary file replaced meanwhile
+            continue
+        newest = t if newest is None else max(newest, t)
+    return newest
 
 
 def resolve_run(root: Path, name: str) -> Path:
@@ -400,7 +410,7 @@ class _Handler(BaseHTTPRequestHandler):
                 if d.runs_dir is None:
                     return self._json({"error": "no RUNS_DIR given"}, HTTPStatus.NOT_FOUND)
                 return self._json(_finite(run_state(d.runs_dir, q.get("name", ["."])[0])))
-            if url.path.startswith("/file/"):
+            if url.path.startswith("/file/") and d.runs_dir is not None:
                 rel = url.path[len("/file/"):]
                 run_name, _, fname = rel.rpartition("/")
                 run = resolve_run(d.runs_dir, run_name or ".")
@@ -454,8 +464,18 @@ def cmd_dashboard(args) -> int:
         raise CliError(f"--port {args.port}: give 1 to 65535 (0: any free port)")
     robot = None
     if args.robot_port is not None:
+        from nervo.host import link, robot_port
+
         robot = RobotSession(args.robot_port, args.baud)
-        robot.open()            # CliError from robot_port.connect says what is wrong
+        try:
+            robot.open()        # robot_port.connect's CliError says what is wrong
+        except link.RemoteError as exc:
+            robot.close()
+            raise CliError(robot_port.remote_error_text(exc)) from None
+        except link.LinkTimeout:
+            robot.close()
+            raise CliError(robot_port.no_answer_text(args.robot_port, args.baud,
+                                                     "TELEMETRY")) from None
     try:
         dash = Dashboard(args.runs_dir, args.port, robot)
     except OSError as exc:

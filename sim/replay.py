@@ -459,8 +459,9 @@ def _rerun(args, gl: str) -> int:
     env = dict(os.environ, MUJOCO_GL=gl, NERVO_REPLAY_RERUN="1")
     argv = ["replay", args.gait, "--terrain", args.terrain, "--seconds",
             repr(args.seconds), "--render", args.render, "--size", args.size, "--fps",
-            str(args.fps), "--camera", args.camera, "--timestep-ms", repr(args.timestep_ms), "--max-speed",
-            repr(args.max_speed), "--soft-start-speed", repr(args.soft_start_speed)]
+            str(args.fps), "--camera", args.camera, "--timestep-ms", repr(args.timestep_ms),
+            "--max-speed", repr(args.max_speed), "--soft-start-speed",
+            repr(args.soft_start_speed)]
     if args.body:
         argv += ["--body", args.body]
     if args.slope_deg is not None:
