@@ -42,6 +42,7 @@ COMMAND_MODULES: list[str] = [
     "nervo.sim.servo_eval_cli",
     "nervo.sim.evaluate_cli",
     "nervo.sim.results_cli",
+    "nervo.host.dashboard",
 ]
 
 

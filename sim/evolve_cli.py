@@ -8,7 +8,8 @@ Writes, in DIR:
   checkpoint.npz, log.jsonl   the engine's (nervo.host.evolution)
   best.gait                   the gait image of the best individual (see "best" below)
   best.json                   its parameters and formulas, readable
-  fitness.png                 best and mean fitness per generation
+  fitness.png                 best, mean and worst fitness per generation (rewritten every
+                              FITNESS_PNG_EVERY generations while the run goes on)
   gaits.jsonl                 per generation: the best upright individual's distance, and
                               whether it is a gait (>= one body length without falling)
   first_gait.json             the first generation that held a gait, with the wall time to it
@@ -226,16 +227,24 @@ def held_out_brief(held_out: dict | None) -> dict | None:
             if k in held_out}
 
 
+FITNESS_PNG_EVERY = 5     # generations between two rewrites of fitness.png while a run goes on
+
+
 def plot_fitness(history: list[dict], path: Path, title: str) -> None:
+    """Best, mean, worst (logs that have it) and best-ever fitness per generation, written
+    atomically (nervo.host.atomic): a viewer never sees half a PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    path = Path(path)
     g = [h["generation"] for h in history]
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
     ax.plot(g, [h["best"] for h in history], label="best")
     ax.plot(g, [h["mean"] for h in history], label="mean")
+    if history and all("worst" in h for h in history):
+        ax.plot(g, [h["worst"] for h in history], alpha=0.6, label="worst")
     ax.plot(g, [h["best_ever"] for h in history], ":", label="best ever")
     ax.set_xlabel("generation")
     ax.set_ylabel("fitness (m forward)")
@@ -327,6 +336,19 @@ def choose_best(args, ev, spec, result, watch):
     return genes, which, None
 
 
+def progress_line(entry: dict, done_here: int, target: int, elapsed_s: float) -> str:
+    """The per-generation line: fitness, the rate and the ETA, from the wall time of the
+    done_here generations this process has run (checkpointing and plotting included)."""
+    from nervo.host.evolution import format_duration
+
+    per = elapsed_s / done_here if done_here else None
+    rate = f"{60.0 / per:.2f} gen/min" if per else "? gen/min"
+    left = max(0, target - (entry["generation"] + 1))
+    return (f"gen {entry['generation'] + 1}/{target} best {entry['best']:.3f} "
+            f"mean {entry['mean']:.3f} best ever {entry['best_ever']:.3f} "
+            f"({elapsed_s:.0f} s, {rate}, ETA {format_duration(left * per if per else None)})")
+
+
 def cmd_evolve(args) -> int:
     from nervo.host import evolution, genome
     from nervo.host.evolve_options import executor_from_args
@@ -387,8 +409,13 @@ def cmd_evolve(args) -> int:
         bar = tqdm(total=args.generations, initial=len(prior), unit="gen", file=sys.stderr,
                    desc=manifest.name, dynamic_ncols=True)
     last = {"t": time.perf_counter(), "evals": prior[-1]["evaluations"] if prior else 0}
+    history = list(prior)
+    title = f"{manifest.name}, preset {preset.name}, seed {args.seed}"
 
     def on_generation(entry):
+        history.append(entry)
+        if len(history) % FITNESS_PNG_EVERY == 0:
+            plot_fitness(history, out / "fitness.png", title)
         now = time.perf_counter()
         rate = (entry["evaluations"] - last["evals"]) / max(now - last["t"], 1e-9)
         last.update(t=now, evals=entry["evaluations"])
@@ -414,8 +441,7 @@ def cmd_evolve(args) -> int:
             "best_generation": result.best_generation, "generations": result.generation,
             "options": options, "versions": result.versions, "held_out": held_out}
     write_best(out, spec, genes, result.consts, manifest, info)
-    plot_fitness(result.history, out / "fitness.png",
-                 f"{manifest.name}, preset {preset.name}, seed {args.seed}")
+    plot_fitness(result.history, out / "fitness.png", title)
     gens_here = result.generation - len(prior)
     summary = {"out": str(out), "generations": result.generation,
                "best_fitness": result.best_fitness, "best_generation": result.best_generation,

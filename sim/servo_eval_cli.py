@@ -279,7 +279,7 @@ def cmd_evolve_servo(args) -> int:
 
     run = {"kind": "evolve-servo", "manifest": args.body, "loads": ev.loads, "imu": ev.imu,
            "step_us": ev.control_period_us, "time_scale": ev.time_scale,
-           "versions": versions()}
+           "generations": args.generations, "options": options, "versions": versions()}
     if args.resume and (out / RUN_FILE).is_file():     # a resume keeps the start's versions
         try:
             run["versions"] = json.loads((out / RUN_FILE).read_text())["versions"]
@@ -287,13 +287,19 @@ def cmd_evolve_servo(args) -> int:
             pass
     write_atomic(out / RUN_FILE, json.dumps(run, indent=1) + "\n")
 
+    history = list(prior)
+    title = f"{man.name}, preset {preset.name}, seed {args.seed}, randomized"
+
     def on_generation(entry):
+        history.append(entry)
         if watch.records:
             with open(out / "gaits.jsonl", "a", encoding="utf-8") as fh:
                 fh.write(json.dumps(watch.records[-1]) + "\n")
+        if len(history) % evolve_cli.FITNESS_PNG_EVERY == 0:
+            evolve_cli.plot_fitness(history, out / "fitness.png", title)
         if not args.no_progress:
-            print(f"gen {entry['generation']} best {entry['best']:.3f} mean {entry['mean']:.3f} "
-                  f"best ever {entry['best_ever']:.3f} ({time.perf_counter() - t0:.0f} s)",
+            print(evolve_cli.progress_line(entry, len(history) - len(prior), args.generations,
+                                           time.perf_counter() - t0),
                   file=sys.stderr, flush=True)
 
     result = evolution.run_evolution(ev, spec, preset, generations=args.generations,
@@ -304,8 +310,7 @@ def cmd_evolve_servo(args) -> int:
             "best_generation": result.best_generation, "generations": result.generation,
             "options": options, "versions": result.versions, "held_out": held_out}
     write_best_servo(out, ev, spec, genes, result.consts, info)
-    evolve_cli.plot_fitness(result.history, out / "fitness.png",
-                            f"{man.name}, preset {preset.name}, seed {args.seed}, randomized")
+    evolve_cli.plot_fitness(result.history, out / "fitness.png", title)
     print(json.dumps({"out": str(out), "generations": result.generation,
                       "best_fitness": result.best_fitness, "selected": which,
                       "held_out": evolve_cli.held_out_brief(held_out),
