@@ -101,9 +101,23 @@ def _thesis_image(path: Path):
     return gait_build.load_gait(path / "best.gait" if path.is_dir() else path)
 
 
+SERVO_ONLY = (("friction", "--friction"), ("kp_scale", "--kp-scale"), ("latency", "--latency"),
+              ("angle_noise_ticks", "--angle-noise-ticks"),
+              ("velocity_noise", "--velocity-noise"), ("backlash_deg", "--backlash-deg"),
+              ("loads", "--loads"), ("imu", "--imu"))
+
+
 def evaluate_thesis(args, body: str, trials: int):
-    """(summary dict, the evaluator) of a thesis-body gait in `trials` perturbed trials."""
+    """(summary dict, the evaluator) of a thesis-body gait in `trials` perturbed trials; a
+    servo body's randomization option given for a thesis body is a usage error, not ignored."""
+    from nervo.host.errors import UsageError
     from nervo.sim.batch_eval import PopulationEvaluator
+
+    given = [opt for dest, opt in SERVO_ONLY if getattr(args, dest, None) not in (None, False)]
+    if given:
+        raise UsageError(f"{', '.join(given)}: servo bodies only; {body} is a thesis body, "
+                         f"whose trials take --start-joint-noise, --start-velocity-noise, "
+                         f"--mass-scale and --friction-scale (docs/evaluate.md)")
 
     ev = PopulationEvaluator(body, args.terrain, steps=args.steps, nthread=args.threads,
                              energy_weight=args.energy_weight, trials=trials,

@@ -47,3 +47,9 @@ def test_a_gait_on_the_wrong_body_is_an_error_not_a_nan(capsys):
     assert main(["evaluate", LUXO2, "--body", "frog", "--trials", "2", "--steps", "50"]) != 0
     err = capsys.readouterr().err
     assert "cannot evaluate" in err and "nan" not in err.lower().split("cannot")[0]
+
+
+def test_a_servo_option_on_a_thesis_body_is_refused_not_ignored(capsys):
+    assert main(["evaluate", LUXO2, "--trials", "2", "--steps", "50", "--kp-scale", "1",
+                 "2"]) == 2
+    assert "--kp-scale: servo bodies only" in capsys.readouterr().err
