@@ -83,22 +83,22 @@ def test_set_checks_access_range_and_the_eeprom_lock(frog, capsys):
     assert servo(capsys, "set", *p, "profile_velocity", "100")[0] == 0
     assert sdk_read(frog, 3, X.item("profile_velocity")) == 100
     rc, _, err = servo(capsys, "set", *p, "present_position", "5")
-    assert rc == 2 and "read-only" in err
+    assert rc == 1 and "read-only" in err
     rc, _, err = servo(capsys, "set", *p, "max_position_limit", "5000")
-    assert rc == 2 and "outside 0..4095" in err
+    assert rc == 1 and "outside 0..4095" in err
     assert servo(capsys, "set", *p, "max_position_limit", "3000")[0] == 0
     rc, _, err = servo(capsys, "set", *p, "goal_position", "3500")
-    assert rc == 2 and "set by min_position_limit and max_position_limit" in err
+    assert rc == 1 and "set by min_position_limit and max_position_limit" in err
     assert sdk_read(frog, 3, X.item("goal_position")) == 2048        # nothing was written
     assert servo(capsys, "torque", *p, "on")[0] == 0
     assert sdk_read(frog, 3, X.item("torque_enable")) == 1
     rc, _, err = servo(capsys, "set", *p, "return_delay_time", "0")
-    assert rc == 2 and "--torque-off" in err
+    assert rc == 1 and "--torque-off" in err
     rc, out, _ = servo(capsys, "set", *p, "return_delay_time", "0", "--torque-off")
     assert rc == 0 and "return_delay_time = 0 (0 us), was 250" in out
     assert sdk_read(frog, 3, X.item("torque_enable")) == 0
     rc, _, err = servo(capsys, "set", *p, "id", "9")
-    assert rc == 2 and "set-id" in err
+    assert rc == 1 and "set-id" in err
 
 
 def test_led_and_goal_jog_inside_the_limits(frog, capsys):
@@ -115,11 +115,11 @@ def test_led_and_goal_jog_inside_the_limits(frog, capsys):
     assert abs(sdk_read(frog, 1, X.item("present_position")) - 2176) <= 12
     assert servo(capsys, "set", *p, "max_position_limit", "2500", "--torque-off")[0] == 0
     rc, _, err = servo(capsys, "goal", *p, "--deg", "230")
-    assert rc == 2 and "outside the servo's limits 0..2500" in err
+    assert rc == 1 and "outside the servo's limits 0..2500" in err
     assert sdk_read(frog, 1, X.item("goal_position")) != round(230 / X.item("goal_position").scale)
     assert servo(capsys, "set", *p, "operating_mode", "1")[0] == 0        # velocity mode
     rc, _, err = servo(capsys, "goal", *p, "--deg", "180")
-    assert rc == 2 and "not a position mode" in err
+    assert rc == 1 and "not a position mode" in err
 
 
 def test_reboot_clears_a_hardware_error_and_factory_reset(frog, capsys):
@@ -134,7 +134,7 @@ def test_reboot_clears_a_hardware_error_and_factory_reset(frog, capsys):
     assert sdk_read(frog, 2, hw) == 0x04
     frog.control(cmd="servo", id=2, temperature_c=30.0)
     rc, _, err = servo(capsys, "torque", *p, "on")
-    assert rc == 2 and "reboot" in err and "0x04" in err
+    assert rc == 1 and "reboot" in err and "0x04" in err
     rc, out, _ = servo(capsys, "reboot", *p)
     assert rc == 0 and "0x04 -> 0x00" in out
     assert frog.control(cmd="state")["servos"][1]["hw_error"] == 0
@@ -142,7 +142,7 @@ def test_reboot_clears_a_hardware_error_and_factory_reset(frog, capsys):
     assert servo(capsys, "set", *p, "return_delay_time", "0")[0] == 0
     assert servo(capsys, "set", *p, "min_position_limit", "100")[0] == 0
     rc, _, err = servo(capsys, "factory-reset", *p)
-    assert rc == 2 and "--yes" in err
+    assert rc == 1 and "--yes" in err
     assert sdk_read(frog, 2, X.item("return_delay_time")) == 0
     rc, out, _ = servo(capsys, "factory-reset", *p, "--yes")
     assert rc == 0 and "now ID 2 at 1000000 bit/s" in out
@@ -179,7 +179,7 @@ def test_monitor_live_values_and_plot(frog, capsys, tmp_path):
     assert png.read_bytes()[:4] == b"\x89PNG"
     rc, _, err = servo(capsys, "monitor", "--port", frog.port, "--id", "1", "--fields",
                        "present_load")
-    assert rc == 2 and "no item 'present_load'" in err
+    assert rc == 1 and "no item 'present_load'" in err
 
 
 def test_scan_progress_and_early_stop(frog, capsys):
@@ -216,14 +216,14 @@ def test_protocol1_ax12a_table_goal_reset(tmp_path, start_sim_bus, many_servo_ma
     ax = ct.AX_12A
     assert abs(sdk_read(sdk, 2, ax.item("present_position")) - 580) <= 4
     rc, _, err = servo(capsys, "goal", *p, "--ticks", "1100")
-    assert rc == 2 and "outside the servo's limits 0..1023" in err
+    assert rc == 1 and "outside the servo's limits 0..1023" in err
     rc, _, err = servo(capsys, "reboot", *p)
-    assert rc == 2 and "no Reboot instruction" in err
+    assert rc == 1 and "no Reboot instruction" in err
     assert servo(capsys, "set", *p, "return_delay_time", "0")[0] == 0   # AX: EEPROM not locked
     rc, _, err = servo(capsys, "factory-reset", *p, "--yes")
-    assert rc == 2 and "--keep none" in err
+    assert rc == 1 and "--keep none" in err
     rc, _, err = servo(capsys, "factory-reset", *p, "--yes", "--keep", "none")
-    assert rc == 2 and "ID 1 is taken" in err
+    assert rc == 1 and "ID 1 is taken" in err
     assert sdk_read(sdk, 2, ax.item("return_delay_time")) == 0    # refused: nothing reset
     p1 = ["--port", bus.port, "--protocol", "1", "--id", "1"]
     assert servo(capsys, "set", *p1, "return_delay_time", "0")[0] == 0

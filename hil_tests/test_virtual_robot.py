@@ -583,17 +583,17 @@ BIPED_IMU_GAIT = Path(__file__).resolve().parent.parent / "docs" / "results" / "
 
 def test_the_shipped_imu_biped_gait_walks_through_the_firmware(firmware, capsys):
     """The biped gait evolved with the IMU (docs/results/biped_xl330) on the posix firmware,
-    its IMU served over the lockstep clock: it runs 10 s without a stop, and its walk lies
-    inside the spread of the randomized trials evolution trained against (a gait that leans on
-    its IMU diverges from the nominal replay the way two trials do: docs/try_without_hardware.md
-    "How close to expect")."""
+    its IMU served over the lockstep clock: it runs 10 s without a stop, reading the IMU every
+    tick. How far it walks is not asserted: this gait is not robust (docs/results.md's held-out
+    table: 7 of 20 ramp trials fall), and one nominal run of a gait that leans on its IMU lands
+    anywhere in, or outside, its randomized spread. The distance statistics through the
+    firmware are the matched trials' (hil_tests/test_matched_trials.py)."""
     assert main(["virtual-robot", "biped_xl330", "--gait", str(BIPED_IMU_GAIT), "--seconds",
-                 "10", "--speed", "0", "--firmware-binary", str(firmware), "--json",
-                 "--compare"]) == 0
+                 "10", "--speed", "0", "--firmware-binary", str(firmware), "--json"]) == 0
     rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    g, r = rep["gait"], rep["compare"]["randomized"]
+    g = rep["gait"]
     assert rep["error"] is None and g["stop_reason"] == STOP_NONE and g["run_state"] == RUNNING
-    assert r["min_m"] <= g["com_distance_m"] <= r["max_m"], (g["com_distance_m"], r)
+    assert g["ran_s"] == 10.0 and 995 <= g["ticks"] <= 1010, g
 
 
 def test_telemetry_shows_what_the_firmware_reads_of_the_imu(firmware, tmp_path, capsys):

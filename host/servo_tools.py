@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from nervo.host import control_table as ct
+from nervo.host.atomic import write_atomic
 from nervo.host.cli import CliError
 
 # Bauds a PC serial port (and dynamixel_sdk's PortHandler) can be set to.
