@@ -2,7 +2,7 @@
 
 8 joints (16 neurons, like a 4-legged robot with 2 servos a leg) and the thesis's terminal rule
 t = 7q + 2b + 10 with q = 8 joints and b = 4 feet: 74 GP terminals, 70 sensor terminals and the
-run's 4 constants (THESIS_NOTES section 2). The programs are random height-h trees through the
+run's 4 constants (docs/thesis.md section 2). The programs are random height-h trees through the
 real GP compiler (host/gp_compiler.py via host/gait_build.py), so their size after dead-code
 removal, folding and sharing is what evolution produces, not a hand-made worst case.
 """
@@ -14,7 +14,7 @@ import numpy as np
 
 N_JOINTS = 8
 N_FEET = 4
-N_TERMINALS_GP = 7 * N_JOINTS + 2 * N_FEET + 10   # 74, THESIS_NOTES section 2
+N_TERMINALS_GP = 7 * N_JOINTS + 2 * N_FEET + 10   # 74, docs/thesis.md section 2
 BODY_NAME = "bench-quadruped-8j"
 
 

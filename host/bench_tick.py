@@ -1,4 +1,4 @@
-"""Time one control tick of a 10-neuron controller (the humanoid's size, THESIS_NOTES section 4)
+"""Time one control tick of a 10-neuron controller (the humanoid's size, docs/thesis.md section 4)
 through nervo._nvcore: `python -m nervo.host.bench_tick`.
 
 Three feeds: none (every program NULL), a small program per neuron (7 instructions), and a
@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 N_NEURONS = 10
-N_TERMINALS = 36   # the humanoid's terminal count (THESIS_NOTES section 2)
+N_TERMINALS = 36   # the humanoid's terminal count (docs/thesis.md section 2)
 
 OP_PUSH_TERM, OP_PUSH_CONST, OP_ADD, OP_SUB, OP_MUL = 0x01, 0x02, 0x10, 0x11, 0x12
 

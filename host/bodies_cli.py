@@ -42,5 +42,5 @@ def run(args) -> int:
             for k, t in enumerate(m.terminal_names):
                 print(f"    {k:3d} {t}")
             print(f"    {len(m.terminal_names)}..{m.n_terminals_gp - 1} random constants c0..c3")
-    print("terminals = sensor terminals + 4 random constants (THESIS_NOTES section 2)")
+    print("terminals = sensor terminals + 4 random constants (docs/thesis.md section 2)")
     return 0

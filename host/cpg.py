@@ -142,13 +142,13 @@ def measure_oscillation(t, s, *, last_fraction: float = 0.5, min_amplitude: floa
 
 def matsuoka_condition(*, tau: float, T: float, b: float, w: float) -> tuple[float, float]:
     """Matsuoka's bounds for a two-neuron unit to oscillate: (1 + tau/T, 1 + b); w must lie
-    strictly between them (FIELD_NOTES, THESIS_NOTES section 1)."""
+    strictly between them (docs/field_notes.md, docs/thesis.md section 1)."""
     return 1.0 + tau / T, 1.0 + b
 
 
 def matsuoka_period_estimate(*, tau: float, T: float, b: float, w: float) -> float | None:
     """Matsuoka (2011)'s frequency estimate as a period, seconds: good to ~1 % at tau/T of 0.4-0.5,
-    ~27 % short at tau/T = 0.1 (FIELD_NOTES). None where the formula has no real root."""
+    ~27 % short at tau/T = 0.1 (docs/field_notes.md). None where the formula has no real root."""
     arg = ((tau + T) * b - tau * w) / (tau * w)
     if arg <= 0:
         return None

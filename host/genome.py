@@ -1,6 +1,6 @@
 """The thesis's chromosome: CPG parameter blocks followed by one linear GP program per neuron.
 
-THESIS_NOTES section 3 (thesis 3.3.4, figures 3.8-3.10). For n neurons, t GP terminals (t counts
+docs/thesis.md section 3 (thesis 3.3.4, figures 3.8-3.10). For n neurons, t GP terminals (t counts
 the run's 4 random constants) and tree height h, one chromosome holds, in order:
 
     block   genes         meaning
@@ -49,7 +49,7 @@ KIND_REAL = 3          # scale genes, u0, b: uniform [REAL_GENE_MIN, REAL_GENE_M
 KIND_TERMINAL = 4      # program leaf: terminal index 0..t-1
 KIND_FUNCTION = 5      # program inner node: function index 0..len(functions)-1
 
-# (neurons, GP terminals t) of the thesis's five bodies, THESIS_NOTES section 4 (t = 7q + 2b + 10).
+# (neurons, GP terminals t) of the thesis's five bodies, docs/thesis.md section 4 (t = 7q + 2b + 10).
 THESIS_BODIES: dict[str, tuple[int, int]] = {
     "humanoid": (10, 36),
     "cheetah": (12, 40),
@@ -297,7 +297,7 @@ class Decoded:
 
 
 def decode(spec: GenomeSpec, genes: np.ndarray) -> Decoded:
-    """Decode one chromosome (THESIS_NOTES section 3)."""
+    """Decode one chromosome (docs/thesis.md section 3)."""
     g = np.asarray(genes, dtype=np.float64)
     if g.shape != (spec.total_genes,):
         raise ValueError(f"chromosome has {g.shape} genes, spec needs ({spec.total_genes},)")

@@ -1,4 +1,4 @@
-"""`nervo genome-info BODY [--height H] [--json]`: the chromosome's size for a body (THESIS_NOTES
+"""`nervo genome-info BODY [--height H] [--json]`: the chromosome's size for a body (docs/thesis.md
 sections 3 and 4)."""
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def body_figures(body: str, height: int) -> dict:
         key = {"luxo2": "luxo-2"}.get(body, body)
         if key not in genome.THESIS_BODIES:
             raise CliError(f"{manifest_error}; thesis bodies: {', '.join(genome.THESIS_BODIES)}")
-        (n, t), source = genome.THESIS_BODIES[key], "thesis table (THESIS_NOTES section 4)"
+        (n, t), source = genome.THESIS_BODIES[key], "thesis table (docs/thesis.md section 4)"
     try:
         figures = genome.genome_figures(n, t, height)
     except ValueError as exc:

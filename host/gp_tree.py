@@ -1,6 +1,6 @@
 """feed_i() programs as trees: decoding, reference evaluation, simplification, printing.
 
-A program of p = 2^h - 1 genes is a complete binary tree of height h (THESIS_NOTES section 3):
+A program of p = 2^h - 1 genes is a complete binary tree of height h (docs/thesis.md section 3):
 the first 2^(h-1) genes are the leaves' terminal indices, left to right; the rest are function
 indices, the level just above the leaves first (node k of that level combines leaves 2k and
 2k+1), then the next level up, the root last. H and Max are unary and take the LEFT argument
@@ -10,7 +10,7 @@ Arithmetic is Q16.16 as in the VM (nervo.host.fixed mirrors firmware/core/nv_fix
 reference evaluation here is what the C VM must reproduce bit for bit.
 
 Terminal indices k count the GP terminal set of t values, whose last 4 are the run's random
-constants (THESIS_NOTES section 2); simplification may fold those when their values are given.
+constants (docs/thesis.md section 2); simplification may fold those when their values are given.
 """
 from __future__ import annotations
 

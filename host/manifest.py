@@ -2,7 +2,7 @@
 
 A manifest (bodies/<name>/manifest.json, docs/bodies.md) names the body's MJCF file, its joints in
 oscillator order (joint j owns neurons 2j and 2j+1, firmware/core/nv_ctrl.h) with their limits,
-servo ids and joint-map gains, the bodies and feet that the thesis terminal set reads (THESIS_NOTES
+servo ids and joint-map gains, the bodies and feet that the thesis terminal set reads (docs/thesis.md
 section 2), the fall rule (thesis 5.1) and the start pose. This module never imports mujoco:
 `nervo genome-info` and the firmware tools read manifests on machines without the simulator.
 
@@ -20,7 +20,7 @@ from nervo.host.errors import InputError
 
 MANIFEST_FORMAT = 1
 MANIFEST_FILE = "manifest.json"
-# The random constants of the thesis terminal set (THESIS_NOTES section 2): the VM pushes them
+# The random constants of the thesis terminal set (docs/thesis.md section 2): the VM pushes them
 # itself (PUSH_CONST), so they are not sensor terminals, but a GP terminal index can name them.
 N_CONSTANTS = 4
 TERMINAL_SETS = ("thesis", "onboard")  # onboard: servo bodies, host/servo_manifest.py
@@ -70,7 +70,7 @@ class Manifest:
 
     @property
     def n_neurons(self) -> int:
-        """One oscillator unit (extensor, flexor) per joint: THESIS_NOTES section 1."""
+        """One oscillator unit (extensor, flexor) per joint: docs/thesis.md section 1."""
         return 2 * len(self.joint_names)
 
     @property
@@ -110,7 +110,7 @@ class Manifest:
 
 def thesis_terminal_names(feet: tuple[str, ...] | list[str],
                           bodies: tuple[str, ...] | list[str]) -> tuple[str, ...]:
-    """The sensor terminals of THESIS_NOTES section 2 (table 3.2), in the documented order.
+    """The sensor terminals of docs/thesis.md section 2 (table 3.2), in the documented order.
 
     Order (docs/bodies.md): every foot's position x, y, z; every foot's velocity x, y, z; every
     foot's ground contact; every body's sagittal angle; every body's angular velocity; the centre

@@ -1,7 +1,7 @@
 """The genetic operators, as free functions named by kind (sel_*, cx_*, mut_*).
 
 Each takes an explicit numpy Generator and never touches global random state. The thesis's
-operators (THESIS_NOTES section 3, thesis 3.3.4 and algorithm 1) are:
+operators (docs/thesis.md section 3, thesis 3.3.4 and algorithm 1) are:
 
 - aptitude = evaluation / mean evaluation, selection by remainder stochastic sampling;
 - credit assignment (fig. 3.10): selection runs once per functional block (all weights together

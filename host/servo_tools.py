@@ -81,7 +81,7 @@ def latency_timer_path(port: str, sysfs: str = SYSFS_USB_SERIAL) -> Path | None:
 def check_latency_timer(port: str, sysfs: str = SYSFS_USB_SERIAL) -> tuple[int | None, str | None]:
     """(latency_ms or None, a warning or None). FTDI adapters wait up to latency_timer ms
     (16 by default) before passing received bytes to the PC; a Sync Read then costs that much
-    per call, and dynamixel_sdk's timeouts assume it (FIELD_NOTES)."""
+    per call, and dynamixel_sdk's timeouts assume it (docs/field_notes.md)."""
     p = latency_timer_path(port, sysfs)
     if p is None:
         return None, None

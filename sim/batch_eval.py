@@ -1,8 +1,8 @@
-"""Evaluate a whole population in MuJoCo through the C core (issue 4, item 4).
+"""Evaluate a whole population in MuJoCo through the C core (item 4).
 
 One compiled model, one mujoco.batch.Batch of (individuals x trials) simulations, one
 nervo._nvcore.CtrlBatch of the individuals' gait images. Every control step of h = 1 ms
-(THESIS_NOTES section 1: controller and physics share the step):
+(docs/thesis.md section 1: controller and physics share the step):
 
     sensordata (all sims) -> ThesisTerminals.q16 (numpy, no loop over individuals)
     -> FallRule: newly fallen sims stop (their controller and physics are no longer stepped)
@@ -17,7 +17,7 @@ Fitness (thesis table 5.1, S = D): the forward distance of the centre of mass, x
 the end of the evaluation (the last step, or the step the fall was seen) minus x at the start,
 in metres. Falling is not penalised beyond stopping the distance: the thesis's rule (an option,
 fall_penalty, charges a fall some body lengths; not the thesis, off by default). An optional
-energy term (THESIS_NOTES section 5, "future work"): fitness -= energy_weight * sum over steps
+energy term (docs/thesis.md section 5, "future work"): fitness -= energy_weight * sum over steps
 and joints of |ctrl change| (rad), which charges jumpy gaits; 0 by default.
 
 Trials (the default preset asks for 3): trial k is perturbed by a Perturbation drawn from
@@ -115,7 +115,7 @@ class PopulationEvaluator:
       body: a body name (bodies/<name>) or manifest path.
       terrain: "flat", "ramp" or "rough" (sim/terrain.py defaults).
       steps: steps of 1 ms per evaluation (thesis 10,000).
-      nthread: threads of the Batch and of CtrlBatch.tick (set explicitly: FIELD_NOTES).
+      nthread: threads of the Batch and of CtrlBatch.tick (set explicitly: docs/field_notes.md).
       energy_weight: weight of the optional energy term (0: fitness = distance).
       trials: None uses batch.trials (the preset's); an int overrides it.
       fall_penalty: body lengths charged to an individual that falls (0: the thesis's S = D,

@@ -1,5 +1,5 @@
 """`nervo bench bus BODY`: the control-loop rate the firmware reaches on the simulated bus, beside
-the wire limit (issue 7, "Done means"; docs/bench_bus.md).
+the wire limit ("Done means"; docs/bench_bus.md).
 
     nervo bench bus quadruped_xl330 --json
     {"baud": 1000000, "cases": [{"servos": 8, "loop_hz": ..., "wire_limit_hz": ..., "ratio": ...},
@@ -21,7 +21,7 @@ One control cycle on the wire (Protocol 2.0, DYNAMIXEL e-manual; 10 bits a byte)
   answer as one chained packet.
 
 With 12 servos, 4-byte goals and 4-byte present position, that is 74 + 26 + 104 B = 204 B, about
-2.0 ms, about 490 Hz at 1 Mbps with return delay 0 (FIELD_NOTES). The firmware reads the 10-byte
+2.0 ms, about 490 Hz at 1 Mbps with return delay 0 (docs/field_notes.md). The firmware reads the 10-byte
 present block (load, velocity, position: address 126) for its onboard terminals, so its cycle
 is longer, and that is what its wire limit is computed from. Byte stuffing (FF FF FD in the
 data) would add a byte now and then; the measured bytes per cycle show it when it happens.
@@ -94,7 +94,7 @@ def wire_cycle_us(n_servos: int, baud: int, *, return_delay_us: int = 0,
                   read: str = "fast_sync_read") -> float:
     """Time of one control cycle on the wire: the bytes at 10 bits each, plus the Return
     Delay Time once for a Fast Sync Read (one chained reply) or once per servo for a Sync Read
-    (FIELD_NOTES)."""
+    (docs/field_notes.md)."""
     if baud <= 0 or n_servos < 1:
         raise ValueError(f"need baud > 0 and at least one servo, got {baud}, {n_servos}")
     b = cycle_bytes(n_servos, present_bytes=present_bytes, goal_bytes=goal_bytes,
@@ -167,7 +167,7 @@ def bench_gait(body: str, smap, step_us: int) -> bytes:
     man, _ = load_map_body(body)
     nb, nj = man.n_joints, len(smap.joints)
     n = 2 * nj
-    w = 2.0                     # 1 + tau/T < w < 1 + b: oscillates (THESIS_NOTES section 1)
+    w = 2.0                     # 1 + tau/T < w < 1 + b: oscillates (docs/thesis.md section 1)
     weights = [[w if (i // 2 == j // 2 and i != j) else 0.0 for j in range(n)] for i in range(n)]
     lo = [man.joint_lo_rad[k % nb] for k in range(nj)]
     hi = [man.joint_hi_rad[k % nb] for k in range(nj)]

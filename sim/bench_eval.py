@@ -1,5 +1,5 @@
 """`nervo bench eval BODY`: closed-loop population evaluation vs open-loop mujoco.rollout
-(issue 4, item 6; docs/results.md).
+(docs/results.md).
 
     nervo bench eval humanoid --json
     {"eval_steps_per_s": ..., "rollout_steps_per_s": ..., "ratio": ...}

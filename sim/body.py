@@ -1,13 +1,13 @@
-"""Load a body (MJCF + manifest) into a MuJoCo model on a terrain (issue 4, item 1).
+"""Load a body (MJCF + manifest) into a MuJoCo model on a terrain (item 1).
 
 The body's MJCF file holds only the body: its tree, geoms, masses, joints and PD actuators. The
 loader adds what every body shares, so the five thesis bodies run under the same rules:
 
-- solver settings: the thesis step h = 1 ms (THESIS_NOTES section 1) with the settings that were
-  fast and stable here (FIELD_NOTES: implicitfast, pyramidal cone, Newton with 4 iterations and
+- solver settings: the thesis step h = 1 ms (docs/thesis.md section 1) with the settings that were
+  fast and stable here (docs/field_notes.md: implicitfast, pyramidal cone, Newton with 4 iterations and
   4 line-search steps);
 - floor-only collisions: every body geom gets contype 0, conaffinity 1 and every terrain geom
-  contype 1, conaffinity 0, so the body's own parts never collide (THESIS_NOTES section 4);
+  contype 1, conaffinity 0, so the body's own parts never collide (docs/thesis.md section 4);
 - the terrain (sim/terrain.py);
 - the sensors the terminal set and the fall rule read (sim/terminals.py, sim/fall.py);
 - a keyframe "start": the manifest's start pose, lowered until the lowest geom is 1 mm above the
@@ -28,9 +28,9 @@ from nervo.host.manifest import Manifest, ManifestError, load_manifest
 from nervo.sim.terrain import Terrain, add_terrain
 from nervo.host.errors import InputError
 
-TIMESTEP_S = 0.001          # thesis: RK4 and physics both at h = 1 ms (THESIS_NOTES section 1)
+TIMESTEP_S = 0.001          # thesis: RK4 and physics both at h = 1 ms (docs/thesis.md section 1)
 START_CLEARANCE_M = 0.001   # the start pose's lowest point above the floor
-ROOT_JOINTS = (             # the planar root (issue 4): slide x, slide z, hinge y, in this order
+ROOT_JOINTS = (             # the planar root: slide x, slide z, hinge y, in this order
     ("root_x", mujoco.mjtJoint.mjJNT_SLIDE, (1.0, 0.0, 0.0)),
     ("root_z", mujoco.mjtJoint.mjJNT_SLIDE, (0.0, 0.0, 1.0)),
     ("root_pitch", mujoco.mjtJoint.mjJNT_HINGE, (0.0, 1.0, 0.0)),
@@ -162,7 +162,7 @@ def _check_model(m: mujoco.MjModel, man: Manifest, path: Path) -> None:
         if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE or \
                 not np.allclose(np.abs(m.jnt_axis[j]), (0.0, 1.0, 0.0)):
             raise _fail(path, f"<joint name={jn!r}>", "must be a hinge about the y axis "
-                        "(axis 0 1 0 or 0 -1 0): the bodies are planar (THESIS_NOTES section 4)")
+                        "(axis 0 1 0 or 0 -1 0): the bodies are planar (docs/thesis.md section 4)")
         if jn not in man.joint_names:
             raise _fail(path, f"<joint name={jn!r}>", f"not among the manifest's joints "
                         f"({', '.join(man.joint_names)}); weld the bodies instead or list it")
@@ -286,7 +286,7 @@ def place_start(model: mujoco.MjModel, qpos: np.ndarray, z_index: int,
 def prepare_world(root: ET.Element, terrain: Terrain, *, nuserdata: int = 0,
                   timestep_s: float | None = None) -> tuple[ET.Element, str | None]:
     """What every loader adds to a body's MJCF before compiling: the solver options
-    (FIELD_NOTES), per-simulation userdata, floor-only collisions (self-collision off, each
+    (docs/field_notes.md), per-simulation userdata, floor-only collisions (self-collision off, each
     geom collides with the terrain only), the terrain, and a <sensor> element.
 
     Returns the <sensor> element to fill and the root body's name (None if it has none).

@@ -10,7 +10,7 @@ keeps that bookkeeping in one place, so both stop a simulation by the same rules
 - a diverged simulation ends at its last good state, before the step that broke it. MuJoCo
   either raises for it (mujoco.batch.SimulationError: it kept its state) or, worse, resets it
   silently to the model's default pose and only counts a warning (bad qpos, qvel or qacc:
-  FIELD_NOTES). A rise of those warnings is therefore a divergence too: without it a diverged
+  docs/field_notes.md). A rise of those warnings is therefore a divergence too: without it a diverged
   luxo2, which never falls, would score the reset pose.
 
 Stopped simulations are neither stepped nor ticked again (`ids`), which is what keeps an

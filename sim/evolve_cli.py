@@ -1,4 +1,4 @@
-"""`nervo evolve BODY`: evolve a gait for a body in MuJoCo (issue 4, item 5; docs/evolve.md).
+"""`nervo evolve BODY`: evolve a gait for a body in MuJoCo (docs/evolve.md).
 
     nervo evolve luxo2 --preset thesis --generations 40 --out runs/luxo2
     nervo evolve humanoid --resume runs/humanoid --generations 200
@@ -39,7 +39,7 @@ def add_parser(subparsers) -> None:
 
     p = subparsers.add_parser(
         "evolve", help="evolve a gait for a body in MuJoCo",
-        description="Evolve a gait (GA + GP, THESIS_NOTES section 3) for a body, evaluated in "
+        description="Evolve a gait (GA + GP, docs/thesis.md section 3) for a body, evaluated in "
                     "MuJoCo through the C core. Writes DIR/best.gait, best.json, log.jsonl, "
                     "fitness.png. See docs/evolve.md.")
     p.add_argument("body", help="body name (bodies/NAME) or manifest path")
@@ -66,7 +66,7 @@ def add_parser(subparsers) -> None:
                    help="print the run's summary as one JSON object (the default; kept for "
                         "the convention that every reporting command takes --json)")
     add_evolution_arguments(p)
-    # one process, the Batch's threads do the parallel work (FIELD_NOTES: 2 threads here);
+    # one process, the Batch's threads do the parallel work (docs/field_notes.md: 2 threads here);
     # --workers K sets those threads (serial) or the worker processes (--executor local)
     p.set_defaults(executor="serial", func=cmd_evolve)
     for action in p._actions:

@@ -1,4 +1,4 @@
-"""Fall detection, per body (thesis 5.1; THESIS_NOTES section 4).
+"""Fall detection, per body (thesis 5.1; docs/thesis.md section 4).
 
 The manifest's fall rule resolves to the bodies whose ground contact ends an evaluation:
 

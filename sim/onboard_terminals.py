@@ -1,4 +1,4 @@
-"""The onboard terminal set, as the firmware computes it from servo replies (issue 5, item 3).
+"""The onboard terminal set, as the firmware computes it from servo replies (item 3).
 
 Two stages, both vectorised over N simulations (numpy, no loop over simulations):
 

@@ -1,4 +1,4 @@
-"""`nervo replay GAIT`: re-run a gait image in MuJoCo (issue 4, item 5; docs/evolve.md).
+"""`nervo replay GAIT`: re-run a gait image in MuJoCo (docs/evolve.md).
 
     nervo replay runs/luxo2/best.gait --json
     nervo replay runs/luxo2/best.gait --terrain ramp --json

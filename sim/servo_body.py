@@ -1,4 +1,4 @@
-"""Load a servo body (3-D, free root) with its servos modelled (issue 5, items 1, 2, 6).
+"""Load a servo body (3-D, free root) with its servos modelled (2, 6).
 
 The body file (bodies/<name>/body.xml) holds the mechanics only: a root body with a
 <freejoint>, hinges named as the manifest's joints with the manifest's ranges, and one box geom

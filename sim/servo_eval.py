@@ -1,4 +1,4 @@
-"""Evaluate a population of gaits on a servo body (issue 5, items 5-7; docs/servo_evolution.md).
+"""Evaluate a population of gaits on a servo body (docs/servo_evolution.md).
 
 One compiled model (sim/servo_body.py), one mujoco.batch.Batch of (trials x individuals)
 simulations, one nervo._nvcore.CtrlBatch of the gait images. The controller runs at the board's
@@ -29,7 +29,7 @@ from the moment the firmware armed the servos (sim/mujoco_plant.py "Held start")
 An individual stops at `duration_s` (10 s) or at the first tick it is seen fallen: the
 manifest's fall rule with the torso tilt (ServoFallRule) or a non-finite state; the distance is
 taken at that tick. A diverged simulation (MuJoCo raised for it, or reset it silently to the
-default pose and counted a bad qpos / qvel / qacc warning: FIELD_NOTES) ends as a fall at its
+default pose and counted a bad qpos / qvel / qacc warning: docs/field_notes.md) ends as a fall at its
 last good state, before the control period that broke it (sim/episode.py, shared with the
 thesis evaluator).
 
@@ -65,7 +65,7 @@ from nervo.sim.counter_rng import VELOCITY_LANE, trial_noise
 from nervo.sim.episode import EpisodeStops, LoopTimes, row_sum
 
 DURATION_S = 10.0
-TIMESTEP_S = 0.002                 # physics step; implicitfast is stable here (FIELD_NOTES)
+TIMESTEP_S = 0.002                 # physics step; implicitfast is stable here (docs/field_notes.md)
 # MAX_SPEED_RAD_S, SOFT_START_RAD_S: the servo map's defaults (docs/servo_map.md)
 _SEED_TAG = 0x5E7A0
 
@@ -96,7 +96,7 @@ def initial_pose_q16(ctrl_batch, images: list[bytes]) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Randomization:
-    """Ranges of the domain randomization, each drawn per trial (issue 5, item 5).
+    """Ranges of the domain randomization, each drawn per trial (item 5).
 
     mass_scale: every body's mass (and inertia, the same shape) x U(lo, hi), per body.
     friction: sliding friction of every geom U(lo, hi). MuJoCo takes the larger of the two

@@ -1,4 +1,4 @@
-"""One model per Dynamixel servo type, shared by every servo body (issue 5, item 2).
+"""One model per Dynamixel servo type, shared by every servo body (item 2).
 
 docs/servo_model.md derives every number; in short, a servo in position mode is a DC motor
 behind a gearbox, driven by a PD law whose output is a PWM duty:

@@ -1,4 +1,4 @@
-"""The thesis terminal set, computed from MuJoCo sensors (issue 4, item 3; THESIS_NOTES section 2).
+"""The thesis terminal set, computed from MuJoCo sensors (docs/thesis.md section 2).
 
 The loader (sim/body.py) declares the sensors; this module turns rows of mjData.sensordata into
 terminal vectors in the order of nervo.host.manifest.thesis_terminal_names (docs/bodies.md):

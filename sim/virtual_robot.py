@@ -589,7 +589,7 @@ class VirtualRobot:
 def demo_gait(body: str, *, tau_s: float = 0.1, T_s: float = 0.5, w: float = 2.0,
               gain: float = 1.5, step_us: int = 10_000) -> bytes:
     """A gait image that moves every joint of a body: one Matsuoka unit per joint with
-    1 + tau/T < w < 1 + b, so it oscillates (THESIS_NOTES section 1), feed = 0, reading the
+    1 + tau/T < w < 1 + b, so it oscillates (docs/thesis.md section 1), feed = 0, reading the
     onboard terminal count (2 J: angles then velocities, docs/firmware.md), stepped at the
     control period. Not evolved: a first thing to upload."""
     from nervo.host.gait_image import GaitImage

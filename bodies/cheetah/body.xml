@@ -1,4 +1,4 @@
-<!-- Cheetah of the thesis (chapter 5; THESIS_NOTES section 4): a chain of seven bodies, b1 the
+<!-- Cheetah of the thesis (chapter 5; docs/thesis.md section 4): a chain of seven bodies, b1 the
      hind foot to b7 the fore foot, with a head welded to b5. Units: metres, kilograms, radians.
      x forward, z up. Each chain segment is a capsule along its body's +x, joint to joint, 0.60 m.
      The chain hinges turn about -y, so a positive angle turns the next segment counterclockwise

@@ -1,4 +1,4 @@
-<!-- Frog of the thesis (chapter 5; THESIS_NOTES section 4): a chain of five bodies, b1 the hind
+<!-- Frog of the thesis (chapter 5; docs/thesis.md section 4): a chain of five bodies, b1 the hind
      lower limb, b2 the hind upper limb, b3 the trunk, b4 the fore upper limb, b5 the fore lower
      limb. Units: metres, kilograms, radians. x forward, z up. Each segment is a capsule along its
      body's +x, joint to joint. Hinges about +y: a positive angle turns the next segment clockwise

@@ -1,4 +1,4 @@
-<!-- Humanoid of the thesis (chapter 5; THESIS_NOTES section 4): two legs joined at the waist.
+<!-- Humanoid of the thesis (chapter 5; docs/thesis.md section 4): two legs joined at the waist.
      Six bodies, five hinges. Units: metres, kilograms, radians. x forward, z up, hinges about +y
      (a positive angle tips a body's +z axis toward +x: a knee flexes, a toe goes down).
      Each segment is a capsule whose axis runs joint to joint with the table's length.

@@ -1,4 +1,4 @@
-<!-- Luxo-2, the lamp of the thesis (chapter 5; THESIS_NOTES section 4): four bodies bottom to top,
+<!-- Luxo-2, the lamp of the thesis (chapter 5; docs/thesis.md section 4): four bodies bottom to top,
      b1 the base (the one foot), b2 and b3 the arms, b4 the head welded to b3. Units: metres,
      kilograms, radians. x forward, z up, hinges about +y (a positive angle tips the next arm's
      top toward +x). The base is a capsule along x centred on the root; b2 stands on the base's

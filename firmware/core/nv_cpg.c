@@ -1,4 +1,4 @@
-/* nv_cpg.c - the Matsuoka network of THESIS_NOTES section 1 (thesis 3.3.2, eq. 3.2-3.3):
+/* nv_cpg.c - the Matsuoka network of docs/thesis.md section 1 (thesis 3.3.2, eq. 3.2-3.3):
  *
  *     tau_i dx_i/dt = -x_i - sum_j w_ij y_j - b v_i + u0 + feed_i
  *     T_i   dv_i/dt = -v_i + y_i,        y_i = max(0, x_i)

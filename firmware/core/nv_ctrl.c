@@ -1,5 +1,5 @@
 /* nv_ctrl.c - the control tick: feed_i() programs -> one Matsuoka RK4 step -> joint map.
- * The only implementation of the tick (ARCHITECTURE.md); nv_cpg.c holds the network. */
+ * The only implementation of the tick, in the firmware and in the simulator alike (README.md); nv_cpg.c holds the network. */
 #include "nv_ctrl.h"
 
 #include <string.h>

@@ -3,7 +3,7 @@
  * through nervo._nvcore and the firmware calls it directly.
  *
  * Neuron order: joint j owns neurons 2j (extensor) and 2j+1 (flexor). Joint j's signal is
- * y[2j] - y[2j+1] (THESIS_NOTES section 1).
+ * y[2j] - y[2j+1] (docs/thesis.md section 1).
  *
  * Everything in nv_ctrl_t is plain data (no pointers but the programs'), so a controller can be
  * copied, and a batch of them stored in one array.

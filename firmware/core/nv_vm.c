@@ -1,4 +1,4 @@
-/* nv_vm.c - the feed_i() stack machine and its verifier (nv_vm.h, THESIS_NOTES section 2).
+/* nv_vm.c - the feed_i() stack machine and its verifier (nv_vm.h, docs/thesis.md section 2).
  *
  * The verifier walks the program once, with the same decoding as the interpreter, and tracks
  * the stack depth and the set of written slots. Programs have no branches, so that walk is an

@@ -1,4 +1,4 @@
-/* nv_vm.h - the feed_i() stack machine (THESIS_NOTES section 2) and its verifier.
+/* nv_vm.h - the feed_i() stack machine (docs/thesis.md section 2) and its verifier.
  *
  * A program is a byte string, executed left to right, that leaves exactly one q16_t on the
  * stack: the value of feed_i(). All arithmetic is nv_fixed.h's, saturating.

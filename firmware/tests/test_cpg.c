@@ -9,7 +9,7 @@
 
 #define Q(x) ((q16_t)((x) * 65536.0 + ((x) >= 0 ? 0.5 : -0.5)))   /* test-side literals only */
 
-/* The figure-3.5 unit with w = 2 (THESIS_NOTES section 1), h = 10 ms. */
+/* The figure-3.5 unit with w = 2 (docs/thesis.md section 1), h = 10 ms. */
 static nv_cpg_params_t unit_params(void)
 {
     nv_cpg_params_t p;

@@ -26,7 +26,7 @@ static nv_cpg_params_t two_joint_params(void)
 }
 
 static const nv_joint_map_t joints2[2] = {
-    {Q(-1.5), Q(1.5), Q(2.0)},   /* humanoid waist limits (THESIS_NOTES section 4) */
+    {Q(-1.5), Q(1.5), Q(2.0)},   /* humanoid waist limits (docs/thesis.md section 4) */
     {Q(0.1), Q(2.5), Q(1.0)},    /* knee */
 };
 

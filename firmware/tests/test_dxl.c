@@ -1,4 +1,4 @@
-/* test_dxl.c - DYNAMIXEL packets against the e-manual / FIELD_NOTES vectors, stuffing, the
+/* test_dxl.c - DYNAMIXEL packets against the e-manual / docs/field_notes.md vectors, stuffing, the
  * byte-at-a-time parser (resynchronisation, limits), status and Fast Sync Read replies,
  * timeouts, and every transaction against a fake bus of fake servos. */
 #include <string.h>

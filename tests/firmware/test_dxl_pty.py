@@ -1,6 +1,6 @@
 """dynamixel_sdk over a real pty, answered by a servo whose replies the C core builds.
 
-The SDK opens the pty's slave end as its port (FIELD_NOTES); a thread on the master end
+The SDK opens the pty's slave end as its port (docs/field_notes.md); a thread on the master end
 parses what arrives with the C parser and answers with C-built status packets. This is the
 path a PC takes to a real servo, minus the adapter.
 """

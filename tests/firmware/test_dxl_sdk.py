@@ -89,7 +89,7 @@ def _sdk_ping_bytes(dxl_id: int) -> bytes:
 
 
 def test_c_status_packets_are_what_the_sdk_accepts():
-    # ping reply of ID 1, model 1200, firmware 0x26 (FIELD_NOTES vector)
+    # ping reply of ID 1, model 1200, firmware 0x26 (docs/field_notes.md vector)
     reply = c.dxl_status(2, 1, 0, bytes([0xB0, 0x04, 0x26]))
     assert reply == bytes.fromhex("FFFFFD0001070055 00B00426DED4".replace(" ", ""))
     # a read reply whose data needs stuffing, decoded by the SDK

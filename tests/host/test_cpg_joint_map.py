@@ -44,7 +44,7 @@ def test_target_matches_the_real_formula(lo, span, gain, signal):
 
 def test_known_points():
     one = 65536
-    lo, hi = to_q16(0.1), to_q16(2.5)    # the humanoid's knee (THESIS_NOTES section 4)
+    lo, hi = to_q16(0.1), to_q16(2.5)    # the humanoid's knee (docs/thesis.md section 4)
     assert _nvcore.joint_target_rad(lo, hi, one, 0) == (lo + hi) // 2
     assert _nvcore.joint_target_rad(lo, hi, one, one) == hi
     assert _nvcore.joint_target_rad(lo, hi, one, 5 * one) == hi

@@ -1,5 +1,5 @@
 """The fixed-point Matsuoka network (firmware/core/nv_cpg.c, through nervo._nvcore) against a
-float64 RK4 of the same equations (THESIS_NOTES section 1), written here independently.
+float64 RK4 of the same equations (docs/thesis.md section 1), written here independently.
 
 Tolerances: the measured errors (docs/cpg.md) are a few 1e-6 relative on period and amplitude;
 the asserts leave a margin of about 20x, and would catch e.g. dropping the sub-LSB carry of the
@@ -111,7 +111,7 @@ def test_above_matsuoka_bound_one_neuron_locks_as_in_float64():
 
 
 def test_below_matsuoka_bound_unit_decays_as_in_float64():
-    """w = 1.05 < 1 + tau/T = 1.083: the swing dies out (slowly: FIELD_NOTES warns it looks
+    """w = 1.05 < 1 + tau/T = 1.083: the swing dies out (slowly: docs/field_notes.md warns it looks
     sustained on short runs), in C and in float64, at the same rate."""
     t, _y, out = run_unit(**FIG35, w=1.05, h=0.01, seconds=400)
     tr, out_r = unit_reference(**FIG35, w=1.05, h=0.01, seconds=400)

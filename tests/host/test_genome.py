@@ -1,4 +1,4 @@
-"""The genome codec (THESIS_NOTES section 3): layout, gene domains, decoding, figures of section 4."""
+"""The genome codec (docs/thesis.md section 3): layout, gene domains, decoding, figures of section 4."""
 import json
 
 import numpy as np
@@ -7,7 +7,7 @@ import pytest
 from nervo.host import genome as gn
 from nervo.host.cli import main
 
-# THESIS_NOTES section 4: (neurons, parameter genes, total genes, terminals) at height 10.
+# docs/thesis.md section 4: (neurons, parameter genes, total genes, terminals) at height 10.
 THESIS_FIGURES = {
     "humanoid": (10, 115, 10345, 36),
     "cheetah": (12, 161, 12437, 40),

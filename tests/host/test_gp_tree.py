@@ -1,4 +1,4 @@
-"""Program decoding, reference evaluation, simplification and printing (THESIS_NOTES section 3)."""
+"""Program decoding, reference evaluation, simplification and printing (docs/thesis.md section 3)."""
 import json
 
 import numpy as np

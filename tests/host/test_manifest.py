@@ -1,4 +1,4 @@
-"""host/manifest.py: the shipped manifests match THESIS_NOTES section 4, bad ones are refused."""
+"""host/manifest.py: the shipped manifests match docs/thesis.md section 4, bad ones are refused."""
 import json
 import shutil
 
@@ -7,7 +7,7 @@ import pytest
 from nervo.host.manifest import (ManifestError, available_bodies, load_manifest,
                                  thesis_terminal_names)
 
-# THESIS_NOTES section 4: joints, neurons, terminals t = 7q + 2b + 10
+# docs/thesis.md section 4: joints, neurons, terminals t = 7q + 2b + 10
 THESIS = {"humanoid": (5, 10, 36), "cheetah": (6, 12, 40), "frog": (4, 8, 34),
           "luxo": (2, 4, 25), "luxo2": (2, 4, 25)}
 

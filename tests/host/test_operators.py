@@ -1,4 +1,4 @@
-"""Each operator's contract (THESIS_NOTES section 3): selection frequencies, credit assignment,
+"""Each operator's contract (docs/thesis.md section 3): selection frequencies, credit assignment,
 block-boundary crossover, mutation rate and domains."""
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""`nervo bench bus`: the wire arithmetic against FIELD_NOTES, the JSON fields, and that the bytes
+"""`nervo bench bus`: the wire arithmetic against docs/field_notes.md, the JSON fields, and that the bytes
 the firmware really put on the simulated bus per tick are the ones the arithmetic counts.
 Rates are in simulated time (lockstep); nothing here depends on the machine's speed."""
 import json
@@ -10,7 +10,7 @@ from nervo.sim import bench_bus as bb
 
 
 def test_wire_bytes_match_field_notes_12_servos():
-    # FIELD_NOTES "Bus budget": sync write 74 B, fast sync read 26 B + 104 B reply (4-byte
+    # docs/field_notes.md "Bus budget": sync write 74 B, fast sync read 26 B + 104 B reply (4-byte
     # present position), 204 B ~ 2.0 ms ~ 490 Hz at 1 Mbps, return delay 0
     assert bb.sync_write_bytes(12, 4) == 74
     assert bb.fast_sync_read_request_bytes(12) == 26

@@ -11,7 +11,7 @@ from nervo.sim.body import TIMESTEP_S, BodyError, load_body
 from nervo.sim.fall import FallRule
 
 BODIES = ["humanoid", "cheetah", "frog", "luxo", "luxo2"]
-# THESIS_NOTES section 4 tables: total mass (kg) of each body
+# docs/thesis.md section 4 tables: total mass (kg) of each body
 MASS_KG = {"humanoid": 2 * (8.40 + 4.16 + 1.20), "cheetah": 0.06 + 0.07 + 4 * 0.15 + 0.10 + 0.10,
            "frog": 0.10 + 0.15 + 1.00 + 0.15 + 0.10, "luxo": 0.087 + 0.170 + 0.500 + 0.020,
            "luxo2": 0.087 + 0.170 + 0.500 + 0.020}

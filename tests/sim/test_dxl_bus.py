@@ -50,7 +50,7 @@ def test_byte_time_is_ten_bits():
     assert byte_time_ns(1_000_000) == 10 * US
     assert byte_time_ns(57600) == 173611
     bus, _ = make_bus(1)
-    assert bus.wire_time_s(204) == pytest.approx(2.04e-3)   # FIELD_NOTES: 12-servo cycle
+    assert bus.wire_time_s(204) == pytest.approx(2.04e-3)   # docs/field_notes.md: 12-servo cycle
 
 
 def test_ping_reply_arrives_after_wire_time_and_return_delay():

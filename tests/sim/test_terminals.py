@@ -10,7 +10,7 @@ from nervo.host.fixed import to_q16
 from nervo.sim.body import load_body
 from nervo.sim.terminals import ThesisTerminals
 
-# THESIS_NOTES section 4, humanoid: masses (kg) and lengths (m)
+# docs/thesis.md section 4, humanoid: masses (kg) and lengths (m)
 M_THIGH, M_SHANK, M_FOOT = 8.40, 4.16, 1.20
 L_THIGH, L_SHANK = 0.45, 0.40
 FOOT_COM = (0.075, -0.04)   # bodies/humanoid/body.xml: foot capsule -0.05..0.20 at z = -0.04

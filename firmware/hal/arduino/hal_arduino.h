@@ -19,7 +19,7 @@
 
 /* Bus speed until the servo map's baud code sets it (hal_bus_set_baud at START). 1 Mbps is the
  * XL330/XL430 rate the bodies' manifests use; the OpenRB-150 DXL port tops out there
- * (FIELD_NOTES "DYNAMIXEL"). */
+ * (docs/field_notes.md "DYNAMIXEL"). */
 #ifndef NV_BUS_BAUD_DEFAULT
 #define NV_BUS_BAUD_DEFAULT 1000000u
 #endif

@@ -1,5 +1,5 @@
 /* uart_cmsdk.h - the ARM CMSDK APB UART of the MPS2 boards (QEMU mps2-an385/an386).
- * Registers (FIELD_NOTES, checked on QEMU 7.2): DATA +0x0, STATE +0x4 (bit0 TX full, bit1 RX
+ * Registers (docs/field_notes.md, checked on QEMU 7.2): DATA +0x0, STATE +0x4 (bit0 TX full, bit1 RX
  * full), CTRL +0x8 (bit0 TX enable, bit1 RX enable), BAUDDIV +0x10. Each -serial option of
  * QEMU maps the next UART: UART0 0x40004000, UART1 0x40005000, UART2 0x40006000. */
 #ifndef NV_UART_CMSDK_H

@@ -33,7 +33,7 @@ static void test_crc32_check_value(void)
 
 static void test_crc16_dxl_check_value(void)
 {
-    /* CRC-16/BUYPASS, the DYNAMIXEL 2.0 CRC (FIELD_NOTES "DYNAMIXEL") */
+    /* CRC-16/BUYPASS, the DYNAMIXEL 2.0 CRC (docs/field_notes.md "DYNAMIXEL") */
     TEST_ASSERT_EQUAL_HEX16(0xFEE8u, nv_crc16_dxl(0, CHECK_INPUT, sizeof CHECK_INPUT));
 }
 
