@@ -108,6 +108,23 @@ class Episode:
     x_end_m: np.ndarray
 
 
+AGGREGATES = ("mean", "worst")
+
+
+def check_aggregate(aggregate: str) -> None:
+    if aggregate not in AGGREGATES:
+        raise ValueError(f"aggregate must be one of {', '.join(map(repr, AGGREGATES))}, got "
+                         f"{aggregate!r}")
+
+
+def aggregate_trials(f: np.ndarray, dist: np.ndarray, fell: np.ndarray, aggregate: str):
+    """Per-trial results (trials, individuals) made one per individual, for every evaluator:
+    (fitness, fell, distance_m) -- fitness and distance the trials' mean, or their minimum
+    with aggregate "worst"; fell if any trial fell."""
+    agg = np.min if aggregate == "worst" else np.mean
+    return agg(f, axis=0), fell.any(axis=0), agg(dist, axis=0)
+
+
 class PopulationEvaluator:
     """`evaluate(batch) -> fitness` for nervo.host.evolution, on one body and terrain.
 
@@ -118,6 +135,7 @@ class PopulationEvaluator:
       nthread: threads of the Batch and of CtrlBatch.tick (set explicitly: docs/field_notes.md).
       energy_weight: weight of the optional energy term (0: fitness = distance).
       trials: None uses batch.trials (the preset's); an int overrides it.
+      aggregate: how the trials' fitnesses make one: "mean" or "worst" (their minimum).
       fall_penalty: body lengths charged to an individual that falls (0: the thesis's S = D,
         a fall only ends the evaluation). Not the thesis: an option for the default preset.
       perturbation: the ranges of a perturbed trial (batches of 2 or more trials); None keeps
@@ -128,18 +146,20 @@ class PopulationEvaluator:
 
     def __init__(self, body: str, terrain: str = "flat", *, steps: int = THESIS_STEPS,
                  nthread: int = 2, energy_weight: float = 0.0, trials: int | None = None,
-                 fall_penalty: float = 0.0, stop_on_fall: bool = True,
+                 aggregate: str = "mean", fall_penalty: float = 0.0, stop_on_fall: bool = True,
                  perturbation: Perturbation | None = Perturbation(), kernel: bool = True):
         if steps < 1:
             raise ValueError(f"steps must be >= 1, got {steps}")
         if nthread < 1:
             raise ValueError(f"nthread must be >= 1, got {nthread}")
+        check_aggregate(aggregate)
         self.body_name = str(body)
         self.terrain = terrain
         self.steps = int(steps)
         self.nthread = int(nthread)
         self.energy_weight = float(energy_weight)
         self.trials = trials
+        self.aggregate = aggregate
         self.fall_penalty = float(fall_penalty)
         self.stop_on_fall = bool(stop_on_fall)
         self.perturbation = perturbation
@@ -346,10 +366,10 @@ class PopulationEvaluator:
 
     def evaluate_info(self, batch):
         """(fitness, fell, distance_m), each (len(batch),): fitness as evaluate(); fell if any
-        trial fell; distance the trials' mean distance."""
+        trial fell; distance the trials' mean (their worst with aggregate="worst")."""
         trials = int(self.trials or batch.trials or 1)
         f, dist, fell = self.evaluate_images(self.images_for(batch), batch.trial_seed, trials)
-        return f.mean(axis=0), fell.any(axis=0), dist.mean(axis=0)
+        return aggregate_trials(f, dist, fell, self.aggregate)
 
     def evaluate(self, batch) -> np.ndarray:
         return self.evaluate_info(batch)[0]
@@ -357,4 +377,4 @@ class PopulationEvaluator:
     __call__ = evaluate
 
 
-__all__ = ["Episode", "Perturbation", "PopulationEvaluator", "THESIS_STEPS", "Trials"]
+__all__ = ["AGGREGATES", "Episode", "Perturbation", "PopulationEvaluator", "THESIS_STEPS", "Trials"]

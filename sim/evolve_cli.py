@@ -36,6 +36,7 @@ MAX_STEPS = 10_000_000       # 10^4 s of simulated time per evaluation
 def add_parser(subparsers) -> None:
     from nervo.host.cli_args import int_range, nonneg_float
     from nervo.host.evolve_options import add_evolution_arguments
+    from nervo.sim.batch_eval import AGGREGATES
 
     p = subparsers.add_parser(
         "evolve", help="evolve a gait for a body in MuJoCo",
@@ -55,6 +56,12 @@ def add_parser(subparsers) -> None:
                    help="charge a fall this many body lengths (default 0 for the thesis bodies: "
                         "the thesis's fitness, where a fall only ends the evaluation; 1 for the "
                         "servo bodies)")
+    p.add_argument("--trials", type=int_range(1, 1000), default=None, metavar="K",
+                   help="perturbed trials per individual (default: the preset's, thesis 1 "
+                        "exact trial, default 3; docs/evaluate.md); servo bodies: randomized "
+                        "trials")
+    p.add_argument("--aggregate", choices=AGGREGATES, default="mean",
+                   help="fitness over the trials: their mean (default) or the worst one")
     p.add_argument("--quick", action="store_true",
                    help=f"small budget for a demo: population {QUICK['population']}, "
                         f"{QUICK['generations']} generations, {QUICK['steps']} steps, tree "
@@ -102,6 +109,11 @@ def _resolve(args):
         if not 2 <= height <= 12:
             raise UsageError(f"--height must be in 2..12, got {height}")
         preset = preset.with_(height=height)
+    if args.trials is not None:
+        if args.preset == "thesis" and args.trials != preset.trials:
+            raise UsageError("--preset thesis evaluates one exact trial (table 5.1): drop "
+                             "--trials, or use --preset default")
+        preset = preset.with_(trials=args.trials)
     if args.generations < 1:
         raise UsageError("--generations must be >= 1")
     return preset, steps
@@ -378,7 +390,7 @@ def cmd_evolve(args) -> int:
     evaluator = PopulationEvaluator(args.body, args.terrain, steps=steps,
                                     nthread=threads if serial else 1,
                                     energy_weight=args.energy_weight,
-                                    fall_penalty=args.fall_penalty)
+                                    aggregate=args.aggregate, fall_penalty=args.fall_penalty)
     try:
         body = evaluator.body
     except (ManifestError, ValueError) as exc:
@@ -399,8 +411,8 @@ def cmd_evolve(args) -> int:
     options = {"command": "nervo " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("nervo")
                else None, "body": manifest.name, "terrain": args.terrain, "preset": preset.name,
                "population": preset.population, "height": preset.height, "trials": preset.trials,
-               "steps": steps, "seed": args.seed, "energy_weight": args.energy_weight,
-               "fall_penalty": args.fall_penalty}
+               "aggregate": args.aggregate, "steps": steps, "seed": args.seed,
+               "energy_weight": args.energy_weight, "fall_penalty": args.fall_penalty}
 
     bar = None
     if not args.no_progress:

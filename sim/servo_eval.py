@@ -59,6 +59,7 @@ import numpy as np
 
 from nervo.host import gait_build
 from nervo.host.fixed import ONE
+from nervo.sim.batch_eval import aggregate_trials, check_aggregate
 from nervo.host.servo_map_cli import DEFAULT_MAX_SPEED_RAD_S as MAX_SPEED_RAD_S
 from nervo.host.servo_map_cli import DEFAULT_SOFT_START_RAD_S as SOFT_START_RAD_S
 from nervo.sim.counter_rng import VELOCITY_LANE, trial_noise
@@ -239,8 +240,7 @@ class ServoPopulationEvaluator:
                  imu: bool = False, max_speed_rad_s: float = MAX_SPEED_RAD_S,
                  soft_start_speed_rad_s: float = SOFT_START_RAD_S, time_scale: float = 1.0,
                  kernel: bool = True):
-        if aggregate not in ("mean", "worst"):
-            raise ValueError(f"aggregate must be 'mean' or 'worst', got {aggregate!r}")
+        check_aggregate(aggregate)
         if not duration_s > 0 or not timestep_s > 0:
             raise ValueError("duration_s and timestep_s must be > 0")
         if nthread < 1:
@@ -558,8 +558,7 @@ class ServoPopulationEvaluator:
         any trial fell, distance the trials' mean (worst with aggregate="worst")."""
         trials = int(self.trials or batch.trials or 1)
         f, dist, fell = self.evaluate_images(self.images_for(batch), batch.trial_seed, trials)
-        agg = np.min if self.aggregate == "worst" else np.mean
-        return agg(f, axis=0), fell.any(axis=0), agg(dist, axis=0)
+        return aggregate_trials(f, dist, fell, self.aggregate)
 
     def evaluate(self, batch) -> np.ndarray:
         return self.evaluate_info(batch)[0]

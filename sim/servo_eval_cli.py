@@ -65,6 +65,7 @@ def add_servo_model_arguments(g) -> None:
 def add_randomization_arguments(p) -> None:
     from nervo.host.cli_args import (finite_float, float_range, int_range, nonneg_float,
                                      nonneg_int, positive_float)
+    from nervo.sim.batch_eval import AGGREGATES
 
     g = p.add_argument_group("servo evaluation and domain randomization (docs/servo_evolution.md)")
     g.add_argument("--no-randomize", action="store_true",
@@ -77,7 +78,7 @@ def add_randomization_arguments(p) -> None:
     g.add_argument("--angle-noise-ticks", type=nonneg_float)
     g.add_argument("--velocity-noise", type=nonneg_float, metavar="RAD_S")
     g.add_argument("--backlash-deg", nargs=2, type=nonneg_float, metavar=("LO", "HI"))
-    g.add_argument("--aggregate", choices=("mean", "worst"), default="mean",
+    g.add_argument("--aggregate", choices=AGGREGATES, default="mean",
                    help="fitness over the trials (default mean)")
     g.add_argument("--trials", type=int_range(1, 10_000),
                    help="randomized trials per individual (default: the preset's; "

@@ -99,6 +99,11 @@ def test_trials_average_and_pickle():
     clone = pickle.loads(pickle.dumps(ev))          # the Batch is rebuilt lazily
     assert clone._lazy is None
     assert np.array_equal(clone.evaluate(batch), f)
+    # the worst trial instead of the mean: the per-trial minimum, fitness and distance alike
+    worst = PopulationEvaluator("luxo2", steps=200, nthread=2, aggregate="worst")
+    fw, _, dw = worst.evaluate_info(batch)
+    assert np.array_equal(fw, np.min(per_trial, axis=0)) and np.array_equal(dw, fw)
+    assert (fw <= f).all() and (fw < f).any()
 
 
 def test_fall_penalty_and_energy_change_only_what_they_say():
@@ -118,6 +123,8 @@ def test_bad_options():
         PopulationEvaluator("luxo2", steps=0)
     with pytest.raises(ValueError, match="nthread"):
         PopulationEvaluator("luxo2", nthread=0)
+    with pytest.raises(ValueError, match="aggregate must be one of 'mean', 'worst'"):
+        PopulationEvaluator("luxo2", aggregate="median")
 
 
 def test_a_diverged_simulation_counts_as_a_fall_at_its_last_good_state():

@@ -3,9 +3,11 @@ replays to its fitness."""
 import json
 
 import numpy as np
+import pytest
 
-from nervo.host import evolution, gait_image, versions
+from nervo.host import evolution, gait_image, genome, versions
 from nervo.host.cli import main
+from nervo.host.manifest import load_manifest
 from nervo.sim.replay import replay
 
 
@@ -69,3 +71,31 @@ def test_bad_options(tmp_path, capsys):
     assert main(["evolve", "luxo2", "--generations", "1"]) == 2
     assert "--out" in capsys.readouterr().err
     assert main(["evolve", "no_such_body", "--out", str(tmp_path / "y")]) == 1
+    # the thesis preset's single exact trial cannot be widened; an unknown aggregate is refused
+    assert main(["evolve", "luxo2", "--preset", "thesis", "--trials", "3",
+                 "--out", str(tmp_path / "z")]) == 2
+    assert "one exact trial" in capsys.readouterr().err
+    assert main(["evolve", "luxo2", "--aggregate", "median", "--out", str(tmp_path / "z")]) == 2
+    assert "--aggregate" in capsys.readouterr().err
+
+
+def test_trials_and_aggregate_are_the_runs_options(tmp_path, capsys):
+    """--trials K --aggregate worst: every individual's fitness is its worst of K perturbed
+    trials, and the run records both (the same trials as the evaluator gives alone)."""
+    out = tmp_path / "run"
+    assert main(["evolve", "luxo2", "--height", "3", "--population", "6", "--generations", "1",
+                 "--steps", "150", "--trials", "2", "--aggregate", "worst", "--select-trials",
+                 "0", "--out", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    doc = json.loads((out / "best.json").read_text())
+    assert doc["options"]["trials"] == 2 and doc["options"]["aggregate"] == "worst"
+    from nervo.sim.batch_eval import PopulationEvaluator
+
+    _, log = evolution.read_log(out / "log.jsonl")
+    state = np.load(out / "checkpoint.npz", allow_pickle=False)
+    spec = genome.spec_for_body(load_manifest("luxo2"), 3)
+    ev = PopulationEvaluator("luxo2", steps=150)
+    trial_seed = int(np.random.SeedSequence([1, 0]).generate_state(1)[0])
+    per_trial, _, _ = ev.evaluate_images(
+        [ev.image_for(spec, g, state["consts"]) for g in state["population"]], trial_seed, 2)
+    assert log[0]["best"] == pytest.approx(float(per_trial.min(axis=0).max()), abs=0)
