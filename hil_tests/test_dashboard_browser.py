@@ -62,12 +62,12 @@ def browser():
 
 @pytest.fixture
 def firmware():
-    from nervo.host.cli import CliError
+    from nervo.host.errors import NervoError
     from nervo.sim.virtual_robot import find_firmware
 
     try:
         return find_firmware()
-    except CliError as exc:
+    except NervoError as exc:
         pytest.skip(f"no posix firmware: {exc}")
 
 

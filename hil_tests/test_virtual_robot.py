@@ -30,12 +30,12 @@ WALL_GUARD_S = 120.0        # per wait: only a hang gets anywhere near it
 
 @pytest.fixture(scope="module")
 def firmware():
-    from nervo.host.cli import CliError
+    from nervo.host.errors import NervoError
     from nervo.sim.virtual_robot import find_firmware
 
     try:
         return find_firmware()
-    except CliError as exc:
+    except NervoError as exc:
         pytest.skip(f"no posix firmware: {exc}")
 
 

@@ -30,7 +30,7 @@ BODY = "quadruped_xl330"
 
 @pytest.fixture(scope="module")
 def elf():
-    from nervo.host.cli import CliError
+    from nervo.host.errors import NervoError
     from nervo.sim.virtual_robot_qemu import find_qemu_firmware
 
     if shutil.which("arm-none-eabi-gcc") is None:
@@ -38,7 +38,7 @@ def elf():
                     "libnewlib-arm-none-eabi)")
     try:
         return find_qemu_firmware()
-    except CliError as exc:
+    except NervoError as exc:
         pytest.skip(f"no QEMU lockstep firmware: {exc}")
 
 

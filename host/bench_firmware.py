@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from nervo.host.atomic import write_atomic
-from nervo.host.errors import NervoError
+from nervo.host.errors import InputError, NervoError
 
 ROOT = Path(__file__).resolve().parents[1]
 BM_DIR = ROOT / "firmware" / "hal" / "baremetal"
@@ -230,18 +230,17 @@ def run_bench(*, target: str = "cortex-m4", gait=None, height: int = 10, seed: i
 def cmd_bench_firmware(args) -> int:
     import json
 
-    from nervo.host.cli import CliError
 
     if args.ticks < 1 or args.ticks > 100_000:
-        raise CliError(f"--ticks {args.ticks}: give 1 to 100000")
+        raise InputError(f"--ticks {args.ticks}: give 1 to 100000")
     if args.rate_hz <= 0:
-        raise CliError("--rate-hz must be above 0")
+        raise InputError("--rate-hz must be above 0")
     try:
         rep = run_bench(target=args.target, gait=args.gait, height=args.height, seed=args.seed,
                         ticks=args.ticks, rate_hz=args.rate_hz, board=args.board,
                         clock_hz=args.clock_hz, opt=args.opt, build_dir=args.build_dir)
     except BenchError as exc:
-        raise CliError(str(exc)) from None
+        raise InputError(str(exc)) from None
     if args.json:
         print(json.dumps(rep))
         return 0

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from nervo.host.errors import InputError
 
 
 def add_parser(subparsers) -> None:
@@ -16,17 +17,16 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from nervo.host.cli import CliError
     from nervo.host.manifest import ManifestError, available_bodies, load_manifest
 
     names = available_bodies()
     if not names:
-        raise CliError("no bodies found: bodies/<name>/manifest.json is missing from the "
+        raise InputError("no bodies found: bodies/<name>/manifest.json is missing from the "
                        "checkout")
     try:
         manifests = [load_manifest(n) for n in names]
     except ManifestError as exc:
-        raise CliError(str(exc)) from None
+        raise InputError(str(exc)) from None
     if args.json:
         print(json.dumps([m.to_dict() for m in manifests], indent=2))
         return 0

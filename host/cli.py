@@ -17,7 +17,7 @@ import os
 import sys
 
 from nervo.host.cli_args import NervoArgumentParser
-from nervo.host.errors import CliError, NervoError
+from nervo.host.errors import NervoError
 
 DEBUG_ENV = "NERVO_DEBUG"
 
@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
-__all__ = ["CliError", "NervoError", "build_parser", "main"]
+__all__ = ["NervoError", "build_parser", "main"]
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from nervo.host.errors import InputError
 
 # The bytecode is the same on every target: the target only names where it will run, and is
 # checked so a typo is caught. The image's limits are nv_vm.h's, the same everywhere.
@@ -50,10 +51,9 @@ def _save_checked(image, path) -> None:
 
 def cmd_compile(args) -> int:
     from nervo.host import gait_build
-    from nervo.host.cli import CliError
 
     if args.target not in TARGETS:
-        raise CliError(f"unknown --target {args.target!r}: choose one of {', '.join(TARGETS)}")
+        raise InputError(f"unknown --target {args.target!r}: choose one of {', '.join(TARGETS)}")
     src = Path(args.gait)
     sizes = None
     if src.is_dir() and (src / gait_build.RUN_FILE).is_file():
@@ -64,19 +64,19 @@ def cmd_compile(args) -> int:
         try:
             image = gait_build.servo_gait_from_run(src)
         except (ManifestError, ValueError) as exc:
-            raise CliError(str(exc)) from None
+            raise InputError(str(exc)) from None
         if args.out:
             _save_checked(image, args.out)
     elif src.is_dir():
         if not args.body:
-            raise CliError(f"{src} is a run directory: give --body BODY to build its gait image")
+            raise InputError(f"{src} is a run directory: give --body BODY to build its gait image")
         from nervo.host.manifest import ManifestError, load_manifest
 
         try:
             manifest = load_manifest(args.body)
             image, sizes = gait_build.gait_from_run(src, manifest, step_us=args.step_us)
         except (ManifestError, ValueError) as exc:
-            raise CliError(str(exc)) from None
+            raise InputError(str(exc)) from None
         if args.out:
             _save_checked(image, args.out)
     else:
@@ -84,7 +84,7 @@ def cmd_compile(args) -> int:
     try:
         report = compile_report(image, args.target)
     except ValueError as exc:
-        raise CliError(f"{src}: {exc}") from None
+        raise InputError(f"{src}: {exc}") from None
     if sizes is not None:
         report["before"] = {"full_tree_bytes": sum(s.full_bytes for s in sizes),
                             "full_tree_ops": sum(s.full_ops for s in sizes),

@@ -11,6 +11,7 @@ import json
 import sys
 
 import numpy as np
+from nervo.host.errors import InputError
 
 
 def add_parser(subparsers) -> None:
@@ -43,24 +44,23 @@ def add_parser(subparsers) -> None:
 
 
 def _check(args) -> None:
-    from nervo.host.cli import CliError
 
     for name in ("tau", "T", "h", "seconds"):
         if not getattr(args, name) > 0:
-            raise CliError(f"--{name} must be > 0, got {getattr(args, name)}")
+            raise InputError(f"--{name} must be > 0, got {getattr(args, name)}")
     if args.w < 0:
-        raise CliError(f"--w must be >= 0 (the weights are inhibitory), got {args.w}")
+        raise InputError(f"--w must be >= 0 (the weights are inhibitory), got {args.w}")
     if args.h * 1e6 < 1 or args.h > 1.0:
-        raise CliError(f"--h must be between 1e-6 and 1 s, got {args.h}")
+        raise InputError(f"--h must be between 1e-6 and 1 s, got {args.h}")
     if args.h >= 2 * args.tau:
-        raise CliError(f"--h {args.h} must be below 2 * tau = {2 * args.tau} (h/tau < 2); "
+        raise InputError(f"--h {args.h} must be below 2 * tau = {2 * args.tau} (h/tau < 2); "
                        "a stable RK4 step is also below 2.78 tau / (1 + w)")
     steps = args.seconds / args.h
     if steps < 10:
-        raise CliError(f"--seconds {args.seconds} at --h {args.h} is only {steps:.0f} steps: "
+        raise InputError(f"--seconds {args.seconds} at --h {args.h} is only {steps:.0f} steps: "
                        "run at least 10")
     if steps > 5e7:
-        raise CliError(f"{steps:.0f} steps is more than the 5e7 this tool keeps in memory: "
+        raise InputError(f"{steps:.0f} steps is more than the 5e7 this tool keeps in memory: "
                        "raise --h or lower --seconds")
 
 
@@ -146,7 +146,6 @@ def _plot(path: str, args, t, y, out, osc) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from nervo.host.cli import CliError
     from nervo.host.cpg import measure_oscillation, run_unit
 
     _check(args)
@@ -154,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
         t, y, out = run_unit(tau=args.tau, T=args.T, b=args.b, u0=args.u0, w=args.w, h=args.h,
                              seconds=args.seconds)
     except ValueError as exc:
-        raise CliError(str(exc)) from exc
+        raise InputError(str(exc)) from exc
     osc = measure_oscillation(t, out)
     # the summary goes to stderr when the CSV takes stdout
     report = sys.stderr if args.csv == "-" else sys.stdout

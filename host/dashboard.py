@@ -34,6 +34,7 @@ from pathlib import Path
 from urllib.parse import parse_qs, urlparse
 
 from nervo.host import evolution
+from nervo.host.errors import DeviceError, InputError, UsageError
 
 STATIC = Path(__file__).resolve().parent / "dashboard_static"
 HOST = "127.0.0.1"
@@ -446,13 +447,12 @@ def _finite(obj):
 def cmd_dashboard(args) -> int:
     import sys
 
-    from nervo.host.cli import CliError
     from nervo.host.errors import UsageError
 
     if args.runs_dir is None and args.robot_port is None:
         raise UsageError("give a RUNS_DIR (e.g. runs/), --robot-port PORT, or both")
     if args.runs_dir is not None and not Path(args.runs_dir).is_dir():
-        raise CliError(f"{args.runs_dir}: no such directory (give the folder your runs write "
+        raise InputError(f"{args.runs_dir}: no such directory (give the folder your runs write "
                        f"to, e.g. nervo evolve ... --out runs/NAME, then nervo dashboard runs)")
     robot = None
     if args.robot_port is not None:
@@ -460,20 +460,20 @@ def cmd_dashboard(args) -> int:
 
         robot = RobotSession(args.robot_port, args.baud)
         try:
-            robot.open()        # robot_port.connect's CliError says what is wrong
+            robot.open()        # robot_port.connect's DeviceError says what is wrong
         except link.RemoteError as exc:
             robot.close()
-            raise CliError(robot_port.remote_error_text(exc)) from None
+            raise DeviceError(robot_port.remote_error_text(exc)) from None
         except link.LinkTimeout:
             robot.close()
-            raise CliError(robot_port.no_answer_text(args.robot_port, args.baud,
+            raise DeviceError(robot_port.no_answer_text(args.robot_port, args.baud,
                                                      "TELEMETRY")) from None
     try:
         dash = Dashboard(args.runs_dir, args.port, robot)
     except OSError as exc:
         if robot is not None:
             robot.close()
-        raise CliError(f"cannot serve on {HOST}:{args.port}: {exc.strerror}; choose another "
+        raise DeviceError(f"cannot serve on {HOST}:{args.port}: {exc.strerror}; choose another "
                        f"--port") from None
     print(f"nervo dashboard on {dash.url} (Ctrl-C to stop)", file=sys.stderr, flush=True)
     if args.json:

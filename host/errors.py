@@ -35,8 +35,8 @@ class ResultError(NervoError):
     """A run produced a result that is no result (a NaN or infinite fitness or distance)."""
 
 
-class CliError(NervoError):
-    """The older name of a user-facing error, kept while commands move to the classes above."""
+class DependencyError(NervoError):
+    """A package, tool or display the command needs is not installed or not there."""
 
 
 def require_finite(value: float, what: str, fix: str) -> float:
@@ -49,5 +49,5 @@ def require_finite(value: float, what: str, fix: str) -> float:
     return v
 
 
-__all__ = ["CliError", "DeviceError", "InputError", "NervoError", "ResultError", "UsageError",
+__all__ = ["DependencyError", "DeviceError", "InputError", "NervoError", "ResultError", "UsageError",
            "require_finite"]

@@ -11,33 +11,32 @@ from __future__ import annotations
 import re
 import struct
 from pathlib import Path
+from nervo.host.errors import InputError
 
 DEFAULT_SYMBOL = "nv_baked_gait"
 _BYTES_PER_LINE = 12
 
 
 def check_image_bytes(data: bytes, source: str):
-    """The GaitImage of `data` after every check of nv_gait_load; CliError naming `source` and
+    """The GaitImage of `data` after every check of nv_gait_load; InputError naming `source` and
     the reason when it is refused."""
-    from nervo.host.cli import CliError
     from nervo.host.gait_image import GaitImage, GaitImageError
 
     try:
         image = GaitImage.from_bytes(data)
         image.verify()
     except GaitImageError as exc:
-        raise CliError(f"{source}: gait image refused ({exc.code.name}): {exc.text}. Rebuild it "
+        raise InputError(f"{source}: gait image refused ({exc.code.name}): {exc.text}. Rebuild it "
                        "with nervo compile RUN_DIR --body BODY --out FILE") from None
     return image
 
 
 def read_checked_image(path) -> tuple[bytes, object]:
-    """The bytes of a gait image file and its GaitImage, checked; CliError if missing or bad."""
-    from nervo.host.cli import CliError
+    """The bytes of a gait image file and its GaitImage, checked; InputError if missing or bad."""
 
     p = Path(path)
     if not p.is_file():
-        raise CliError(f"{p}: no such gait image file (build one with nervo evolve, or nervo "
+        raise InputError(f"{p}: no such gait image file (build one with nervo evolve, or nervo "
                        "compile RUN_DIR --body BODY --out FILE)")
     data = p.read_bytes()
     return data, check_image_bytes(data, str(p))
@@ -103,14 +102,13 @@ def export_header(gait_path, header_path, *, symbol: str = DEFAULT_SYMBOL) -> di
 def cmd_export(args) -> int:
     import json
 
-    from nervo.host.cli import CliError
 
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", args.symbol):
-        raise CliError(f"--symbol {args.symbol!r} is not a C identifier (letters, digits, _; "
+        raise InputError(f"--symbol {args.symbol!r} is not a C identifier (letters, digits, _; "
                        "not starting with a digit)")
     out = Path(args.header)
     if not out.parent.is_dir():
-        raise CliError(f"{out.parent}: no such directory for --header; create it first")
+        raise InputError(f"{out.parent}: no such directory for --header; create it first")
     rep = export_header(args.gait, out, symbol=args.symbol)
     if args.json:
         print(json.dumps(rep))

@@ -25,6 +25,7 @@ import termios
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from nervo.host.errors import DeviceError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -178,13 +179,12 @@ def flash(board_name: str, *, port: str | None = None, image: Path | None = None
 
 
 def cmd_flash(args) -> int:
-    from nervo.host.cli import CliError
 
     try:
         cmd = flash(args.board, port=args.port, image=args.image, build=not args.no_build,
                     wait_s=args.wait_s)
     except FlashError as exc:
-        raise CliError(str(exc)) from None
+        raise DeviceError(str(exc)) from None
     if getattr(args, "json", False):
         import json
 

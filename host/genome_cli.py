@@ -3,13 +3,13 @@ sections 3 and 4)."""
 from __future__ import annotations
 
 import json
+from nervo.host.errors import InputError
 
 
 def body_figures(body: str, height: int) -> dict:
     """genome_figures for a body: from its manifest when one exists, else from the thesis's own
     table of (neurons, terminals) for its five bodies."""
     from nervo.host import genome
-    from nervo.host.cli import CliError
 
     source = None
     try:
@@ -25,12 +25,12 @@ def body_figures(body: str, height: int) -> dict:
     if source is None:
         key = {"luxo2": "luxo-2"}.get(body, body)
         if key not in genome.THESIS_BODIES:
-            raise CliError(f"{manifest_error}; thesis bodies: {', '.join(genome.THESIS_BODIES)}")
+            raise InputError(f"{manifest_error}; thesis bodies: {', '.join(genome.THESIS_BODIES)}")
         (n, t), source = genome.THESIS_BODIES[key], "thesis table (docs/thesis.md section 4)"
     try:
         figures = genome.genome_figures(n, t, height)
     except ValueError as exc:
-        raise CliError(str(exc)) from None
+        raise InputError(str(exc)) from None
     figures["body"] = body
     figures["source"] = source
     return figures

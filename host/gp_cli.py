@@ -8,13 +8,13 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from nervo.host.errors import InputError
 
 MAX_PRINT_NODES = 100_000
 
 
 def cmd_eval(args) -> int:
     from nervo.host import fixed, gp_tree
-    from nervo.host.cli import CliError
 
     genes, terms = args.genes, args.terminals
     try:
@@ -24,7 +24,7 @@ def cmd_eval(args) -> int:
         value = gp_tree.eval_full_tree_q16(genes, functions, q)
         expr = gp_tree.decode_tree(genes, functions, len(terms))
     except ValueError as exc:
-        raise CliError(f"{exc} (the height follows from the gene count: 2^h - 1 genes, the "
+        raise InputError(f"{exc} (the height follows from the gene count: 2^h - 1 genes, the "
                        f"first 2^(h-1) terminal indices, then function indices)") from None
     if args.simplify:
         expr = gp_tree.simplify(expr)
@@ -40,12 +40,11 @@ def cmd_eval(args) -> int:
 
 def cmd_show(args) -> int:
     from nervo.host import gait_build, gp_compiler, gp_tree
-    from nervo.host.cli import CliError
 
     image = gait_build.load_gait(args.gait)
     n = len(image.programs)
     if not 0 <= args.neuron < n:
-        raise CliError(f"--neuron must be in [0, {n - 1}]: the gait has {n} neurons")
+        raise InputError(f"--neuron must be in [0, {n - 1}]: the gait has {n} neurons")
     code = bytes(image.programs[args.neuron])
     names = gait_build.terminal_names_for(image)
     if not code:
@@ -54,13 +53,13 @@ def cmd_show(args) -> int:
         try:
             expr = gp_compiler.decompile(code, image.n_terminals)
         except ValueError as exc:
-            raise CliError(f"{args.gait}: program {args.neuron} is not valid bytecode: "
+            raise InputError(f"{args.gait}: program {args.neuron} is not valid bytecode: "
                            f"{exc}") from None
         expr = gp_tree.simplify(expr)
         # LOADs of LOADs can make a short foreign program expand exponentially: refuse to print
         # what no one could read (a compiled height-10 tree expands to at most 1023 nodes)
         if expr.tree_size() > MAX_PRINT_NODES:
-            raise CliError(f"program {args.neuron} expands to {expr.tree_size()} nodes, more than "
+            raise InputError(f"program {args.neuron} expands to {expr.tree_size()} nodes, more than "
                            f"{MAX_PRINT_NODES}: too large to print as a formula")
         expr_text = gp_tree.format_expr(expr, names)
         ops = len(gp_compiler.disassemble(code))

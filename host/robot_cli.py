@@ -21,6 +21,7 @@ from pathlib import Path
 
 from nervo.host import link, robot_port
 from nervo.host.fixed import from_q16
+from nervo.host.errors import DeviceError, InputError
 
 TELEM_SAMPLE = 1
 TELEM_STOP = 2
@@ -218,7 +219,6 @@ _ACTIONS = {"start": ("START", "start"), "stop": ("STOP", "stop"), "estop": ("ES
 
 
 def cmd_robot(args) -> int:
-    from nervo.host.cli import CliError
 
     action = args.action
     if action == "estop":
@@ -235,7 +235,7 @@ def cmd_robot(args) -> int:
                 getattr(robot.client, method)()
                 info = robot.client.info()
             except (link.RemoteError, link.LinkTimeout, link.PortError) as exc:
-                raise CliError(robot_port.link_failure(exc, args.port, args.baud, name)) from None
+                raise DeviceError(robot_port.link_failure(exc, args.port, args.baud, name)) from None
             d = robot_port.info_dict(info)
             if args.json:
                 print(json.dumps({"command": action, "run_state": d["run_state"],
@@ -259,7 +259,7 @@ def cmd_robot(args) -> int:
             records = stream_telemetry(robot, seconds=args.seconds, period_ms=args.period_ms,
                                        emit=emit)
         except (link.RemoteError, link.LinkTimeout, link.PortError) as exc:
-            raise CliError(robot_port.link_failure(exc, args.port, args.baud,
+            raise DeviceError(robot_port.link_failure(exc, args.port, args.baud,
                                                    "TELEMETRY")) from None
         if not records:
             robot_port.warn(f"no telemetry in {args.seconds:g} s: the firmware sends samples "
@@ -268,7 +268,7 @@ def cmd_robot(args) -> int:
             try:
                 plot_telemetry(records, args.plot)
             except ValueError as exc:
-                raise CliError(f"nothing to plot in {args.plot}: {exc}") from None
+                raise InputError(f"nothing to plot in {args.plot}: {exc}") from None
             if not args.json:
                 print(f"wrote {args.plot}")
         return 0
@@ -278,7 +278,6 @@ def cmd_robot(args) -> int:
 
 def _estop(args) -> int:
     """ESTOP goes first, before INFO: stopping must not wait on anything else."""
-    from nervo.host.cli import CliError
 
     ser = robot_port.open_port(args.port, args.baud)
     client = link.LinkClient(ser, timeout_s=min(args.timeout, 0.3), retries=5)
@@ -286,10 +285,10 @@ def _estop(args) -> int:
         try:
             client.estop()
         except link.LinkTimeout:
-            raise CliError(f"{robot_port.no_answer_text(args.port, args.baud, 'ESTOP')}. If the "
+            raise DeviceError(f"{robot_port.no_answer_text(args.port, args.baud, 'ESTOP')}. If the "
                            "robot moves, cut its servo power now") from None
         except (link.RemoteError, link.PortError) as exc:
-            raise CliError(f"{robot_port.link_failure(exc, args.port, args.baud, 'ESTOP')}. If "
+            raise DeviceError(f"{robot_port.link_failure(exc, args.port, args.baud, 'ESTOP')}. If "
                            "the robot moves, cut its servo power now") from None
         try:
             d = robot_port.info_dict(client.info())

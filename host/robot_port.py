@@ -10,6 +10,7 @@ import sys
 from dataclasses import dataclass
 
 from nervo.host import link
+from nervo.host.errors import DependencyError, DeviceError
 
 DEFAULT_BAUD = 115200
 _VERSION_FIX = ("Install the nervo release that matches the firmware, or flash the firmware "
@@ -92,16 +93,15 @@ def port_open_error(port: str, exc: BaseException) -> str:
 
 
 def open_port(port: str, baud: int = DEFAULT_BAUD, *, opener=None):
-    """A pyserial port; CliError with a fix when it cannot be opened."""
-    from nervo.host.cli import CliError
+    """A pyserial port; DeviceError with a fix when it cannot be opened."""
 
     opener = opener or link.open_serial
     try:
         return opener(port, baud)
     except ImportError:
-        raise CliError("pyserial is not installed: pip install pyserial") from None
+        raise DependencyError("pyserial is not installed: pip install pyserial") from None
     except (OSError, ValueError) as exc:   # SerialException is an OSError
-        raise CliError(port_open_error(port, exc)) from None
+        raise DeviceError(port_open_error(port, exc)) from None
 
 
 def no_answer_text(port: str, baud: int, what: str = "INFO") -> str:
@@ -143,8 +143,7 @@ class Robot:
 
 def connect(port: str, baud: int = DEFAULT_BAUD, *, timeout_s: float = 1.0, retries: int = 3,
             opener=None) -> Robot:
-    """Open the port and ask INFO; CliError (port, no answer, version) with a fix."""
-    from nervo.host.cli import CliError
+    """Open the port and ask INFO; DeviceError (port, no answer, version) with a fix."""
 
     ser = open_port(port, baud, opener=opener)
     client = link.LinkClient(ser, timeout_s=timeout_s, retries=retries)
@@ -152,7 +151,7 @@ def connect(port: str, baud: int = DEFAULT_BAUD, *, timeout_s: float = 1.0, retr
         info = client.info()
     except link.PortError as exc:
         _close(ser)
-        raise CliError(f"{port}: {exc}") from None
+        raise DeviceError(f"{port}: {exc}") from None
     except link.LinkTimeout:
         _close(ser)
         # A firmware of another protocol version answers in its own version, which this
@@ -160,28 +159,28 @@ def connect(port: str, baud: int = DEFAULT_BAUD, *, timeout_s: float = 1.0, retr
         other = [r.version for r in client.refused
                  if r.code == link.Err.VERSION and r.header_known]
         if other:
-            raise CliError(f"link protocol version mismatch on {port}: the firmware speaks "
+            raise DeviceError(f"link protocol version mismatch on {port}: the firmware speaks "
                            f"{other[-1]}, this nervo speaks {link.VERSION}. "
                            f"{_VERSION_FIX}") from None
         if client.refused:
-            raise CliError(f"{port} sends bytes that are not Nervo link frames "
+            raise DeviceError(f"{port} sends bytes that are not Nervo link frames "
                            f"({client.refused[-1].code.name}): wrong baud rate, or another "
                            "program runs on the board (flash the Nervo firmware: "
                            "docs/upload.md)") from None
-        raise CliError(no_answer_text(port, baud)) from None
+        raise DeviceError(no_answer_text(port, baud)) from None
     except link.RemoteError as exc:
         _close(ser)
         if exc.code == link.Err.VERSION:
-            raise CliError(f"link protocol version mismatch on {port}: {exc.text} (this nervo "
+            raise DeviceError(f"link protocol version mismatch on {port}: {exc.text} (this nervo "
                            f"speaks link protocol {link.VERSION}). {_VERSION_FIX}") from None
-        raise CliError(remote_error_text(exc)) from None
+        raise DeviceError(remote_error_text(exc)) from None
     except ValueError as exc:
         _close(ser)
-        raise CliError(f"{port} answered INFO with something this nervo cannot read ({exc}): is "
+        raise DeviceError(f"{port} answered INFO with something this nervo cannot read ({exc}): is "
                        "it running Nervo firmware of this version?") from None
     if info.link_version != link.VERSION:
         _close(ser)
-        raise CliError(f"link protocol version mismatch on {port}: the firmware speaks "
+        raise DeviceError(f"link protocol version mismatch on {port}: the firmware speaks "
                        f"{info.link_version}, this nervo speaks {link.VERSION}. {_VERSION_FIX}")
     return Robot(port, baud, client, info, ser)
 

@@ -21,8 +21,8 @@ import sys
 import time
 
 from nervo.host import control_table as ct
-from nervo.host.cli import CliError
 from nervo.host.servo_tools import ServoPort, _open, add_common, parse_ids, warn
+from nervo.host.errors import DeviceError, InputError
 
 # X series Operating Mode (address 11), e-manual "Operating Mode"
 OPERATING_MODES = {0: "current", 1: "velocity", 3: "position", 4: "extended position",
@@ -38,14 +38,14 @@ _USE_INSTEAD = {"id": "set-id", "baud_rate": "set-baud"}
 
 # ---- items by name -----------------------------------------------------------------------------
 def find_item(model: ct.Model, name: str) -> ct.Item:
-    """An item by name ("goal_position", "Goal Position", "goal-position"); CliError naming the
+    """An item by name ("goal_position", "Goal Position", "goal-position"); InputError naming the
     nearest items when the model has none of that name."""
     key = name.strip().lower().replace(" ", "_").replace("-", "_")
     if model.has(key):
         return model.item(key)
     near = difflib.get_close_matches(key, list(model.by_name), n=3, cutoff=0.5)
     hint = f"; did you mean {', '.join(near)}?" if near else ""
-    raise CliError(f"{model.name} has no item {name!r}{hint} (`nervo servo table` lists them)")
+    raise InputError(f"{model.name} has no item {name!r}{hint} (`nervo servo table` lists them)")
 
 
 def shown(model: ct.Model, item: ct.Item, raw: int) -> str:
@@ -87,10 +87,10 @@ def read_table(sp: ServoPort, sid: int, model: ct.Model, *, indirect: bool = Fal
 
 
 def check_value(model: ct.Model, item: ct.Item, value: int, read) -> None:
-    """CliError unless the servo would take value for item: writable, in range (a range set by
+    """error unless the servo would take value for item: writable, in range (a range set by
     other items is read through read(name) -> raw)."""
     if not item.writable:
-        raise CliError(f"{item.name} is read-only ({model.name}, address {item.addr}); the "
+        raise InputError(f"{item.name} is read-only ({model.name}, address {item.addr}); the "
                        "items you can write are the RW ones of `nervo servo table`")
     lo, hi = item.bounds(read)
     if not lo <= value <= hi:
@@ -98,7 +98,7 @@ def check_value(model: ct.Model, item: ct.Item, value: int, read) -> None:
         why = f" (set by {' and '.join(b.lstrip('-') for b in named)})" if named else ""
         lo_s, hi_s = shown(model, item, lo), shown(model, item, hi)
         units = f" = {lo_s} .. {hi_s}" if lo_s and hi_s else ""
-        raise CliError(f"{item.name} {value} is outside {lo}..{hi}{units}{why}; give a value "
+        raise InputError(f"{item.name} {value} is outside {lo}..{hi}{units}{why}; give a value "
                        "inside that range")
 
 
@@ -110,11 +110,11 @@ def write_checked(sp: ServoPort, sid: int, model: ct.Model, item: ct.Item, value
         sp.prepare_eeprom_write(sid, torque_off)
     try:
         sp.write_item(sid, item, value)
-    except CliError as exc:
+    except DeviceError as exc:
         if item.name == "torque_enable" and model.has("hardware_error_status"):
             hw = sp.read_item(sid, model.item("hardware_error_status"))
             if hw:
-                raise CliError(f"{exc}; its Hardware Error Status is 0x{hw:02x}, which keeps the "
+                raise DeviceError(f"{exc}; its Hardware Error Status is 0x{hw:02x}, which keeps the "
                                f"torque off: fix the cause, then `nervo servo reboot --id {sid}`"
                                ) from None
         raise
@@ -125,7 +125,7 @@ def parse_int(text: str, what: str) -> int:
     try:
         return int(text, 0)
     except ValueError:
-        raise CliError(f"{what} {text!r}: give a whole number (raw register value; 0x.. for "
+        raise InputError(f"{what} {text!r}: give a whole number (raw register value; 0x.. for "
                        "hex)") from None
 
 
@@ -175,7 +175,7 @@ def cmd_set(args) -> int:
         model = sp.model_of(args.id)
         item = find_item(model, args.item)
         if item.name in _USE_INSTEAD:
-            raise CliError(f"use `nervo servo {_USE_INSTEAD[item.name]}` to change {item.name}: "
+            raise InputError(f"use `nervo servo {_USE_INSTEAD[item.name]}` to change {item.name}: "
                            "it checks the servo answers at the new value")
         value = parse_int(args.value, item.name)
         before = sp.read_item(args.id, item)
@@ -204,11 +204,11 @@ def cmd_led(args) -> int:
 
 
 def position_limits(sp: ServoPort, sid: int, model: ct.Model) -> tuple[int, int]:
-    """The goal range the servo's own limits allow; CliError when it is not in a position mode."""
+    """The goal range the servo's own limits allow; DeviceError when it is not in a position mode."""
     if model.protocol == 2:
         mode = sp.read_item(sid, model.item("operating_mode"))
         if mode not in POSITION_MODES:
-            raise CliError(f"servo {sid} is in operating mode {mode} "
+            raise DeviceError(f"servo {sid} is in operating mode {mode} "
                            f"({OPERATING_MODES.get(mode, 'unknown')}), not a position mode; "
                            f"set it with `nervo servo set --id {sid} operating_mode 3 "
                            "--torque-off`")
@@ -218,7 +218,7 @@ def position_limits(sp: ServoPort, sid: int, model: ct.Model) -> tuple[int, int]
     v = sp.read_items(sid, [model.item("cw_angle_limit"), model.item("ccw_angle_limit")])
     lo, hi = v["cw_angle_limit"], v["ccw_angle_limit"]
     if lo == 0 and hi == 0:
-        raise CliError(f"servo {sid} is in wheel mode (both angle limits 0): it takes no goal "
+        raise DeviceError(f"servo {sid} is in wheel mode (both angle limits 0): it takes no goal "
                        "position; set cw_angle_limit and ccw_angle_limit first")
     return lo, hi
 
@@ -244,7 +244,7 @@ def cmd_goal(args) -> int:
         target = goal_ticks(args, goal, present)
         lo, hi = position_limits(sp, sid, model)
         if not lo <= target <= hi:
-            raise CliError(f"goal {target} ticks ({target * goal.scale:.1f} deg) is outside the "
+            raise InputError(f"goal {target} ticks ({target * goal.scale:.1f} deg) is outside the "
                            f"servo's limits {lo}..{hi} ({lo * goal.scale:.1f}.."
                            f"{hi * goal.scale:.1f} deg); give a goal inside them")
         torque = model.item("torque_enable")
@@ -272,7 +272,7 @@ def cmd_goal(args) -> int:
         line += f", present {present} ({present * goal.scale:.2f} deg)"
     print(line)
     if reached is False:
-        raise CliError(f"servo {sid} did not reach {target} within {args.wait} s (present "
+        raise DeviceError(f"servo {sid} did not reach {target} within {args.wait} s (present "
                        f"{present}): check the torque, the load and the Hardware Error Status")
     return 0
 
@@ -283,20 +283,20 @@ def _ping_again(sp: ServoPort, sid: int, within_s: float = 3.0):
     while True:
         try:
             return sp.ping(sid)
-        except CliError:
+        except DeviceError:
             if time.monotonic() > t_end:
                 raise
             time.sleep(0.05)
 
 
 def _instruction_done(sp: ServoPort, sid: int, what: str, comm: int, err: int) -> None:
-    """CliError if the servo refused a Reboot or Factory Reset. A lost status packet is not a
+    """DeviceError if the servo refused a Reboot or Factory Reset. A lost status packet is not a
     refusal (the servo may have restarted before it went out): the ping that follows tells."""
     if comm in (sp.sdk.COMM_RX_TIMEOUT, sp.sdk.COMM_RX_CORRUPT):
         return
     msg = sp.result_text(comm, err & 0x7F if sp.protocol == 2 else err)
     if msg:
-        raise CliError(f"servo {sid}: {what}: {msg}")
+        raise DeviceError(f"servo {sid}: {what}: {msg}")
 
 
 def cmd_reboot(args) -> int:
@@ -304,12 +304,12 @@ def cmd_reboot(args) -> int:
         sid = args.id
         model = sp.model_of(sid)
         if sp.protocol == 1:
-            raise CliError(f"{model.name} (Protocol 1.0) has no Reboot instruction; switch its "
+            raise InputError(f"{model.name} (Protocol 1.0) has no Reboot instruction; switch its "
                            "power off and on")
         hw_item = model.item("hardware_error_status")
         hw = sp.read_item(sid, hw_item)
         if sp.read_item(sid, model.item("torque_enable")) and not args.yes:
-            raise CliError(f"servo {sid} holds torque, and a reboot lets its joint go limp; "
+            raise InputError(f"servo {sid} holds torque, and a reboot lets its joint go limp; "
                            "support the joint and give --yes")
         comm, err = sp.ph.reboot(sp.port, sid)
         _instruction_done(sp, sid, "reboot", comm, err)
@@ -325,13 +325,13 @@ RESET_KEEP = {"none": 0xFF, "id": 0x01, "id-baud": 0x02}   # e-manual, Protocol 
 
 def cmd_factory_reset(args) -> int:
     if not args.yes:
-        raise CliError("factory reset sets every EEPROM item (limits, modes, offsets, and with "
+        raise InputError("factory reset sets every EEPROM item (limits, modes, offsets, and with "
                        "--keep none the ID and baud) back to its initial value; give --yes")
     with _open(args) as sp:
         sid = args.id
         model = sp.model_of(sid)
         if sp.protocol == 1 and args.keep != "none":
-            raise CliError(f"{model.name}'s Factory Reset (Protocol 1.0) resets the ID and baud "
+            raise InputError(f"{model.name}'s Factory Reset (Protocol 1.0) resets the ID and baud "
                            "too; give --keep none")
         keep_id = args.keep in ("id", "id-baud")
         keep_baud = args.keep == "id-baud"
@@ -340,11 +340,11 @@ def cmd_factory_reset(args) -> int:
         if new_id != sid and new_baud == sp.baud:
             try:
                 sp.ping(new_id)
-            except CliError:
+            except DeviceError:
                 pass
             else:
                 fix = " or give --keep id" if model.protocol == 2 else ""
-                raise CliError(f"ID {new_id} is taken on this bus: after the reset servo {sid} "
+                raise InputError(f"ID {new_id} is taken on this bus: after the reset servo {sid} "
                                f"would answer as ID {new_id} too; disconnect the other "
                                f"servo{fix}")
         if model.protocol == 2:
@@ -392,7 +392,7 @@ def monitor(sp: ServoPort, items_of: dict[int, list[ct.Item]], *, rate_hz: float
             for sid, its in items_of.items():
                 try:
                     raw_of[sid] = sp.read_items(sid, its)
-                except CliError:
+                except DeviceError:
                     raw_of[sid] = None
                     out["failed"] += 1
             out["t_s"].append(t)
@@ -493,9 +493,9 @@ def plot_monitor(rec: dict, items_of: dict[int, list[ct.Item]], path: str, title
 
 def cmd_monitor(args) -> int:
     if not 0 < args.rate_hz <= 1000:
-        raise CliError(f"--rate-hz {args.rate_hz}: give a rate above 0 and at most 1000 Hz")
+        raise InputError(f"--rate-hz {args.rate_hz}: give a rate above 0 and at most 1000 Hz")
     if not args.seconds > 0:
-        raise CliError(f"--seconds {args.seconds}: give a duration above 0")
+        raise InputError(f"--seconds {args.seconds}: give a duration above 0")
     ids = parse_ids(args.id, "--id")
     with _open(args) as sp:
         model_of = {sid: sp.model_of(sid) for sid in ids}

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from nervo.host import link, robot_port
 from nervo.host.control_table import KNOWN_MODELS
-from nervo.host.errors import InputError, UsageError
+from nervo.host.errors import DeviceError, InputError, UsageError
 
 FORMAT = 1
 HEADER = struct.Struct("<BBBBiiHHHH")     # 20 bytes
@@ -377,14 +377,13 @@ def _print_map(m: ServoMap) -> None:
 
 
 def _read_json(path: str) -> dict:
-    from nervo.host.cli import CliError
 
     try:
         return json.loads(Path(path).read_text())
     except OSError as exc:
-        raise CliError(f"cannot read {path}: {exc.strerror or exc}") from None
+        raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
     except json.JSONDecodeError as exc:
-        raise CliError(f"{path} is not valid JSON: {exc}") from None
+        raise InputError(f"{path} is not valid JSON: {exc}") from None
 
 
 def load_body(name: str):
@@ -412,7 +411,6 @@ def load_body(name: str):
 
 def build_map(args) -> ServoMap:
     """The map `set` sends, from --from-manifest and/or --file."""
-    from nervo.host.cli import CliError
 
     if not args.from_manifest and not args.file:
         raise UsageError("servo-map set needs --from-manifest BODY or --file map.json (or both: "
@@ -425,7 +423,7 @@ def build_map(args) -> ServoMap:
             try:
                 manifest, servo_fields = load_body(args.from_manifest)
             except (ManifestError, OSError) as exc:
-                raise CliError(f"--from-manifest {args.from_manifest}: {exc}") from None
+                raise InputError(f"--from-manifest {args.from_manifest}: {exc}") from None
             if servo_fields is not None:
                 # a servo body's manifest names every joint's servo: take it as written,
                 # then let the file override it
@@ -440,11 +438,10 @@ def build_map(args) -> ServoMap:
         m.check()
         return m
     except ServoMapError as exc:
-        raise CliError(f"servo map refused before sending: {exc}") from None
+        raise InputError(f"servo map refused before sending: {exc}") from None
 
 
 def cmd_servo_map(args) -> int:
-    from nervo.host.cli import CliError
 
     new = build_map(args) if args.action == "set" else None
     robot = robot_port.connect(args.port, args.baud, timeout_s=args.timeout)
@@ -455,22 +452,22 @@ def cmd_servo_map(args) -> int:
                 robot.client.servo_map_set(payload)
                 back = robot.client.servo_map_get()
                 if back != payload:
-                    raise CliError("the firmware stored a different servo map than was sent "
+                    raise DeviceError("the firmware stored a different servo map than was sent "
                                    "(SERVO_MAP_GET differs): run the command again")
             else:
                 back = robot.client.servo_map_get()
         except link.RemoteError as exc:
             if exc.code == link.Err.STATE and args.action == "get":
-                raise CliError("no servo map on the board yet: set one with nervo servo-map set "
+                raise DeviceError("no servo map on the board yet: set one with nervo servo-map set "
                                f"--port {args.port} --from-manifest BODY") from None
-            raise CliError(robot_port.remote_error_text(exc)) from None
+            raise DeviceError(robot_port.remote_error_text(exc)) from None
         except (link.LinkTimeout, link.PortError) as exc:
-            raise CliError(robot_port.link_failure(
+            raise DeviceError(robot_port.link_failure(
                 exc, args.port, args.baud, "SERVO_MAP_SET" if new else "SERVO_MAP_GET")) from None
         try:
             got = ServoMap.unpack(back)
         except ServoMapError as exc:
-            raise CliError(f"the firmware's servo map cannot be read by this nervo: {exc}") from None
+            raise DeviceError(f"the firmware's servo map cannot be read by this nervo: {exc}") from None
         if new is not None:   # keep the manifest's joint names for the printout
             got = replace(got, joints=[replace(g, name=n.name)
                                        for g, n in zip(got.joints, new.joints)])

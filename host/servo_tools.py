@@ -31,7 +31,7 @@ from pathlib import Path
 
 from nervo.host import control_table as ct
 from nervo.host.atomic import write_atomic
-from nervo.host.cli import CliError
+from nervo.host.errors import DependencyError, DeviceError, InputError, UsageError
 
 # Bauds a PC serial port (and dynamixel_sdk's PortHandler) can be set to.
 # 2.0 (X series Baud Rate values 0..6) and 1.0 (AX-12A: 2 Mbit/s / (value + 1), the rates a PC
@@ -67,7 +67,7 @@ def _sdk():
     try:
         import dynamixel_sdk
     except ImportError as exc:  # pragma: no cover - installed with nervo
-        raise CliError("dynamixel_sdk is missing: pip install dynamixel-sdk") from exc
+        raise DependencyError("dynamixel_sdk is missing: pip install dynamixel-sdk") from exc
     return dynamixel_sdk
 
 
@@ -124,9 +124,9 @@ class ServoPort:
         except Exception as exc:  # pyserial raises SerialException / OSError
             from nervo.host.robot_port import port_open_error
 
-            raise CliError(port_open_error(path, exc)) from exc
+            raise DeviceError(port_open_error(path, exc)) from exc
         if not ok:
-            raise CliError(f"cannot open {path}")
+            raise DeviceError(f"cannot open {path}")
         self.set_baud(baud)
         self.port.clearPort()   # a late reply from an earlier session must not be read as ours
 
@@ -147,7 +147,7 @@ class ServoPort:
 
     def set_baud(self, baud: int) -> None:
         if not self.port.setBaudRate(baud):
-            raise CliError(f"{self.path}: {baud} bit/s is not a rate the serial port can be set "
+            raise DeviceError(f"{self.path}: {baud} bit/s is not a rate the serial port can be set "
                            "to; use one of 9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000")
         self.baud = baud
 
@@ -168,10 +168,10 @@ class ServoPort:
         return None
 
     def ping(self, sid: int) -> tuple[int, int | None]:
-        """(model_number, firmware) or raises CliError."""
+        """(model_number, firmware) or raises DeviceError."""
         model, comm, err = self._txrx(self.ph.ping, sid)
         if comm != self.sdk.COMM_SUCCESS:
-            raise CliError(f"no servo {sid} answers at {self.baud} bit/s, Protocol "
+            raise DeviceError(f"no servo {sid} answers at {self.baud} bit/s, Protocol "
                            f"{self.protocol}.0 ({self.ph.getTxRxResult(comm)}); run "
                            f"`nervo servo scan --port {self.path}`")
         fw, comm, err = self._txrx(self.ph.read1ByteTxRx, sid,
@@ -183,7 +183,7 @@ class ServoPort:
         value, comm, err = self._txrx(fn, sid, addr)
         msg = self.result_text(comm, err & 0x7F if self.protocol == 2 else err)
         if msg:
-            raise CliError(f"servo {sid}: reading address {addr}: {msg}")
+            raise DeviceError(f"servo {sid}: reading address {addr}: {msg}")
         if size == 4 and value >= 1 << 31:
             value -= 1 << 32
         return value
@@ -193,11 +193,11 @@ class ServoPort:
         data, comm, err = self._txrx(self.ph.readTxRx, sid, addr, length)
         msg = self.result_text(comm, err & 0x7F if self.protocol == 2 else err)
         if msg:
-            raise CliError(f"servo {sid}: reading {length} bytes at address {addr}: {msg}")
+            raise DeviceError(f"servo {sid}: reading {length} bytes at address {addr}: {msg}")
         return bytes(data)
 
     def write(self, sid: int, addr: int, data: bytes, what: str, shown=None) -> None:
-        """Write bytes at addr; CliError with the servo's reason when it refuses."""
+        """Write bytes at addr; DeviceError with the servo's reason when it refuses."""
         if len(data) == 1:
             comm, err = self._txrx(self.ph.write1ByteTxRx, sid, addr, data[0])
         else:
@@ -210,19 +210,19 @@ class ServoPort:
             if self.protocol == 2 and err == 7:
                 hint = " (EEPROM is locked while torque is on: give --torque-off)"
             value = int.from_bytes(data, "little") if shown is None else shown
-            raise CliError(f"servo {sid}: writing {what} = {value}: {msg}{hint}")
+            raise DeviceError(f"servo {sid}: writing {what} = {value}: {msg}{hint}")
 
     def write1(self, sid: int, addr: int, value: int, what: str) -> None:
         self.write(sid, addr, bytes([value]), what)
 
     # ---- by item (host/control_table.py) ------------------------------------------------------
     def model_of(self, sid: int) -> ct.Model:
-        """The control table of servo sid (from its Model Number); CliError if nervo has none."""
+        """The control table of servo sid (from its Model Number); DeviceError if nervo has none."""
         number, _ = self.ping(sid)
         m = ct.BY_MODEL_NUMBER.get(number)
         if m is None or m.protocol != self.protocol:
             name = MODEL_NAMES.get(number, f"model {number}")
-            raise CliError(f"servo {sid} is a {name} (model number {number}), whose control "
+            raise DeviceError(f"servo {sid} is a {name} (model number {number}), whose control "
                            "table nervo does not hold; it knows "
                            + ", ".join(f"{x.name} ({x.model_number})"
                                        for x in ct.MODELS.values()))
@@ -248,7 +248,7 @@ class ServoPort:
         torque = COMMON[self.protocol]["torque_enable"]
         if self.read(sid, torque.addr, 1):
             if not torque_off:
-                raise CliError(f"servo {sid} has torque on, and its EEPROM items (ID, baud, "
+                raise InputError(f"servo {sid} has torque on, and its EEPROM items (ID, baud, "
                                "return delay, limits, modes) are locked while it is; give "
                                "--torque-off to switch it off first (the joint goes limp)")
             self.write1(sid, torque.addr, 0, "Torque Enable")
@@ -369,10 +369,10 @@ def parse_ids(text: str, what: str = "--ids") -> tuple[int, ...]:
             else:
                 a = b = int(part)
         except ValueError as exc:
-            raise CliError(f"{what} {text!r}: give IDs such as 3, 1,2,3 or a range 0-252") \
+            raise InputError(f"{what} {text!r}: give IDs such as 3, 1,2,3 or a range 0-252") \
                 from exc
         if not 0 <= a <= b <= 253:
-            raise CliError(f"{what} {text!r}: IDs are 0..252 (Protocol 2.0) or 0..253 (1.0)")
+            raise InputError(f"{what} {text!r}: IDs are 0..252 (Protocol 2.0) or 0..253 (1.0)")
         out.update(range(a, b + 1))
     return tuple(sorted(out))
 
@@ -383,7 +383,7 @@ def _ids(text: str) -> range | tuple[int, ...]:
 
     try:
         got = parse_ids(text)
-    except CliError as exc:
+    except InputError as exc:
         raise ArgumentTypeError(str(exc)) from None
     return range(got[0], got[-1] + 1) if got == tuple(range(got[0], got[-1] + 1)) else got
 
@@ -406,7 +406,7 @@ def cmd_scan(args) -> int:
     if latency_warning:
         warn(latency_warning)
     if args.expect is not None and args.expect < 1:
-        raise CliError(f"--expect {args.expect}: give the number of servos you expect (1 or more)")
+        raise InputError(f"--expect {args.expect}: give the number of servos you expect (1 or more)")
     ids = args.ids if args.ids else range(0, 253)
     progress = None if args.quiet else ScanProgress()
     t0 = time.monotonic()
@@ -443,15 +443,14 @@ def _open(args) -> ServoPort:
 
 def cmd_set_id(args) -> int:
     if not 0 <= args.new_id <= (252 if (args.protocol or 2) == 2 else 253):
-        raise CliError(f"--new-id {args.new_id}: IDs are 0..252 (2.0) or 0..253 (1.0)")
+        raise InputError(f"--new-id {args.new_id}: IDs are 0..252 (2.0) or 0..253 (1.0)")
     with _open(args) as sp:
         sp.ping(args.id)
         try:
             sp.ping(args.new_id)
-            raise CliError(f"ID {args.new_id} is already taken on this bus; pick another")
-        except CliError as exc:
-            if "already taken" in str(exc):
-                raise
+            raise InputError(f"ID {args.new_id} is already taken on this bus; pick another")
+        except DeviceError:     # no servo answers at the new ID: it is free
+            pass
         sp.prepare_eeprom_write(args.id, args.torque_off)
         sp.write1(args.id, COMMON[sp.protocol]["id"].addr, args.new_id, "ID")
         sp.ping(args.new_id)
@@ -463,12 +462,12 @@ def cmd_set_id(args) -> int:
 def baud_register_value(protocol: int, bps: int) -> int:
     if protocol == 2:
         if bps not in X_BAUD_VALUES:
-            raise CliError(f"--new-baud {bps}: X-series servos run at "
+            raise InputError(f"--new-baud {bps}: X-series servos run at "
                            + ", ".join(str(b) for b in X_BAUD_VALUES))
         return X_BAUD_VALUES[bps]
     value = round(2_000_000 / bps) - 1
     if value < 0 or value > 254 or abs(2_000_000 / (value + 1) - bps) > 0.03 * bps:
-        raise CliError(f"--new-baud {bps}: an AX-12A runs at 2000000 / (n + 1) bit/s, n = 0..254")
+        raise InputError(f"--new-baud {bps}: an AX-12A runs at 2000000 / (n + 1) bit/s, n = 0..254")
     return value
 
 
@@ -491,7 +490,7 @@ def cmd_set_baud(args) -> int:
 
 def cmd_set_return_delay(args) -> int:
     if args.us % 2:
-        raise CliError(f"--us {args.us}: Return Delay Time is 0..508 us in steps of 2 us")
+        raise InputError(f"--us {args.us}: Return Delay Time is 0..508 us in steps of 2 us")
     with _open(args) as sp:
         sp.ping(args.id)
         sp.prepare_eeprom_write(args.id, args.torque_off)
@@ -527,10 +526,10 @@ def cmd_calibrate(args) -> int:
     try:
         man = load_manifest(args.body)
     except ManifestError as exc:
-        raise CliError(str(exc)) from exc
+        raise InputError(str(exc)) from exc
     out = Path(args.out)
     if out.resolve() == Path(man.path).resolve():
-        raise CliError(f"--out {out} is the shipped manifest; write the calibrated copy elsewhere")
+        raise InputError(f"--out {out} is the shipped manifest; write the calibrated copy elsewhere")
     raw = json.loads(out.read_text()) if (args.pose == "positive" and out.is_file()) \
         else json.loads(Path(man.path).read_text())
     proto = args.protocol or 2
@@ -554,11 +553,11 @@ def cmd_calibrate(args) -> int:
                     j["zero_offset_counts"] = counts[name] - CENTER_COUNT[proto]
                 else:
                     if "zero_count" not in j:
-                        raise CliError(f"{out}: no zero pose recorded for {name}; run "
+                        raise InputError(f"{out}: no zero pose recorded for {name}; run "
                                        "--pose zero first")
                     delta = counts[name] - j["zero_count"]
                     if abs(delta) < args.min_counts:
-                        raise CliError(f"joint {name} (servo {sid}) moved {delta} counts between "
+                        raise DeviceError(f"joint {name} (servo {sid}) moved {delta} counts between "
                                        f"the poses; move it at least {args.min_counts} counts")
                     j["direction"] = 1 if delta > 0 else -1
     # the copy lives elsewhere: point its MJCF at the body's file

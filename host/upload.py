@@ -22,6 +22,7 @@ import sys
 import zlib
 
 from nervo.host import link, robot_port
+from nervo.host.errors import DeviceError, InputError
 
 
 def _boot_text(info: link.Info) -> str:
@@ -48,9 +49,8 @@ def _body_text(name: str | None, h: int, joints: int, terminals: int) -> str:
 
 
 def check_body(image, info: link.Info, port: str) -> str | None:
-    """CliError if the robot's body signature differs from the gait's; a warning text when the
+    """InputError if the robot's body signature differs from the gait's; a warning text when the
     robot cannot tell (no gait loaded), else None."""
-    from nervo.host.cli import CliError
 
     if info.body_name_hash == 0:
         return (f"the robot on {port} has no gait loaded, so it cannot say which body it is: "
@@ -60,7 +60,7 @@ def check_body(image, info: link.Info, port: str) -> str | None:
         robot = _body_text(robot_port.body_name_for_hash(info.body_name_hash),
                            info.body_name_hash, info.n_joints, info.n_terminals)
         gait = _body_text(image.body_name, image.body_hash, image.n_joints, image.n_terminals)
-        raise CliError(f"body signature mismatch: the gait is for {gait}, the robot on {port} "
+        raise InputError(f"body signature mismatch: the gait is for {gait}, the robot on {port} "
                        f"runs {robot}. Build the gait for the robot's body (nervo compile RUN "
                        f"--body BODY --out FILE). Nothing was sent; {_previous_text(info)}")
     return None
@@ -73,11 +73,10 @@ LINE_ERRORS = (link.Err.CRC, link.Err.TRUNCATED, link.Err.LENGTH, link.Err.OVERS
 
 
 def upload(robot: robot_port.Robot, data: bytes, *, progress=None, restarts: int = 2) -> dict:
-    """Steps 3-4 on an open robot; CliError saying what failed and that the old gait stays.
+    """Steps 3-4 on an open robot; a DeviceError saying what failed and that the old gait stays (DeviceError).
 
     A frame the firmware refuses as damaged on the line (LINE_ERRORS) restarts the upload from
     UPLOAD_BEGIN, at most `restarts` times; lost frames are retried inside LinkClient."""
-    from nervo.host.cli import CliError
 
     before = robot.info
     keep = _previous_text(before)
@@ -95,7 +94,7 @@ def upload(robot: robot_port.Robot, data: bytes, *, progress=None, restarts: int
             break
         except (link.LinkTimeout, link.PortError) as exc:
             silent = robot_port.link_failure(exc, robot.port_name, robot.baud, "an upload frame")
-            raise CliError(f"upload stopped at byte {done[0]} of {len(data)}: {silent}. "
+            raise DeviceError(f"upload stopped at byte {done[0]} of {len(data)}: {silent}. "
                            f"{keep}; run the upload again") from None
         except link.RemoteError as exc:
             if exc.code in LINE_ERRORS and attempt < restarts:
@@ -109,10 +108,10 @@ def upload(robot: robot_port.Robot, data: bytes, *, progress=None, restarts: int
                 # reopen the session (sequence 0 always does, docs/host_link.md)
                 robot.client.seq = None
                 continue
-            raise CliError(f"upload refused at byte {done[0]} of {len(data)}: "
+            raise DeviceError(f"upload refused at byte {done[0]} of {len(data)}: "
                            f"{robot_port.remote_error_text(exc)}. {keep}") from None
         except (ValueError, struct.error) as exc:
-            raise CliError(f"upload failed at byte {done[0]} of {len(data)}: the firmware answered "
+            raise DeviceError(f"upload failed at byte {done[0]} of {len(data)}: the firmware answered "
                            f"something unexpected ({exc}). {keep}; run the upload again") from None
     try:
         robot.client.activate(slot)
@@ -121,7 +120,7 @@ def upload(robot: robot_port.Robot, data: bytes, *, progress=None, restarts: int
         busy = isinstance(exc, link.RemoteError) and exc.code == link.Err.BUSY
         fix = (f"stop the robot (nervo robot stop --port {robot.port_name}) and run this upload "
                "again to activate it" if busy else "run this upload again to activate it")
-        raise CliError(f"the gait is stored and verified in slot {slot} (sequence {seq}) but "
+        raise DeviceError(f"the gait is stored and verified in slot {slot} (sequence {seq}) but "
                        f"not activated: {why}. A stored gait is not booted: "
                        f"{_running_text(before)}, and {_boot_text(before)}; {fix}") from None
     try:
@@ -132,7 +131,7 @@ def upload(robot: robot_port.Robot, data: bytes, *, progress=None, restarts: int
     if after is not None and (after.active_slot != slot or after.active_crc != crc):
         running = ("no gait" if after.active_slot == 0xFF else
                    f"slot {after.active_slot} with CRC-32 0x{after.active_crc:08X}")
-        raise CliError(f"ACTIVATE of slot {slot} was answered, but INFO names {running} as the "
+        raise DeviceError(f"ACTIVATE of slot {slot} was answered, but INFO names {running} as the "
                        f"running gait, not this one (CRC-32 0x{crc:08X}): check with nervo robot "
                        f"info --port {robot.port_name} and run the upload again")
     if after is not None and after.slots[slot].valid:
@@ -149,13 +148,12 @@ def upload(robot: robot_port.Robot, data: bytes, *, progress=None, restarts: int
 
 
 def cmd_upload(args) -> int:
-    from nervo.host.cli import CliError
     from nervo.host.export_cli import read_checked_image
 
     try:
         data, image = read_checked_image(args.gait)
-    except CliError as exc:
-        raise CliError(f"{exc}. Nothing was sent to the robot") from None
+    except InputError as exc:
+        raise InputError(f"{exc}. Nothing was sent to the robot") from None
     robot = robot_port.connect(args.port, args.baud, timeout_s=args.timeout,
                                retries=args.retries)
     try:

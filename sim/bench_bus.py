@@ -39,6 +39,7 @@ import math
 import subprocess
 import time
 from dataclasses import replace
+from nervo.host.errors import DeviceError, InputError
 
 BITS_PER_BYTE = 10
 INST_SYNC_WRITE = 0x83
@@ -223,7 +224,6 @@ def run_case(body: str, n_servos: int, *, baud: int, seconds: float, settle_s: f
     """Run the firmware with n_servos on the bus at `baud` and measure its loop in simulated
     time over `seconds` after `settle_s` from START."""
     from nervo.host import link
-    from nervo.host.cli import CliError
     from nervo.sim.virtual_robot import VirtualRobot
 
     vr = VirtualRobot(body, firmware=firmware, speed=0.0, firmware_stderr=subprocess.DEVNULL)
@@ -261,7 +261,7 @@ def run_case(body: str, n_servos: int, *, baud: int, seconds: float, settle_s: f
             guard = time.monotonic() + WALL_GUARD_S
             while len(marks) < 2 and vr.loop_error is None:
                 if time.monotonic() > guard:
-                    raise CliError(f"bench bus: {n_servos} servos: the virtual robot reached "
+                    raise DeviceError(f"bench bus: {n_servos} servos: the virtual robot reached "
                                    f"only {vr.sim_seconds:.3f} s of simulated time in "
                                    f"{WALL_GUARD_S:.0f} s wall; is the machine overloaded?")
                 time.sleep(0.01)
@@ -273,12 +273,12 @@ def run_case(body: str, n_servos: int, *, baud: int, seconds: float, settle_s: f
         vr.stop_background(60)
         vr.close()
     if vr.loop_error is not None:
-        raise CliError(f"bench bus: {n_servos} servos: the virtual robot stopped: "
+        raise DeviceError(f"bench bus: {n_servos} servos: the virtual robot stopped: "
                        f"{vr.loop_error}")
     a, b = marks
     sw = b["sw"] - a["sw"]
     if len(rec.ticks) < 2 or abs(sw - len(rec.ticks)) > 1 or len(rec.reads) != 1:
-        raise CliError(f"bench bus: {n_servos} servos: {len(rec.ticks)} Sync Reads and "
+        raise DeviceError(f"bench bus: {n_servos} servos: {len(rec.ticks)} Sync Reads and "
                        f"{sw} Sync Writes in {seconds:.3f} s: the loop did not run one of each "
                        f"per tick (firmware state {st.run_state if st else '?'}, "
                        f"{st.text if st else 'no STATUS'})")
@@ -302,7 +302,6 @@ def run_case(body: str, n_servos: int, *, baud: int, seconds: float, settle_s: f
 
 
 def cmd_bench_bus(args) -> int:
-    from nervo.host.cli import CliError
 
     counts = args.servos
     cases = []
@@ -311,7 +310,7 @@ def cmd_bench_bus(args) -> int:
             cases.append(run_case(args.body, n, baud=args.baud, seconds=args.seconds,
                                   firmware=args.firmware_binary))
         except ValueError as exc:
-            raise CliError(f"bench bus: {exc}") from None
+            raise InputError(f"bench bus: {exc}") from None
     out = {"body": args.body, "baud": args.baud, "cases": cases}
     if args.json:
         print(json.dumps(out))

@@ -34,6 +34,7 @@ import json
 import time
 
 import numpy as np
+from nervo.host.errors import InputError
 
 
 def add_parser(subparsers) -> None:
@@ -219,19 +220,18 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
 
 
 def cmd_bench_eval(args) -> int:
-    from nervo.host.cli import CliError
     from nervo.host.manifest import ManifestError
 
     if args.population < 1 or args.steps < 1 or args.threads < 1 or args.repeat < 1 or \
             args.trials < 1:
-        raise CliError("--population, --steps, --threads, --repeat and --trials must be >= 1")
+        raise InputError("--population, --steps, --threads, --repeat and --trials must be >= 1")
     if not 2 <= args.height <= 12:
-        raise CliError(f"--height must be in 2..12, got {args.height}")
+        raise InputError(f"--height must be in 2..12, got {args.height}")
     try:
         res = bench(args.body, args.population, args.steps, args.threads, args.height, args.seed,
                     args.no_fall, args.repeat, args.trials, not args.python)
     except (ManifestError, ValueError) as exc:
-        raise CliError(str(exc)) from None
+        raise InputError(str(exc)) from None
     if args.json:
         print(json.dumps(res))
     else:

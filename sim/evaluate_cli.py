@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from nervo.sim import servo_eval_cli as sec
+from nervo.host.errors import InputError, UsageError
 
 TRIALS = 20
 
@@ -130,7 +131,6 @@ def evaluate_thesis(args, body: str, trials: int):
 
 def evaluate_servo(args, body: str, trials: int):
     """(summary dict, the evaluator) of a servo-body gait in `trials` randomized trials."""
-    from nervo.host.cli import CliError
 
     args.body = body
     if not (args.loads or args.imu):
@@ -139,7 +139,7 @@ def evaluate_servo(args, body: str, trials: int):
     image = sec.gait_of(args.gait, ev)
     man = ev.manifest
     if image.n_terminals != len(man.terminal_names):
-        raise CliError(f"{args.gait} reads {image.n_terminals} terminals; {man.name} evaluated "
+        raise InputError(f"{args.gait} reads {image.n_terminals} terminals; {man.name} evaluated "
                        f"with {len(man.terminal_names)} (add or drop --loads / --imu)")
     if int(image.step_us) != ev.control_period_us:
         print(f"warning: the gait's CPG step is {image.step_us} us, the board's control period "
@@ -165,22 +165,21 @@ def body_of_gait(path: Path) -> str:
 
 def evaluate_gait(args) -> dict:
     """The result of `nervo evaluate` with these parsed arguments (the JSON line's object);
-    CliError for what the user must fix."""
-    from nervo.host.cli import CliError
+    InputError for what the user must fix."""
     from nervo.host.manifest import ManifestError
     from nervo.host.versions import mujoco_mismatch
     from nervo.sim.servo_eval import is_servo_body
 
     trials = args.trials or TRIALS
     if trials < 1:
-        raise CliError("--trials must be >= 1")
+        raise InputError("--trials must be >= 1")
     if args.steps < 1:
-        raise CliError("--steps must be >= 1")
+        raise InputError("--steps must be >= 1")
     gait = Path(args.gait)
     try:
         body = args.body or body_of_gait(gait)
     except (OSError, ValueError, KeyError) as exc:
-        raise CliError(f"cannot read {gait}: {exc}") from None
+        raise InputError(f"cannot read {gait}: {exc}") from None
     warning = mujoco_mismatch(gait)
     if warning:
         print(warning, file=sys.stderr)
@@ -191,7 +190,7 @@ def evaluate_gait(args) -> dict:
         else:
             out, ev = evaluate_thesis(args, body, trials)
     except (ManifestError, ValueError, OSError) as exc:
-        raise CliError(f"cannot evaluate {gait} on {body}: {exc}") from None
+        raise InputError(f"cannot evaluate {gait} on {body}: {exc}") from None
     return {"gait": str(gait), "body": ev.body.name, "terrain": args.terrain,
             "seed": args.seed, **out, "wall_s": round(time.perf_counter() - t, 2)}
 

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from nervo.host.atomic import atomic_path, write_atomic
+from nervo.host.errors import InputError, UsageError
 
 QUICK = {"population": 40, "generations": 6, "steps": 4000, "height": 5}
 MAX_STEPS = 10_000_000       # 10^4 s of simulated time per evaluation
@@ -352,7 +353,6 @@ def progress_line(entry: dict, done_here: int, target: int, elapsed_s: float) ->
 def cmd_evolve(args) -> int:
     from nervo.host import evolution, genome
     from nervo.host.evolve_options import executor_from_args
-    from nervo.host.cli import CliError
     from nervo.host.errors import UsageError
     from nervo.host.manifest import ManifestError
     from nervo.sim.batch_eval import PopulationEvaluator
@@ -382,7 +382,7 @@ def cmd_evolve(args) -> int:
     try:
         body = evaluator.body
     except (ManifestError, ValueError) as exc:
-        raise CliError(str(exc)) from None
+        raise InputError(str(exc)) from None
     manifest = body.manifest
     spec = genome.spec_for_body(manifest, preset.height)
     t0 = time.perf_counter()

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from nervo.sim import servo_eval_cli as sec   # the servo options' defaults (no heavy imports)
-from nervo.host.errors import InputError, require_finite
+from nervo.host.errors import DependencyError, InputError, UsageError, require_finite
 
 FPS = 25
 
@@ -390,9 +390,8 @@ def render_frames(body, frames, path: Path, size=(320, 240), fps: int = FPS, *,
         try:
             import imageio_ffmpeg  # noqa: F401
         except ImportError:
-            from nervo.host.cli import CliError
 
-            raise CliError("MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg); or render "
+            raise DependencyError("MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg); or render "
                            "a .gif") from None
         with atomic_path(path) as tmp:
             imageio.mimsave(tmp, images, fps=fps, macro_block_size=1)
@@ -530,12 +529,11 @@ def _refused_text(exc: GaitRefused, image, ev) -> str:
 
 
 def _run_servo(args, image, body: str, every_frames: bool):
-    """A servo body's replay: (result, frames, poses, evaluator); CliError for what is wrong."""
-    from nervo.host.cli import CliError
+    """A servo body's replay: (result, frames, poses, evaluator); InputError for what is wrong."""
     from nervo.host.manifest import ManifestError
 
     if not args.timestep_ms > 0:
-        raise CliError("--timestep-ms must be > 0")
+        raise InputError("--timestep-ms must be > 0")
     loads, imu = args.loads, args.imu
     if not (loads or imu):
         # the terminal set the gait was evolved on, from how many terminals it reads
@@ -551,12 +549,12 @@ def _run_servo(args, image, body: str, every_frames: bool):
                              soft_start_speed_rad_s=args.soft_start_speed, loads=loads,
                              imu=imu, slope_deg=args.slope_deg)
     except (ManifestError, ValueError) as exc:
-        raise CliError(f"cannot replay {args.gait} on {body}: {exc}") from None
+        raise InputError(f"cannot replay {args.gait} on {body}: {exc}") from None
     every = frame_every_ticks(args.fps, ev.control_period_us) if every_frames else 0
     try:
         res, frames, poses = replay_servo(image.to_bytes(), ev, every, keep_all=args.viewer)
     except GaitRefused as exc:
-        raise CliError(f"cannot replay {args.gait} on {ev.body.name}: "
+        raise InputError(f"cannot replay {args.gait} on {ev.body.name}: "
                        f"{_refused_text(exc, image, ev)}") from None
     if int(image.step_us) != ev.control_period_us:
         print(f"warning: the gait's CPG step is {image.step_us} us, {ev.body.name}'s control "
@@ -597,7 +595,6 @@ def body_of_image(name: str) -> str:
 
 def cmd_replay(args) -> int:
     from nervo.host import gait_build
-    from nervo.host.cli import CliError
     from nervo.host.manifest import ManifestError
     from nervo.sim.servo_eval import is_servo_body
 
@@ -611,7 +608,7 @@ def cmd_replay(args) -> int:
     w, h = args.size
     out_path = Path(args.render) if args.render else None
     if out_path is not None and out_path.suffix.lower() not in (".gif", ".mp4"):
-        raise CliError(f"--render {out_path}: the file must end in .gif or .mp4")
+        raise InputError(f"--render {out_path}: the file must end in .gif or .mp4")
     servo = is_servo_body(body)          # reads the manifest only: mujoco is not imported
     if not servo:
         _refuse_servo_options(args, body)
@@ -636,7 +633,7 @@ def cmd_replay(args) -> int:
             res, frames, ev = replay(image.to_bytes(), body, args.terrain, args.seconds, every,
                                      opts)
         except (ManifestError, ValueError) as exc:
-            raise CliError(f"cannot replay {args.gait} on {body}: {exc}") from None
+            raise InputError(f"cannot replay {args.gait} on {body}: {exc}") from None
         view["frame_dt_s"] = every * float(ev.body.model.opt.timestep)
     require_finite(res["distance_m"], f"the distance of {args.gait} on {ev.body.name}",
                    "the simulation diverged or the controller refused the gait; check that the "
@@ -654,7 +651,7 @@ def cmd_replay(args) -> int:
             if not user_gl and os.environ.get("MUJOCO_GL") == "osmesa" and \
                     not os.environ.get("NERVO_REPLAY_RERUN"):
                 return _rerun(args, "egl")   # no OSMesa context here: try EGL
-            raise CliError(f"offscreen rendering failed with MUJOCO_GL="
+            raise DependencyError(f"offscreen rendering failed with MUJOCO_GL="
                            f"{os.environ.get('MUJOCO_GL')}: {exc}; try MUJOCO_GL=egl or "
                            f"install libosmesa6") from None
         res["render"] = str(out_path)
@@ -670,7 +667,7 @@ def cmd_replay(args) -> int:
               (f"; {res['frames']} frames -> {res['render']}" if out_path else ""))
     if args.viewer:
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-            raise CliError("--viewer needs a display (DISPLAY is not set); use --render OUT.gif")
+            raise DependencyError("--viewer needs a display (DISPLAY is not set); use --render OUT.gif")
         if servo:
             _servo_viewer(ev.body, poses, ev.control_period_us * 1e-6)
         else:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from nervo.host.errors import InputError
 
 RESULTS_DIR = Path(__file__).resolve().parent.parent / "docs" / "results"
 RESULTS_MD = RESULTS_DIR.parent / "results.md"
@@ -137,10 +138,9 @@ def add_parser(subparsers) -> None:
 
 
 def cmd_results(args) -> int:
-    from nervo.host.cli import CliError
 
     if args.trials < 2:
-        raise CliError("--trials must be >= 2 (one trial is the nominal run, not held out)")
+        raise InputError("--trials must be >= 2 (one trial is the nominal run, not held out)")
     if args.evaluate and not args.check:
         evaluate_all(args.trials, args.seed, args.body,
                      progress=lambda b, t, o: print(
@@ -149,7 +149,7 @@ def cmd_results(args) -> int:
     try:
         new = write_page()
     except (OSError, ValueError) as exc:
-        raise CliError(str(exc)) from None
+        raise InputError(str(exc)) from None
     if args.check:
         current = new == RESULTS_MD.read_text()
         if args.json:

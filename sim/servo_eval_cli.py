@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from nervo.host.atomic import write_atomic
+from nervo.host.errors import InputError, UsageError
 
 HELD_OUT_SEED = 20_261_212     # evaluate-servo's default: not a trial seed of any generation
 
@@ -103,7 +104,6 @@ def add_randomization_arguments(p) -> None:
 
 def randomization_from_args(args, body: str):
     """The manifest's "randomization" section (if any), then the command line's overrides."""
-    from nervo.host.cli import CliError
     from nervo.sim.servo_eval import Randomization
 
     if args.no_randomize:
@@ -123,11 +123,10 @@ def randomization_from_args(args, body: str):
             over["velocity_noise_rad_s"] = args.velocity_noise
         return r.with_(**over)
     except ValueError as exc:
-        raise CliError(str(exc)) from None
+        raise InputError(str(exc)) from None
 
 
 def make_evaluator(args, body: str, trials=None):
-    from nervo.host.cli import CliError
     from nervo.host.manifest import ManifestError
     from nervo.sim.servo_eval import ServoPopulationEvaluator
 
@@ -141,7 +140,7 @@ def make_evaluator(args, body: str, trials=None):
             time_scale=args.time_scale)
         ev.body  # load now: errors here, not in the middle of a run
     except (ManifestError, ValueError) as exc:
-        raise CliError(str(exc)) from None
+        raise InputError(str(exc)) from None
     return ev
 
 
@@ -190,7 +189,6 @@ def gait_of(path, ev):
     """A gait image file, or a run directory's best.gait or (running) best upright so far."""
     from nervo.host import evolution, gait_build
     from nervo.host import genome as gn
-    from nervo.host.cli import CliError
 
     p = Path(path)
     if not p.is_dir():
@@ -201,9 +199,9 @@ def gait_of(path, ev):
         try:
             return gait_build.servo_gait_from_run(p)     # built with the run's own settings
         except ValueError as exc:
-            raise CliError(str(exc)) from None
+            raise InputError(str(exc)) from None
     if not (p / evolution.CHECKPOINT).is_file():
-        raise CliError(f"{p}: no best.gait and no {evolution.CHECKPOINT}: not a run directory")
+        raise InputError(f"{p}: no best.gait and no {evolution.CHECKPOINT}: not a run directory")
     meta, arrays = evolution.load_checkpoint(p)
     genes = arrays["best_genes"]
     if (p / "best_upright.npz").is_file():
@@ -213,7 +211,7 @@ def gait_of(path, ev):
     try:
         return ev.gait_image(spec, genes, arrays["consts"])
     except ValueError as exc:
-        raise CliError(f"{p}: {exc} (add or drop --loads / --imu as in the run)") from None
+        raise InputError(f"{p}: {exc} (add or drop --loads / --imu as in the run)") from None
 
 
 def write_best_servo(out: Path, ev, spec, genes, consts, info: dict) -> None:
@@ -235,7 +233,6 @@ def write_best_servo(out: Path, ev, spec, genes, consts, info: dict) -> None:
 
 def cmd_evolve_servo(args) -> int:
     from nervo.host import evolution, genome
-    from nervo.host.cli import CliError
     from nervo.host.errors import UsageError
     from nervo.host.evolve_options import preset_from_args
     from nervo.sim import evolve_cli
@@ -254,7 +251,7 @@ def cmd_evolve_servo(args) -> int:
     man = ev.manifest
     height = args.height or man.board.program_height
     if not 2 <= height <= 12:
-        raise CliError(f"--height must be in 2..12, got {height}")
+        raise InputError(f"--height must be in 2..12, got {height}")
     preset = preset.with_(height=height)
     if args.trials:
         preset = preset.with_(trials=args.trials)
@@ -327,7 +324,6 @@ def evolve_from_evolve_args(args) -> int:
     keeps evolve's small budget."""
     import argparse
 
-    from nervo.host.cli import CliError
     from nervo.sim import evolve_cli
 
     p = argparse.ArgumentParser(add_help=False)
@@ -344,7 +340,7 @@ def evolve_from_evolve_args(args) -> int:
         steps = evolve_cli.QUICK["steps"]
     if steps is not None:
         if steps < 1:
-            raise CliError("--steps must be >= 1")
+            raise InputError("--steps must be >= 1")
         ns.duration = steps / 1000.0
     if quick and ns.population is None:
         ns.population = evolve_cli.QUICK["population"]

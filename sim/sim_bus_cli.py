@@ -30,6 +30,7 @@ import termios
 import time
 import tty
 from pathlib import Path
+from nervo.host.errors import DeviceError, InputError
 
 CONTROL_VERSION = 1
 DEFAULT_MODEL = {2: "XL330-M288-T", 1: "AX-12A"}
@@ -56,7 +57,6 @@ def servos_for_body(body: str, *, protocol: int | None = None, model: str | None
     The model comes from --model, else the manifest's optional "servo_model" (top level, or
     per joint), else XL330-M288-T (AX-12A with --protocol 1).
     """
-    from nervo.host.cli import CliError
     from nervo.host.manifest import ManifestError, load_manifest
     from nervo.sim.dxl_control_table import find_model
     from nervo.sim.dxl_servo import DxlServo
@@ -65,7 +65,7 @@ def servos_for_body(body: str, *, protocol: int | None = None, model: str | None
         man = load_manifest(body)
         raw = json.loads(Path(man.path).read_text())
     except (ManifestError, OSError, ValueError) as exc:
-        raise CliError(str(exc)) from exc
+        raise InputError(str(exc)) from exc
     joints = raw.get("joints", [])
     servos = []
     for k, sid in enumerate(man.servo_ids):
@@ -74,17 +74,17 @@ def servos_for_body(body: str, *, protocol: int | None = None, model: str | None
         try:
             m = find_model(name)
         except KeyError as exc:
-            raise CliError(f"{man.path}: {exc.args[0]}") from exc
+            raise InputError(f"{man.path}: {exc.args[0]}") from exc
         if protocol is not None and m.protocol != protocol:
-            raise CliError(f"{m.name} speaks Protocol {m.protocol}.0, not {protocol}.0; pass "
+            raise InputError(f"{m.name} speaks Protocol {m.protocol}.0, not {protocol}.0; pass "
                            f"--model AX-12A for 1.0 or --model XL330-M288-T for 2.0")
         try:
             servos.append(DxlServo(m, sid, baud_bps=baud, overload_after_s=overload_after_s))
         except ValueError as exc:
-            raise CliError(f"--baud {baud}: {exc}") from exc
+            raise InputError(f"--baud {baud}: {exc}") from exc
     protos = {s.protocol for s in servos}
     if len(protos) > 1:
-        raise CliError(f"{man.path}: the servos mix Protocol 1.0 and 2.0; one bus runs one "
+        raise InputError(f"{man.path}: the servos mix Protocol 1.0 and 2.0; one bus runs one "
                        "protocol")
     return man, servos
 
@@ -187,7 +187,6 @@ class ControlChannel:
 
 
 def run(args) -> int:
-    from nervo.host.cli import CliError
     from nervo.sim.dxl_bus import DxlBus, SimClock
 
     man, servos = servos_for_body(args.body, protocol=args.protocol, model=args.model,
@@ -196,12 +195,12 @@ def run(args) -> int:
     for opt, path in (("--port-file", args.port_file), ("--bus-log", args.bus_log),
                       ("--control-socket", args.control_socket)):
         if path and not Path(path).resolve().parent.is_dir():
-            raise CliError(f"{opt} {path}: folder {Path(path).resolve().parent} does not exist; "
+            raise InputError(f"{opt} {path}: folder {Path(path).resolve().parent} does not exist; "
                            "create it or give another path")
     try:
         log = open(args.bus_log, "w", buffering=1) if args.bus_log else None
     except OSError as exc:
-        raise CliError(f"--bus-log {args.bus_log}: {exc.strerror}") from exc
+        raise InputError(f"--bus-log {args.bus_log}: {exc.strerror}") from exc
     # Real time: a pty delivers a client's write as one chunk, but this process may be
     # descheduled for milliseconds, so the 1.5 ms inter-byte timeout of a real servo would drop
     # packets for no reason here; it stays in force in lockstep runs (docs/sim_bus.md).
@@ -256,7 +255,7 @@ def run(args) -> int:
             if ctrl is not None:
                 ctrl.handle(ready)
     except OSError as exc:
-        raise CliError(f"sim-bus: the pty failed: {exc}") from exc
+        raise DeviceError(f"sim-bus: the pty failed: {exc}") from exc
     finally:
         for s, h in old.items():
             signal.signal(s, h)

@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import IO, Callable
 
 from nervo.host.atomic import atomic_path, write_atomic
-from nervo.host.errors import DeviceError, UsageError
+from nervo.host.errors import DependencyError, DeviceError, InputError, UsageError
 
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE_REL = Path("build") / "posix" / "nervo-fw"
@@ -90,14 +90,13 @@ def find_firmware(path: str | os.PathLike | None = None, *, build: bool = True,
                   root: Path = ROOT) -> Path:
     """The posix firmware binary: `path`, else $NERVO_FW_POSIX, else build/posix/nervo-fw in
     the source tree, built (or rebuilt when a source is newer) with `make firmware-posix`.
-    CliError with the fix when it cannot be had."""
-    from nervo.host.cli import CliError
+    DependencyError or InputError with the fix when it cannot be had."""
 
     given = path or os.environ.get("NERVO_FW_POSIX")
     if given:
         p = Path(given)
         if not (p.is_file() and os.access(p, os.X_OK)):
-            raise CliError(f"firmware {p}: not an executable file; build it with "
+            raise InputError(f"firmware {p}: not an executable file; build it with "
                            "`make firmware-posix` (build/posix/nervo-fw) or give another path")
         return p
     fw = root / FIRMWARE_REL
@@ -106,11 +105,11 @@ def find_firmware(path: str | os.PathLike | None = None, *, build: bool = True,
                                  newest_source_mtime(root) > fw.stat().st_mtime)
     if stale and build:
         if not makefile.is_file():
-            raise CliError(f"no posix firmware at {fw} and no Makefile in {root} to build it: "
+            raise InputError(f"no posix firmware at {fw} and no Makefile in {root} to build it: "
                            "run from a clone of the nervo repository, or give --firmware-binary")
         missing = [t for t in ("make", "cc") if shutil.which(t) is None]
         if missing:
-            raise CliError(f"building the posix firmware needs {' and '.join(missing)}, which "
+            raise DependencyError(f"building the posix firmware needs {' and '.join(missing)}, which "
                            "this machine lacks: install a C toolchain (Debian: sudo apt-get "
                            "install build-essential), then run `make firmware-posix`")
         print(f"virtual-robot: building the posix firmware (make firmware-posix in {root})",
@@ -122,10 +121,10 @@ def find_firmware(path: str | os.PathLike | None = None, *, build: bool = True,
                 print(f"virtual-robot: warning: make firmware-posix failed; using the existing "
                       f"{fw}:\n{r.stderr.strip()[-2000:]}", file=sys.stderr)
             else:
-                raise CliError(f"make firmware-posix failed (exit {r.returncode}):\n"
+                raise DependencyError(f"make firmware-posix failed (exit {r.returncode}):\n"
                                f"{r.stderr.strip()[-2000:]}")
     if not fw.is_file():
-        raise CliError(f"no posix firmware at {fw}: run `make firmware-posix`")
+        raise InputError(f"no posix firmware at {fw}: run `make firmware-posix`")
     return fw
 
 
@@ -134,7 +133,6 @@ def find_firmware(path: str | os.PathLike | None = None, *, build: bool = True,
 def load_world_body(body: str, terrain: str = "flat", timestep_s: float | None = None):
     """(compiled body, its servo map) for a thesis body (sim/body.py) or a servo body
     (sim/servo_body.py). The map is what `nervo servo-map set --from-manifest BODY` sends."""
-    from nervo.host.cli import CliError
     from nervo.host.manifest import ManifestError, resolve_manifest_path
     from nervo.host.servo_map_cli import ServoMapError, from_manifest
     from nervo.host.servo_map_cli import load_body as load_map_body
@@ -146,7 +144,7 @@ def load_world_body(body: str, terrain: str = "flat", timestep_s: float | None =
         manifest, servo_fields = load_map_body(body)
         smap = from_manifest(manifest, servo_fields)
     except (ManifestError, OSError, ValueError, ServoMapError) as exc:
-        raise CliError(f"body {body}: {exc}") from None
+        raise InputError(f"body {body}: {exc}") from None
     try:
         from nervo.host.servo_manifest import is_servo_manifest
 
@@ -165,7 +163,7 @@ def load_world_body(body: str, terrain: str = "flat", timestep_s: float | None =
 
             b = load_body(body, terrain)
     except (BodyError, ManifestError, ValueError) as exc:
-        raise CliError(f"body {body}: {exc}") from None
+        raise InputError(f"body {body}: {exc}") from None
     return b, smap
 
 
@@ -177,7 +175,6 @@ def build_servos(b, smap, *, overload_after_s: float = 1.0, hold_until_armed: bo
     (sim/mujoco_plant.py, "Held start")."""
     import numpy as np
 
-    from nervo.host.cli import CliError
     from nervo.host.servo_map_cli import MODELS as MAP_MODELS
     from nervo.sim.dxl_control_table import BY_MODEL_NUMBER
     from nervo.sim.dxl_servo import DxlServo
@@ -191,7 +188,7 @@ def build_servos(b, smap, *, overload_after_s: float = 1.0, hold_until_armed: bo
         model = BY_MODEL_NUMBER.get(j.model)
         if model is None:
             simulated = ", ".join(f"{n} ({m.name})" for n, m in sorted(BY_MODEL_NUMBER.items()))
-            raise CliError(f"joint {k} ({j.name}): servo model {j.model} is not simulated; the "
+            raise InputError(f"joint {k} ({j.name}): servo model {j.model} is not simulated; the "
                            f"simulated models are {simulated}")
         mm = MAP_MODELS[j.model]
         zero_rad = (j.zero_ticks - mm.center_ticks) / mm.ticks_per_rad
@@ -620,7 +617,6 @@ def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list,
     sample_every_s: also record, on the loop at that simulated period from the start, the
     time, the root's x and the joint angles (the result's "samples", for --plot)."""
     from nervo.host import link
-    from nervo.host.cli import CliError
 
     marks: dict = {}
     ended = threading.Event()
@@ -674,9 +670,9 @@ def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list,
                 # arms the servos (a fault, an overload at once) never lets the body go
                 vr.at(vr.now_ns + int(round((seconds + ARM_GRACE_S) * 1e9)), give_up)
         except link.RemoteError as exc:
-            raise CliError(f"the firmware refused: {exc}") from None
+            raise DeviceError(f"the firmware refused: {exc}") from None
         except link.LinkTimeout as exc:
-            raise CliError(f"the firmware did not answer on its link: {exc}") from None
+            raise DeviceError(f"the firmware did not answer on its link: {exc}") from None
         polled = time.monotonic()
         while not stop and vr.error is None and vr.loop_error is None \
                 and not ended.wait(0.01):
@@ -741,7 +737,6 @@ def compare_with_replay(vr: VirtualRobot, gait: bytes, driven: dict, seconds: fl
     import numpy as np
 
     from nervo import _nvcore
-    from nervo.host.cli import CliError
     from nervo.sim.replay import GaitRefused, replay_servo, servo_evaluator
     from nervo.sim.servo_eval import terminal_set_of
 
@@ -754,7 +749,7 @@ def compare_with_replay(vr: VirtualRobot, gait: bytes, driven: dict, seconds: fl
                              loads=loads, imu=imu)
         res, _, poses = replay_servo(gait, ev, keep_all=True)
     except (ValueError, GaitRefused) as exc:
-        raise CliError(f"--compare: cannot replay this gait on {vr.body_name}: {exc}") from None
+        raise InputError(f"--compare: cannot replay this gait on {vr.body_name}: {exc}") from None
     period_s = ev.control_period_us * 1e-6
     x_adr = int(np.atleast_1d(ev.body.root_qpos_adr)[0])
     jadr = ev.body.joint_qpos_adr
@@ -839,7 +834,6 @@ def _gait_step_s(gait: bytes) -> float:
 
 
 def cmd_virtual_robot(args) -> int:
-    from nervo.host.cli import CliError
 
     if args.write_demo_gait:
         write_atomic(args.write_demo_gait, demo_gait(args.body))
@@ -848,12 +842,12 @@ def cmd_virtual_robot(args) -> int:
     for opt, path in (("--link-file", args.link_file), ("--bus-log", args.bus_log),
                       ("--control-socket", args.control_socket), ("--storage", args.storage)):
         if path and not Path(path).resolve().parent.is_dir():
-            raise CliError(f"{opt} {path}: folder {Path(path).resolve().parent} does not exist; "
+            raise InputError(f"{opt} {path}: folder {Path(path).resolve().parent} does not exist; "
                            "create it or give another path")
     try:
         log = open(args.bus_log, "w", buffering=1 << 16) if args.bus_log else None
     except OSError as exc:
-        raise CliError(f"--bus-log {args.bus_log}: {exc.strerror}") from exc
+        raise InputError(f"--bus-log {args.bus_log}: {exc.strerror}") from exc
     gait = None
     if args.gait:
         from nervo.host.export_cli import read_checked_image
@@ -861,7 +855,7 @@ def cmd_virtual_robot(args) -> int:
         gait, _ = read_checked_image(args.gait)
     if args.matched_trials and (gait is None or args.seconds is None or
                                 args.matched_trials < 2 or args.firmware == "qemu"):
-        raise CliError("--matched-trials K needs --gait G, --seconds S, K >= 2 and the posix "
+        raise InputError("--matched-trials K needs --gait G, --seconds S, K >= 2 and the posix "
                        "firmware")
     if (args.compare or args.plot) and (gait is None or args.seconds is None):
         raise UsageError("--compare and --plot need --gait G and --seconds S: they replay G for "
@@ -897,7 +891,7 @@ def cmd_virtual_robot(args) -> int:
         try:
             path = vr.start()
         except FirmwareExited as exc:
-            raise CliError(f"the firmware did not start: {exc}") from None
+            raise DeviceError(f"the firmware did not start: {exc}") from None
         if args.control_socket:
             from nervo.sim.sim_bus_cli import ControlChannel
 
@@ -1004,7 +998,7 @@ def cmd_virtual_robot(args) -> int:
     if args.plot and cmp is not None:
         print(f"virtual-robot: wrote {args.plot}", file=sys.stderr)
     if vr.error:
-        raise CliError(vr.error)
+        raise DeviceError(vr.error)
     if driven is not None and not driven["started"]:
         raise DeviceError(f"the firmware did not arm the servos after START, so the gait never "
                           f"ran (state {driven['run_state']}: {driven['stop_text']}); check the "

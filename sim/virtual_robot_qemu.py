@@ -36,6 +36,7 @@ import time
 from pathlib import Path
 
 from nervo.sim.virtual_robot import ROOT, FirmwareExited, VirtualRobot, newest_source_mtime
+from nervo.host.errors import DependencyError, InputError
 
 QEMU = "qemu-system-arm"
 ELF_REL = Path("build") / "mps2" / "nervo-fw-lockstep.elf"
@@ -46,25 +47,24 @@ DRAIN_GUARD_S = 60.0        # the board taking the bus bytes
 def find_qemu_firmware(path: str | os.PathLike | None = None, *, root: Path = ROOT) -> Path:
     """The lockstep Cortex-M image: `path`, else $NERVO_FW_QEMU, else build/mps2/
     nervo-fw-lockstep.elf, built (or rebuilt when a source is newer) with `make
-    firmware-qemu-lockstep`. Also checks that qemu-system-arm is installed. CliError with the
+    firmware-qemu-lockstep`. Also checks that qemu-system-arm is installed. DependencyError or InputError with the
     fix when either cannot be had."""
-    from nervo.host.cli import CliError
 
     if shutil.which(QEMU) is None:
-        raise CliError(f"--firmware qemu needs {QEMU}, which this machine lacks: install it "
+        raise DependencyError(f"--firmware qemu needs {QEMU}, which this machine lacks: install it "
                        "(Debian: sudo apt-get install qemu-system-arm), or use --firmware native")
     given = path or os.environ.get("NERVO_FW_QEMU")
     if given:
         p = Path(given)
         if not p.is_file():
-            raise CliError(f"QEMU firmware {p}: no such file; build it with `make "
+            raise InputError(f"QEMU firmware {p}: no such file; build it with `make "
                            "firmware-qemu-lockstep` (build/mps2/nervo-fw-lockstep.elf)")
         return p
     elf = root / ELF_REL
     stale = not elf.is_file() or newest_source_mtime(root, "firmware/hal/baremetal", "*.[chs]") > elf.stat().st_mtime
     if stale and (root / "Makefile").is_file():
         if shutil.which("arm-none-eabi-gcc") is None and not elf.is_file():
-            raise CliError("building the QEMU firmware needs arm-none-eabi-gcc: install it "
+            raise DependencyError("building the QEMU firmware needs arm-none-eabi-gcc: install it "
                            "(Debian: sudo apt-get install gcc-arm-none-eabi "
                            "libnewlib-arm-none-eabi), then run `make firmware-qemu-lockstep`")
         print(f"virtual-robot: building the QEMU firmware (make firmware-qemu-lockstep in "
@@ -72,10 +72,10 @@ def find_qemu_firmware(path: str | os.PathLike | None = None, *, root: Path = RO
         r = subprocess.run(["make", "-s", "firmware-qemu-lockstep"], cwd=root,
                            capture_output=True, text=True)
         if r.returncode != 0 and not elf.is_file():
-            raise CliError(f"make firmware-qemu-lockstep failed (exit {r.returncode}):\n"
+            raise DependencyError(f"make firmware-qemu-lockstep failed (exit {r.returncode}):\n"
                            f"{r.stderr.strip()[-2000:]}")
     if not elf.is_file():
-        raise CliError(f"no QEMU firmware at {elf}: run `make firmware-qemu-lockstep`")
+        raise DependencyError(f"no QEMU firmware at {elf}: run `make firmware-qemu-lockstep`")
     return elf
 
 

@@ -294,16 +294,18 @@ def test_a_bug_is_one_line_and_its_traceback_under_nervo_debug(monkeypatch):
         main(["bodies"])
 
 
-def test_library_errors_are_nervo_errors_and_cli_error_still_works():
-    from nervo.host.cli import CliError
-    from nervo.host.errors import InputError, NervoError
+def test_library_errors_are_nervo_errors():
+    from nervo.host.errors import (DependencyError, DeviceError, InputError, NervoError,
+                                   ResultError, UsageError)
     from nervo.host.evolution import RunDirError
     from nervo.host.gait_image import GaitImageError
     from nervo.host.link import LinkTimeout, RemoteError
     from nervo.host.manifest import ManifestError
 
-    for cls in (CliError, ManifestError, GaitImageError, RunDirError, RemoteError, LinkTimeout):
-        assert issubclass(cls, NervoError), cls
+    for cls in (DependencyError, DeviceError, ResultError, ManifestError, GaitImageError,
+                RunDirError, RemoteError, LinkTimeout):
+        assert issubclass(cls, NervoError) and cls.exit_code == 1, cls
+    assert issubclass(UsageError, NervoError) and UsageError.exit_code == 2
     assert issubclass(ManifestError, ValueError) and issubclass(InputError, ValueError)
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from nervo.host import control_table as ct
 from nervo.host import servo_bench as sb
-from nervo.host.cli import CliError
+from nervo.host.errors import DeviceError, NervoError
 from nervo.host.servo_tools import ServoPort, parse_ids, scan_until, spans
 
 
@@ -25,7 +25,7 @@ class MemoryPort(ServoPort):
         self.reads += 1
         err, data = self.servo.read(addr, length)
         if err:
-            raise CliError(f"error {err}")
+            raise DeviceError(f"error {err}")
         return data
 
     def read(self, sid, addr, size):
@@ -34,7 +34,7 @@ class MemoryPort(ServoPort):
     def write(self, sid, addr, data, what, shown=None):
         err = self.servo.write(addr, data)
         if err:
-            raise CliError(f"servo {sid}: writing {what}: error {err}")
+            raise DeviceError(f"servo {sid}: writing {what}: error {err}")
 
 
 @pytest.fixture
@@ -47,21 +47,21 @@ def xl330():
 def test_find_item_by_name_and_suggestions():
     assert sb.find_item(ct.XL330_M288, "Goal Position").name == "goal_position"
     assert sb.find_item(ct.XL330_M288, "goal-position").name == "goal_position"
-    with pytest.raises(CliError, match="did you mean goal_position"):
+    with pytest.raises(NervoError, match="did you mean goal_position"):
         sb.find_item(ct.XL330_M288, "goal_postion")
-    with pytest.raises(CliError, match="no item 'present_load'"):
+    with pytest.raises(NervoError, match="no item 'present_load'"):
         sb.find_item(ct.XL330_M288, "present_load")   # an XL430 item: the XL330 has current
 
 
 def test_check_value_refuses_read_only_and_out_of_range(xl330):
     m = ct.XL330_M288
     read = lambda n: xl330.read_item(1, m.item(n))   # noqa: E731
-    with pytest.raises(CliError, match="read-only"):
+    with pytest.raises(NervoError, match="read-only"):
         sb.check_value(m, m.item("present_position"), 5, read)
-    with pytest.raises(CliError, match=r"outside 0\.\.252"):
+    with pytest.raises(NervoError, match=r"outside 0\.\.252"):
         sb.check_value(m, m.item("id"), 300, read)
     sb.write_checked(xl330, 1, m, m.item("max_position_limit"), 3000)
-    with pytest.raises(CliError, match=r"outside 0\.\.3000 .*set by min_position_limit and "
+    with pytest.raises(NervoError, match=r"outside 0\.\.3000 .*set by min_position_limit and "
                                        r"max_position_limit"):
         sb.check_value(m, m.item("goal_position"), 3500, read)
     sb.check_value(m, m.item("goal_position"), 2900, read)
@@ -70,7 +70,7 @@ def test_check_value_refuses_read_only_and_out_of_range(xl330):
 def test_eeprom_write_with_torque_on_needs_torque_off(xl330):
     m = ct.XL330_M288
     sb.write_checked(xl330, 1, m, m.item("torque_enable"), 1)
-    with pytest.raises(CliError, match="--torque-off"):
+    with pytest.raises(NervoError, match="--torque-off"):
         sb.write_checked(xl330, 1, m, m.item("return_delay_time"), 0)
     assert sb.write_checked(xl330, 1, m, m.item("return_delay_time"), 0, torque_off=True) == 0
     assert xl330.servo.get("torque_enable") == 0
@@ -100,7 +100,7 @@ def test_spans_group_near_items_within_a_read():
 
 def test_ids_lists_and_scan_stop_rule():
     assert parse_ids("1,2,5-7") == (1, 2, 5, 6, 7)
-    with pytest.raises(CliError, match="--ids"):
+    with pytest.raises(NervoError, match="--ids"):
         parse_ids("1,x")
     found = [type("F", (), {"id": i}) for i in (1, 3)]
     assert scan_until(expect=2)(found) and not scan_until(expect=3)(found)

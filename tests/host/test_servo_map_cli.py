@@ -113,10 +113,10 @@ def test_a_servo_body_manifest_gives_its_servo_fields_as_written(monkeypatch, tm
     assert (j0.direction, j0.zero_ticks, j0.min_ticks, j0.max_ticks) == (-1, 2000, 2050, 2750)
     assert (j1.model, j1.baud_bps, j1.max_ticks) == (1060, 57600, 3400)
     # wider than the manifest's 0..2.2 rad (2100..3535 ticks at zero 2100): refused, named
-    from nervo.host.cli import CliError
+    from nervo.host.errors import InputError
 
     over.write_text(json.dumps({"joints": {"b2_b3": {"max_ticks": 3600}}}))
-    with pytest.raises(CliError, match=r"joint 1 \(b2_b3\): tick limits 2150..3600 are wider "
+    with pytest.raises(InputError, match=r"joint 1 \(b2_b3\): tick limits 2150..3600 are wider "
                                        r"than the manifest's joint limits 0..2.2 rad, 2100..3535"):
         servo_map_cli.build_map(args)
     assert m.return_delay_us == 0 and m.stop_mode == "hold"

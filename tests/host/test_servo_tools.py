@@ -7,7 +7,8 @@ from argparse import ArgumentTypeError
 import pytest
 
 from nervo.host import servo_tools as st
-from nervo.host.cli import CliError, main
+from nervo.host.cli import main
+from nervo.host.errors import InputError
 
 
 def test_latency_timer_check(tmp_path):
@@ -26,7 +27,7 @@ def test_baud_register_values():
     assert st.baud_register_value(2, 57600) == 1
     assert st.baud_register_value(1, 1_000_000) == 1
     assert st.baud_register_value(1, 57600) == 34     # 2 Mbps / 35 = 57143
-    with pytest.raises(CliError, match="X-series"):
+    with pytest.raises(InputError, match="X-series"):
         st.baud_register_value(2, 250000)
 
 

@@ -14,7 +14,8 @@ import pytest
 
 from nervo.host import link, robot_port, upload
 from nervo.host.bench_gait import bench_gait
-from nervo.host.cli import CliError, main
+from nervo.host.cli import main
+from nervo.host.errors import NervoError
 from nervo.host.gait_image import GaitImage
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -171,7 +172,7 @@ def test_a_cut_upload_leaves_the_previous_gait_active_and_a_retry_succeeds(fw, g
     # INFO, UPLOAD_BEGIN and 2 chunks get through, then nothing
     robot = robot_port.connect(f.path, timeout_s=0.2, retries=1,
                                opener=lambda p, baud: CutCable(link.open_serial(p, baud), 4))
-    with pytest.raises(CliError) as exc:
+    with pytest.raises(NervoError) as exc:
         upload.upload(robot, data)
     robot.close()
     assert "the running gait (slot 0, CRC-32 0x" in str(exc.value)
@@ -193,7 +194,7 @@ def test_activating_the_boot_slot_again_after_a_cut_upload_succeeds(fw, gaits, c
     capsys.readouterr()
     robot = robot_port.connect(f.path, timeout_s=0.2, retries=1,
                                opener=lambda p, baud: CutCable(link.open_serial(p, baud), 4))
-    with pytest.raises(CliError):
+    with pytest.raises(NervoError):
         upload.upload(robot, b.read_bytes())
     robot.close()
     robot = robot_port.connect(f.path, timeout_s=0.5)

@@ -45,12 +45,12 @@ def test_sync_read_fallback_costs_a_status_packet_and_a_return_delay_per_servo()
 @pytest.fixture(scope="module")
 def bench_result():
     pytest.importorskip("mujoco")
-    from nervo.host.cli import CliError
+    from nervo.host.errors import NervoError
     from nervo.sim.virtual_robot import find_firmware
 
     try:
         find_firmware()
-    except CliError as exc:
+    except NervoError as exc:
         pytest.skip(f"no posix firmware: {exc}")
     return bb
 

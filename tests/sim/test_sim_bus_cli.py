@@ -8,7 +8,7 @@ import tty
 
 import pytest
 
-from nervo.host.cli import CliError
+from nervo.host.errors import InputError
 from nervo.sim.dxl_bus import DxlBus
 from nervo.sim.sim_bus_cli import ControlChannel, line_baud, servos_for_body
 
@@ -30,13 +30,13 @@ def test_servos_for_body_defaults_and_models(tmp_path):
                                              "XL330-M288-T"]
     raw["joints"][1]["servo_model"] = "AX-12A"
     p.write_text(json.dumps(raw))
-    with pytest.raises(CliError, match="mix Protocol 1.0 and 2.0"):
+    with pytest.raises(InputError, match="mix Protocol 1.0 and 2.0"):
         servos_for_body(str(p))
-    with pytest.raises(CliError, match="speaks Protocol 2.0"):
+    with pytest.raises(InputError, match="speaks Protocol 2.0"):
         servos_for_body("frog", protocol=1, model="XL330-M288-T")
-    with pytest.raises(CliError, match="cannot run at 12345"):
+    with pytest.raises(InputError, match="cannot run at 12345"):
         servos_for_body("frog", baud=12345)
-    with pytest.raises(CliError, match="unknown body"):
+    with pytest.raises(InputError, match="unknown body"):
         servos_for_body("no_such_body")
 
 
