@@ -63,7 +63,7 @@ def browser():
 @pytest.fixture
 def firmware():
     from nervo.host.errors import NervoError
-    from nervo.sim.virtual_robot import find_firmware
+    from nervo.sim.firmware_build import find_firmware
 
     try:
         return find_firmware()
@@ -88,7 +88,7 @@ class SlowRun:
     (the formulas, with evolve's write_best) after the third generation."""
 
     def __init__(self, out: Path, generations: int = 40):
-        from nervo.sim.evolve_cli import write_best
+        from nervo.sim.evolve_run import write_best
 
         man = load_manifest(BODY)
         preset = presets.DEFAULT.with_(population=12, height=4)
@@ -127,7 +127,7 @@ class SlowRun:
 def prepare_robot(vr) -> None:
     """The servo map and a gait, as nervo servo-map set and nervo upload store them; not
     started: the page's START button does that."""
-    from nervo.sim.virtual_robot import demo_gait
+    from nervo.sim.demo_gait import demo_gait
 
     ser = link.open_serial(vr.link_path)
     try:

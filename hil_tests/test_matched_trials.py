@@ -25,7 +25,7 @@ def _trial(k=1, seconds=1.0):
 
 
 def test_the_trials_masses_friction_and_gains_reach_the_world():
-    from nervo.sim.virtual_robot import load_world_body
+    from nervo.sim.robot_world import load_world_body
 
     ev, params, trial = _trial(k=2)
     body, _ = load_world_body("quadruped_xl330", timestep_s=trial.timestep_s)

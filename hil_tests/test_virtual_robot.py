@@ -15,12 +15,12 @@ import pytest
 
 from nervo.host import link
 from nervo.host.cli import main
-from nervo.host.servo_map_cli import from_manifest
-from nervo.host.servo_map_cli import load_body as load_map_body
+from nervo.host.servo_map import from_manifest
+from nervo.host.servo_map import load_body as load_map_body
 
 pytest.importorskip("mujoco")
 from nervo.sim.dxl_bus import sync_writes_in_log  # noqa: E402
-from nervo.sim.virtual_robot import demo_gait  # noqa: E402
+from nervo.sim.demo_gait import demo_gait  # noqa: E402
 
 RUNNING, STOPPED = 2, 3
 STOP_NONE, STOP_SERVO_ALERT, STOP_BUS_SILENT = 0, 3, 4
@@ -31,7 +31,7 @@ WALL_GUARD_S = 120.0        # per wait: only a hang gets anywhere near it
 @pytest.fixture(scope="module")
 def firmware():
     from nervo.host.errors import NervoError
-    from nervo.sim.virtual_robot import find_firmware
+    from nervo.sim.firmware_build import find_firmware
 
     try:
         return find_firmware()
@@ -192,7 +192,7 @@ def ensure_running(h: Host) -> None:
 def fresh_telemetry(h: Host, period_ms: int = 20) -> list[dict]:
     """Records from a stream turned on now: the firmware sends a pending stop record first,
     then samples of the present state (none queued from earlier: the stream was off)."""
-    from nervo.host.robot_cli import parse_telemetry
+    from nervo.host.telemetry import parse_telemetry
 
     h.client.telemetry.clear()
     h.client.set_telemetry(period_ms)
@@ -506,7 +506,8 @@ def test_a_biped_gait_that_reads_the_imu_runs_on_the_simulated_imu(firmware, tmp
     is within 5 % of `nervo replay` (whose terminals come from OnboardTerminals too) and not
     what the firmware does when its IMU reads zeros; an IMU that stops answering stops the
     loop with reason 6; the quadruped (no IMU) refuses the gait at START, saying why."""
-    from nervo.sim.virtual_robot import VirtualRobot, drive
+    from nervo.sim.virtual_robot import VirtualRobot
+    from nervo.sim.robot_drive import drive
 
     gait = _biped_imu_gait(tmp_path / "imu.gait")
     capsys.readouterr()
@@ -659,7 +660,7 @@ def test_bug_a_hand_widened_servo_map_drove_a_joint_past_the_manifest(firmware, 
     limits (naming the joint), and no goal on the bus leaves the manifest's limits."""
     import struct
 
-    from nervo.host.servo_map_cli import ServoMap
+    from nervo.host.servo_map import ServoMap
 
     body = "quadruped_xl330"
     h = Host(body, tmp_path, firmware)

@@ -13,12 +13,12 @@ from pathlib import Path
 import pytest
 
 from nervo.host import link
-from nervo.host.servo_map_cli import from_manifest
-from nervo.host.servo_map_cli import load_body as load_map_body
+from nervo.host.servo_map import from_manifest
+from nervo.host.servo_map import load_body as load_map_body
 
 pytest.importorskip("mujoco")
 from nervo.sim.dxl_bus import sync_writes_in_log  # noqa: E402
-from nervo.sim.virtual_robot import demo_gait  # noqa: E402
+from nervo.sim.demo_gait import demo_gait  # noqa: E402
 
 RUNNING = 2
 STOP_NONE = 0

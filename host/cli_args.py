@@ -20,6 +20,8 @@ import re
 import sys
 from pathlib import Path
 
+from nervo.host.robot_port import DEFAULT_BAUD
+
 ArgumentTypeError = argparse.ArgumentTypeError
 
 # text that is a number or a comma-separated list of numbers, so "-1.4,0.5" is a value, not an
@@ -289,3 +291,12 @@ __all__ = ["AUTO", "BOARD_USB_IDS", "NervoArgumentParser", "PORT_ENV", "add_hidd
            "output_dir", "output_file", "output_file_ending", "plot_file", "positive_float",
            "positive_int", "resolve_board_port",
            "seed_int", "size_wxh", "stderr"]
+
+
+def add_link_arguments(q) -> None:
+    """--port, --baud, --timeout and --json: every command that talks to a board."""
+    add_port_argument(q)
+    q.add_argument("--baud", type=positive_int, default=DEFAULT_BAUD,
+                   help=f"baud rate (default {DEFAULT_BAUD}; USB CDC ignores it)")
+    q.add_argument("--timeout", type=float_range(0.0, 60.0, lo_open=True), default=1.0,
+                   help="seconds per reply, > 0 (default 1)")

@@ -43,7 +43,7 @@ def compile_report(image, target: str) -> dict:
 
 def _save_checked(image, path) -> None:
     """Write `image` to `path` only if the firmware's loader accepts it."""
-    from nervo.host.export_cli import check_image_bytes
+    from nervo.host.gait_image import check_image_bytes
 
     check_image_bytes(image.to_bytes(), str(path))
     image.save(path)

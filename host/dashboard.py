@@ -17,7 +17,7 @@ log.jsonl and replaces the others atomically, so a read never sees half a file.
 
 Robot: one LinkClient (nervo.host.link) on the port, as `nervo robot` opens it
 (robot_port.connect). A thread streams TELEMETRY (nervo robot telemetry's records, parsed by
-robot_cli.parse_telemetry) and asks STATUS twice a second; START, STOP and ESTOP from the
+telemetry.parse_telemetry) and asks STATUS twice a second; START, STOP and ESTOP from the
 page's buttons go over the same client under the same lock, so requests and the stream never
 interleave on the line. Joints are named from the manifest of the body the robot's gait names.
 """
@@ -35,6 +35,7 @@ from urllib.parse import parse_qs, urlparse
 
 from nervo.host import evolution
 from nervo.host.errors import DeviceError, InputError, UsageError
+from nervo.host.telemetry import parse_telemetry, state_name
 
 STATIC = Path(__file__).resolve().parent / "dashboard_static"
 HOST = "127.0.0.1"
@@ -213,8 +214,6 @@ class RobotSession:
 
     # -- the thread
     def _take(self, payloads: list[bytes]) -> None:
-        from nervo.host.robot_cli import parse_telemetry
-
         with self.data_lock:
             for p in payloads:
                 try:
@@ -233,11 +232,9 @@ class RobotSession:
 
     def _poll_status(self) -> None:
         from nervo.host import robot_port
-        from nervo.host.robot_cli import _state_name
-
         st = self.robot.client.status()
         self.status = {
-            "run_state": _state_name(st.run_state),
+            "run_state": state_name(st.run_state),
             "stop_reason": robot_port.STOP_REASONS.get(st.stop_reason,
                                                        f"reason {st.stop_reason}"),
             "stop_text": st.text, "stop_servo_id": st.stop_servo_id, "ticks": st.ticks,
@@ -446,8 +443,6 @@ def _finite(obj):
 
 def cmd_dashboard(args) -> int:
     import sys
-
-    from nervo.host.errors import UsageError
 
     if args.runs_dir is None and args.robot_port is None:
         raise UsageError("give a RUNS_DIR (e.g. runs/), --robot-port PORT, or both")

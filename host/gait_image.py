@@ -340,3 +340,26 @@ def _parse(data: bytes) -> dict:
                     f"{values.index(INT32_MIN)} is INT32_MIN, outside the Q16.16 range")
     return {"n_joints": nj, "n_terminals": n_terms, "name_bytes": name_bytes, "step_us": step_us,
             "off": offsets}
+
+
+def check_image_bytes(data: bytes, source: str):
+    """The GaitImage of `data` after every check of nv_gait_load; InputError naming `source` and
+    the reason when it is refused."""
+    try:
+        image = GaitImage.from_bytes(data)
+        image.verify()
+    except GaitImageError as exc:
+        raise InputError(f"{source}: gait image refused ({exc.code.name}): {exc.text}. Rebuild it "
+                       "with nervo compile RUN_DIR --body BODY --out FILE") from None
+    return image
+
+
+def read_checked_image(path) -> tuple[bytes, object]:
+    """The bytes of a gait image file and its GaitImage, checked; InputError if missing or bad."""
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: no such gait image file (build one with nervo evolve, or nervo "
+                       "compile RUN_DIR --body BODY --out FILE)")
+    data = p.read_bytes()
+    return data, check_image_bytes(data, str(p))

@@ -16,7 +16,7 @@ manifest (nervo.host.manifest, docs/bodies.md) with these additions:
 - `variants`: {"xl430": "variant_xl430.json", ...}, files that name `variant_of` (the base
   manifest) and override `servo_bus`, `board`, `joints` (by name) and `geom_mass_kg`.
 
-The field names of a joint's servo entry are those of host/servo_map_cli.py's ServoJoint
+The field names of a joint's servo entry are those of host/servo_map.py's ServoJoint
 (servo_id, direction, protocol, model, baud_bps, zero_ticks, min_ticks, max_ticks), so one map
 feeds the simulator, the gait image (servo_ids) and `nervo servo-map set --from-manifest`.
 
@@ -90,7 +90,7 @@ SERVO_REGISTERS = {r.name: r for r in (
 
 @dataclass(frozen=True)
 class ServoJointMap:
-    """One joint's servo, with host/servo_map_cli.py ServoJoint's field names."""
+    """One joint's servo, with host/servo_map.py ServoJoint's field names."""
 
     name: str
     servo_id: int
@@ -165,7 +165,7 @@ class ServoManifest:
         return len(self.base.terminal_names) + N_CONSTANTS
 
     def servo_map_dict(self) -> dict:
-        """The map in the JSON of `nervo servo-map get --json` (host/servo_map_cli.py)."""
+        """The map in the JSON of `nervo servo-map get --json` (host/servo_map.py)."""
         return {
             "return_delay_us": self.return_delay_us,
             "joints": [{"name": s.name, "servo_id": s.servo_id, "direction": s.direction,
@@ -248,7 +248,7 @@ def _merge(base: dict, over: dict) -> dict:
 def derive_ticks(model: str, direction: int, lo_rad: float, hi_rad: float,
                  zero_ticks: int | None = None) -> tuple[int, int, int]:
     """Zero, min and max ticks for a joint range: zero at the model's centre unless given, the
-    limits rounded outward so the joint's range is inside them (as host/servo_map_cli.py's
+    limits rounded outward so the joint's range is inside them (as host/servo_map.py's
     from_manifest)."""
     r = SERVO_REGISTERS[model]
     zero = r.center_ticks if zero_ticks is None else zero_ticks

@@ -473,8 +473,6 @@ def baud_register_value(protocol: int, bps: int) -> int:
 
 def cmd_set_baud(args) -> int:
     if args.new_baud is None:
-        from nervo.host.errors import UsageError
-
         raise UsageError("servo set-baud needs --new-baud BPS, the rate to move the servo to")
     with _open(args) as sp:
         sp.ping(args.id)

@@ -148,7 +148,7 @@ def upload(robot: robot_port.Robot, data: bytes, *, progress=None, restarts: int
 
 
 def cmd_upload(args) -> int:
-    from nervo.host.export_cli import read_checked_image
+    from nervo.host.gait_image import read_checked_image
 
     try:
         data, image = read_checked_image(args.gait)
@@ -193,7 +193,7 @@ def cmd_upload(args) -> int:
 
 def add_parser(subparsers) -> None:
     from nervo.host.cli_args import int_range
-    from nervo.host.robot_cli import add_link_arguments
+    from nervo.host.cli_args import add_link_arguments
 
     p = subparsers.add_parser(
         "upload", help="check a gait image, send it to the robot, verify and activate it",

@@ -163,7 +163,7 @@ def bench_gait(body: str, smap, step_us: int) -> bytes:
     """demo_gait's oscillator network (sim/virtual_robot.py) for every joint of `smap`, at
     control period step_us; joints past the body's copy its joint k mod J's range."""
     from nervo.host.gait_image import GaitImage
-    from nervo.host.servo_map_cli import load_body as load_map_body
+    from nervo.host.servo_map import load_body as load_map_body
 
     man, _ = load_map_body(body)
     nb, nj = man.n_joints, len(smap.joints)

@@ -23,12 +23,9 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from nervo.sim import servo_eval_cli as sec
+from nervo.sim import servo_options as sec
+from nervo.sim.held_out import HELD_OUT_SEED, TRIALS, summary
 from nervo.host.errors import InputError, UsageError
-
-TRIALS = 20
 
 
 def add_parser(subparsers) -> None:
@@ -46,8 +43,8 @@ def add_parser(subparsers) -> None:
                                     "while a servo run goes on its best upright individual)")
         p.add_argument("--body", help="body name or manifest path (default: the one the image "
                                       "names)")
-        p.add_argument("--seed", type=seed_int, default=sec.HELD_OUT_SEED,
-                       help=f"trial seed (default {sec.HELD_OUT_SEED}, never a training seed)")
+        p.add_argument("--seed", type=seed_int, default=HELD_OUT_SEED,
+                       help=f"trial seed (default {HELD_OUT_SEED}, never a training seed)")
         p.add_argument("--json", action="store_true", help="print one JSON object")
         t = p.add_argument_group("thesis bodies")
         t.add_argument("--steps", type=int_range(1, 10_000_000), default=10_000,
@@ -60,21 +57,6 @@ def add_parser(subparsers) -> None:
                        help="friction x U(lo, hi) (default 0.95 1.05)")
         sec.add_randomization_arguments(p)
         p.set_defaults(func=cmd_evaluate)
-
-
-def summary(distance_m: np.ndarray, fell: np.ndarray, body_length_m: float) -> dict:
-    """The figures of K trials; ValueError when a distance is not finite (a gait that cannot
-    run on the body, or a simulation that broke), never a NaN result."""
-    d = np.asarray(distance_m, dtype=np.float64)
-    if not np.isfinite(d).all():
-        raise ValueError(f"{int((~np.isfinite(d)).sum())} of {d.size} trials gave no distance "
-                         f"(the gait does not run on this body, or its simulation broke)")
-    return {"trials": int(d.size), "falls": int(np.count_nonzero(fell)),
-            "worst_m": float(d.min()), "median_m": float(np.median(d)),
-            "mean_m": float(d.mean()), "body_length_m": float(body_length_m),
-            "worst_body_lengths": float(d.min() / body_length_m),
-            "distance_m": [round(float(v), 6) for v in d],
-            "fell": [bool(v) for v in fell]}
 
 
 def thesis_perturbation(args):
@@ -111,7 +93,6 @@ SERVO_ONLY = (("friction", "--friction"), ("kp_scale", "--kp-scale"), ("latency"
 def evaluate_thesis(args, body: str, trials: int):
     """(summary dict, the evaluator) of a thesis-body gait in `trials` perturbed trials; a
     servo body's randomization option given for a thesis body is a usage error, not ignored."""
-    from nervo.host.errors import UsageError
     from nervo.sim.batch_eval import PopulationEvaluator
 
     given = [opt for dest, opt in SERVO_ONLY if getattr(args, dest, None) not in (None, False)]

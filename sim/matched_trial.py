@@ -175,8 +175,10 @@ def compare_matched_trials(body: str, gait: bytes, *, trials: int, seconds: floa
     gap of the medians in per cent and whether every firmware trial lies inside that spread."""
     from nervo.sim.servo_eval import (Randomization, ServoPopulationEvaluator,
                                       terminal_set_of)
-    from nervo.sim.servo_eval_cli import HELD_OUT_SEED
-    from nervo.sim.virtual_robot import VirtualRobot, drive, load_world_body
+    from nervo.sim.held_out import HELD_OUT_SEED
+    from nervo.sim.virtual_robot import VirtualRobot
+    from nervo.sim.robot_drive import drive
+    from nervo.sim.robot_world import load_world_body
     from nervo import _nvcore
 
     seed = HELD_OUT_SEED if seed is None else int(seed)

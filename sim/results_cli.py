@@ -115,8 +115,7 @@ def evaluate_all(trials: int, seed: int, bodies=None, results_dir: Path = RESULT
 
 def add_parser(subparsers) -> None:
     from nervo.host.cli_args import int_range, seed_int
-    from nervo.sim.evaluate_cli import TRIALS
-    from nervo.sim.servo_eval_cli import HELD_OUT_SEED
+    from nervo.sim.held_out import HELD_OUT_SEED, TRIALS
 
     p = subparsers.add_parser(
         "results", help="write docs/results.md's held-out table from the shipped gaits' records",

@@ -59,8 +59,8 @@ import numpy as np
 
 from nervo.host import gait_build
 from nervo.host.fixed import ONE
-from nervo.host.servo_map_cli import DEFAULT_MAX_SPEED_RAD_S as MAX_SPEED_RAD_S
-from nervo.host.servo_map_cli import DEFAULT_SOFT_START_RAD_S as SOFT_START_RAD_S
+from nervo.host.servo_map import DEFAULT_MAX_SPEED_RAD_S as MAX_SPEED_RAD_S
+from nervo.host.servo_map import DEFAULT_SOFT_START_RAD_S as SOFT_START_RAD_S
 from nervo.sim.counter_rng import VELOCITY_LANE, trial_noise
 from nervo.sim.episode import EpisodeStops, LoopTimes, row_sum
 

@@ -35,7 +35,8 @@ import termios
 import time
 from pathlib import Path
 
-from nervo.sim.virtual_robot import ROOT, FirmwareExited, VirtualRobot, newest_source_mtime
+from nervo.sim.firmware_build import ROOT, newest_source_mtime
+from nervo.sim.virtual_robot import FirmwareExited, VirtualRobot
 from nervo.host.errors import DependencyError, InputError
 
 QEMU = "qemu-system-arm"

@@ -289,7 +289,7 @@ def test_servo_map_cli_set_get_then_start_and_status(firmware, tmp_path, capsys)
     from nervo.host import link
     from nervo.host.cli import main
     from nervo.host.manifest import load_manifest
-    from nervo.host.servo_map_cli import from_manifest
+    from nervo.host.servo_map import from_manifest
 
     servos = fw_robot.FakeServos({1: 2048 - 100, 2: 2048 + 100})
     proc, path, sim, master = start_fw_on_path(firmware, tmp_path / "st.bin", servos)

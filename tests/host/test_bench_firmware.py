@@ -43,7 +43,7 @@ def test_known_loop_is_counted_exactly_under_icount(tmp_path):
     """The method itself: QEMU -icount shift=0 with the MPS2 timer counts the 2-instruction loop
     exactly, and at shift=1 (2 ns per instruction) the check would catch the wrong scale."""
     data, info = bf.bench_gait_bytes(None, 3, 1, 5000)
-    from nervo.host.export_cli import header_text
+    from nervo.host.gait_header import header_text
 
     header = tmp_path / "bench_gait.h"
     header.write_text(header_text(data))

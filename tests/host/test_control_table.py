@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from nervo.host import control_table as ct
-from nervo.host import servo_map_cli
+from nervo.host import servo_map
 from nervo.sim import dxl_control_table
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -54,8 +54,8 @@ def test_decode_from_a_read_span():
 
 
 def test_servo_map_models_are_the_known_models():
-    assert set(servo_map_cli.MODELS) == set(ct.KNOWN_MODELS)
-    for number, m in servo_map_cli.MODELS.items():
+    assert set(servo_map.MODELS) == set(ct.KNOWN_MODELS)
+    for number, m in servo_map.MODELS.items():
         k = ct.KNOWN_MODELS[number]
         assert (m.name, m.protocol, m.center_ticks) == (k.name, k.protocol, k.center_count)
         if k.table is not None:

@@ -8,7 +8,7 @@ from fake_robot import PtyRobot, PyBoard
 from nervo.host import link
 from nervo.host.bench_gait import bench_gait
 from nervo.host.cli import main
-from nervo.host.robot_cli import parse_telemetry
+from nervo.host.telemetry import parse_telemetry
 
 
 @pytest.fixture(scope="module")

@@ -1,12 +1,12 @@
-"""nervo.host.servo_map_cli without a board: the payload against docs/firmware.md's example and
-the firmware's own decoder, the map derived from a manifest, overrides and refusals. The
+"""nervo.host.servo_map (the codec) and servo_map_cli without a board: the payload against
+docs/firmware.md's example and the firmware's own decoder, the map derived from a manifest, overrides and refusals. The
 command against the posix firmware is in tests/firmware/test_posix_firmware.py."""
 import json
 import math
 
 import pytest
 
-from nervo.host import servo_map_cli as smc
+from nervo.host import servo_map as smc
 from nervo.host.cli import main
 from nervo.host.manifest import load_manifest
 
@@ -103,7 +103,7 @@ def test_a_servo_body_manifest_gives_its_servo_fields_as_written(monkeypatch, tm
     monkeypatch.setitem(sys.modules, "nervo.host.servo_manifest", fake)
     import nervo.host
     monkeypatch.setattr(nervo.host, "servo_manifest", fake, raising=False)
-    man, got = servo_map_cli.load_body("luxo")
+    man, got = smc.load_body("luxo")
     assert man is luxo and got is fields_
     over = tmp_path / "o.json"
     over.write_text(json.dumps({"joints": {"b2_b3": {"max_ticks": 3400}}}))

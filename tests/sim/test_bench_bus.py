@@ -46,7 +46,7 @@ def test_sync_read_fallback_costs_a_status_packet_and_a_return_delay_per_servo()
 def bench_result():
     pytest.importorskip("mujoco")
     from nervo.host.errors import NervoError
-    from nervo.sim.virtual_robot import find_firmware
+    from nervo.sim.firmware_build import find_firmware
 
     try:
         find_firmware()

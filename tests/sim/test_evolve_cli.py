@@ -38,7 +38,7 @@ def test_short_evolution_improves_and_writes_files(tmp_path, capsys):
     rank = lambda f: (-f["falls"], f.get("worst_m", float("-inf")), f.get("median_m", 0))
     assert rank(held) == max(rank(f) for f in table)
     from nervo.sim.batch_eval import PopulationEvaluator
-    from nervo.sim.evolve_cli import SELECT_SEED
+    from nervo.sim.evolve_run import SELECT_SEED
 
     ev = PopulationEvaluator("luxo2", steps=250)
     _, dist, _ = ev.evaluate_images([img.to_bytes()], SELECT_SEED, 10)

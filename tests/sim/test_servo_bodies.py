@@ -121,7 +121,7 @@ def _geom_mass(body, gid):
     return float(el.get("mass"))
 
 
-def test_manifest_servo_map_uses_servo_map_cli_field_names():
+def test_manifest_servo_map_uses_servo_map_field_names():
     man = load_servo_manifest("quadruped_xl330")
     d = man.servo_map_dict()
     j = d["joints"][2]

@@ -295,16 +295,16 @@ def test_time_scale_scales_the_image_time_constants(pop):
 
 
 def test_the_cli_defaults_are_the_evaluators_and_the_servo_maps():
-    """servo_eval_cli keeps literals (its parser must not import the evaluator): they must be
+    """servo_options keeps the timestep as a literal (its parser must not import the evaluator): they must be
     the evaluator's defaults, which are the servo map's (what the firmware will be sent)."""
-    from nervo.host import servo_map_cli
-    from nervo.sim import servo_eval, servo_eval_cli
+    from nervo.host import servo_map
+    from nervo.sim import servo_eval, servo_options
 
-    assert servo_eval_cli.SERVO_MAX_SPEED_RAD_S == servo_eval.MAX_SPEED_RAD_S == \
-        servo_map_cli.DEFAULT_MAX_SPEED_RAD_S
-    assert servo_eval_cli.SERVO_SOFT_START_RAD_S == servo_eval.SOFT_START_RAD_S == \
-        servo_map_cli.DEFAULT_SOFT_START_RAD_S
-    assert servo_eval_cli.SERVO_TIMESTEP_MS * 1e-3 == servo_eval.TIMESTEP_S
+    assert servo_options.SERVO_MAX_SPEED_RAD_S == servo_eval.MAX_SPEED_RAD_S == \
+        servo_map.DEFAULT_MAX_SPEED_RAD_S
+    assert servo_options.SERVO_SOFT_START_RAD_S == servo_eval.SOFT_START_RAD_S == \
+        servo_map.DEFAULT_SOFT_START_RAD_S
+    assert servo_options.SERVO_TIMESTEP_MS * 1e-3 == servo_eval.TIMESTEP_S
 
 
 def test_the_terminal_set_of_an_image_is_read_from_its_terminal_count(tmp_path, capsys):
