@@ -54,7 +54,7 @@ $(VENV)/.stamp: requirements.lock pyproject.toml setup.py | system-deps
 UV_VERSION := 0.13.15
 lock: $(VENV)/.stamp
 	$(VPY) -m pip install -q "uv==$(UV_VERSION)"
-	$(VENV)/bin/uv pip compile pyproject.toml requirements.in --extra test --extra ray \
+	$(VENV)/bin/uv pip compile pyproject.toml requirements.in --extra sim --extra test --extra ray \
 	    --universal --python-version 3.11 --generate-hashes -q -o requirements.lock
 	@echo "wrote requirements.lock; run make venv (or make test) to install from it"
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-NERVO = [sys.executable, "-m", "nervo.host.cli"]
+NERVO = [sys.executable, "-m", "nervo"]
 
 
 def many_servo_manifest(path: Path, n: int, *, servo_model: str | None = None) -> Path:

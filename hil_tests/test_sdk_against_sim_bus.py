@@ -240,7 +240,7 @@ def test_faults_seen_by_the_sdk(start_sim_bus, dxl, open_sdk_port):
 
 def servo_cli(cmd: str, *args: str) -> int:
     """`nervo servo CMD ...` in this process, with the tests' latency budget."""
-    from nervo.host.cli import main
+    from nervo.cli import main
 
     return main(["servo", cmd, "--latency-ms", str(LATENCY_MS), *args])
 

@@ -21,7 +21,7 @@ LOG = logging.getLogger(__name__)
 
 
 def servo(capsys, cmd: str, *args: str) -> tuple[int, str, str]:
-    from nervo.host.cli import main
+    from nervo.cli import main
 
     capsys.readouterr()
     rc = main(["servo", cmd, "--latency-ms", str(LATENCY_MS), *args])

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from nervo.host import link
-from nervo.host.cli import main
+from nervo.cli import main
 from nervo.host.servo_map import from_manifest
 from nervo.host.servo_map import load_body as load_map_body
 
@@ -310,7 +310,7 @@ def test_cli_runs_until_sigterm_and_prints_the_distance(firmware, tmp_path):
 
     link_file = tmp_path / "link"
     log = tmp_path / "bus.jsonl"
-    proc = subprocess.Popen([sys.executable, "-m", "nervo.host.cli", "virtual-robot", "luxo2",
+    proc = subprocess.Popen([sys.executable, "-m", "nervo", "virtual-robot", "luxo2",
                              "--link-file", str(link_file), "--bus-log", str(log), "--speed",
                              "0", "--firmware-binary", str(firmware), "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

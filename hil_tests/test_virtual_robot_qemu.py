@@ -162,7 +162,7 @@ def test_the_evolved_gait_on_qemu_walks_as_native_and_replay_do(elf, tmp_path, c
     lockstep clock: only the bus timing of the two builds could differ). How far the posix
     build walks against the evaluator is a statistic over matched randomized trials
     (hil_tests/test_matched_trials.py), not one trajectory."""
-    from nervo.host.cli import main
+    from nervo.cli import main
 
     gait = Path(__file__).resolve().parent.parent / "docs/results/quadruped_xl330/best.gait"
     runs = {}
@@ -182,7 +182,7 @@ def test_the_qemu_image_reads_the_imu_as_the_posix_build_does(elf, capsys):
     """Clock protocol 2 on the Cortex-M4 image too: the shipped IMU biped gait
     (docs/results/biped_xl330) runs 1 s of simulated time, asking for the IMU every tick over
     UART3, and walks as the posix build does (one C source, one lockstep clock)."""
-    from nervo.host.cli import main
+    from nervo.cli import main
 
     gait = Path(__file__).resolve().parent.parent / "docs/results/biped_xl330/best.gait"
     runs = {}

@@ -86,7 +86,7 @@ def _add_arguments(ap) -> None:
 
 
 def add_parser(bench_sub) -> None:
-    """Register `nervo bench cognitive` under the bench group (host/bench_cli.py)."""
+    """Register `nervo bench cognitive` under the bench group (nervo/cli.py BENCHMARKS)."""
     p = bench_sub.add_parser("cognitive", help="GP compiler size reduction and the evolution "
                                                "engine's own cost per generation (no physics)",
                              description=__doc__.splitlines()[0])

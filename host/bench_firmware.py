@@ -270,7 +270,7 @@ def cmd_bench_firmware(args) -> int:
 def add_parser(bench_sub) -> None:
     from nervo.host.cli_args import float_range, int_range, output_dir, seed_int
 
-    """Register `nervo bench firmware` under the bench group (host/bench_cli.py)."""
+    """Register `nervo bench firmware` under the bench group (nervo/cli.py BENCHMARKS)."""
     p = bench_sub.add_parser(
         "firmware", help="instructions of one control tick under qemu-system-arm, beside a "
                          "board's budget",

@@ -120,7 +120,7 @@ def _run(args) -> int:
 def add_parser(bench_sub) -> None:
     from nervo.host.cli_args import int_range
 
-    """Register `nervo bench tick` under the bench group (host/bench_cli.py)."""
+    """Register `nervo bench tick` under the bench group (nervo/cli.py BENCHMARKS)."""
     p = bench_sub.add_parser("tick", help="time of one control tick in the Python extension",
                              description=__doc__)
     p.add_argument("--ticks", type=int_range(1, 100_000_000), default=100_000,

@@ -1,3 +1,3 @@
-from nervo.host.cli import main
+from nervo.cli import main
 
 raise SystemExit(main())

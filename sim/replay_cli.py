@@ -76,8 +76,7 @@ def _rerun(args, gl: str) -> int:
     for flag in ("json", "loads", "imu", "no_overlay"):
         if getattr(args, flag):
             argv.append("--" + flag.replace("_", "-"))
-    runner = "import sys; from nervo.host.cli import main; sys.exit(main(sys.argv[1:]))"
-    r = subprocess.run([sys.executable, "-c", runner, *argv], env=env,
+    r = subprocess.run([sys.executable, "-m", "nervo", *argv], env=env,
                        capture_output=True, text=True)
     sys.stdout.write(r.stdout)
     sys.stderr.write(r.stderr)
@@ -266,6 +265,6 @@ def mujoco_errors():
 
 
 if __name__ == "__main__":
-    from nervo.host.cli import main
+    from nervo.cli import main
 
     sys.exit(main(["replay", *sys.argv[1:]]))

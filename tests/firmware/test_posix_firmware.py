@@ -287,7 +287,7 @@ def test_servo_map_cli_set_get_then_start_and_status(firmware, tmp_path, capsys)
     import json
 
     from nervo.host import link
-    from nervo.host.cli import main
+    from nervo.cli import main
     from nervo.host.manifest import load_manifest
     from nervo.host.servo_map import from_manifest
 

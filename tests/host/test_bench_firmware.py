@@ -7,7 +7,7 @@ import pytest
 
 from nervo.host import bench_firmware as bf
 from nervo.host.bench_gait import bench_gait
-from nervo.host.cli import main
+from nervo.cli import main
 
 needs_arm = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None,
                                reason="arm-none-eabi-gcc not installed")

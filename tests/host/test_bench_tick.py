@@ -1,7 +1,7 @@
 """`nervo bench tick` prints its figures as JSON (speed itself is never asserted)."""
 import json
 
-from nervo.host.cli import main
+from nervo.cli import main
 
 
 def test_bench_tick_json_has_one_row_per_program_size(capsys):

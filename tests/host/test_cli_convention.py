@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from nervo.host import cli_args
-from nervo.host.cli import build_parser, main
+from nervo.cli import build_parser, main
 from nervo.host.errors import NervoError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -505,12 +505,12 @@ def test_write_atomic_keeps_the_old_file_when_a_write_fails(tmp_path, monkeypatc
 def test_gait_watch_writes_best_upright_and_first_gait_atomically(tmp_path, monkeypatch):
     """A write of best_upright.npz that dies half-way leaves the previous one readable (it was
     written in place, and a truncated one crashed the resume)."""
-    from nervo.sim import evolve_cli
+    from nervo.sim import evolve_run
 
     np.savez(tmp_path / "best_upright.npz", fitness=np.array(0.5), genes=np.zeros(3),
              generation=np.array(0))
     before = (tmp_path / "best_upright.npz").read_bytes()
-    watch = evolve_cli._GaitWatch(0.1, 0.0, tmp_path)
+    watch = evolve_run.GaitWatch(0.1, 0.0, tmp_path)
 
     class Ev:
         trials = 1
@@ -530,7 +530,7 @@ def test_gait_watch_writes_best_upright_and_first_gait_atomically(tmp_path, monk
     assert (tmp_path / "best_upright.npz").read_bytes() == before
     assert not list(tmp_path.glob("*.tmp-*"))
     monkeypatch.undo()
-    watch = evolve_cli._GaitWatch(0.1, 0.0, tmp_path)     # as a resume reads them back
+    watch = evolve_run.GaitWatch(0.1, 0.0, tmp_path)     # as a resume reads them back
     watch.start(Ev())
     watch.evaluate(_Batch(np.ones((2, 3)), 2))
     assert json.loads((tmp_path / "first_gait.json").read_text())["generation"] == 2

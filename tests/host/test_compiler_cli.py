@@ -6,7 +6,7 @@ import pytest
 
 from nervo import _nvcore
 from nervo.host import evolution, fixed, gait_build, genome, gp_tree, presets
-from nervo.host.cli import main
+from nervo.cli import main
 from nervo.host.gait_image import GaitImage
 from nervo.host.manifest import load_manifest
 

@@ -5,7 +5,7 @@ import io
 
 import numpy as np
 
-from nervo.host.cli import main
+from nervo.cli import main
 
 
 def test_csv_columns_and_oscillation_summary(tmp_path, capsys):

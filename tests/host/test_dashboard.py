@@ -9,7 +9,7 @@ import urllib.request
 import pytest
 
 from nervo.host import dashboard, evolution, genome, presets
-from nervo.host.cli import main
+from nervo.cli import main
 from nervo.host.toy_evaluator import ToyEvaluator
 
 SPEC = genome.GenomeSpec(2, 6, 4)

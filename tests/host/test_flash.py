@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import pytest
 
 from nervo.host import flash as fl
-from nervo.host.cli import main
+from nervo.cli import main
 
 
 @pytest.fixture

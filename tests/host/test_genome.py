@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from nervo.host import genome as gn
-from nervo.host.cli import main
+from nervo.cli import main
 
 # docs/thesis.md section 4: (neurons, parameter genes, total genes, terminals) at height 10.
 THESIS_FIGURES = {

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from nervo.host import fixed, gp_tree
-from nervo.host.cli import main
+from nervo.cli import main
 
 F = ("+", "-", "*", "H", "Max")
 

@@ -1,7 +1,7 @@
 """`nervo bodies`: lists the shipped bodies from their manifests."""
 import json
 
-from nervo.host.cli import main
+from nervo.cli import main
 
 
 def test_bodies_json_lists_the_thesis_counts(capsys):

@@ -12,7 +12,7 @@ import serial
 from fake_robot import PtyRobot, PyBoard
 from nervo.host import link
 from nervo.host.bench_gait import bench_gait
-from nervo.host.cli import main
+from nervo.cli import main
 
 # pyserial's own text when the other end of a port goes away (serialposix.py read())
 GONE = ("device reports readiness to read but returned no data (device disconnected or "

@@ -7,7 +7,7 @@ import pytest
 from fake_robot import PtyRobot, PyBoard
 from nervo.host import link
 from nervo.host.bench_gait import bench_gait
-from nervo.host.cli import main
+from nervo.cli import main
 from nervo.host.telemetry import parse_telemetry
 
 

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from nervo.host import servo_map as smc
-from nervo.host.cli import main
+from nervo.cli import main
 from nervo.host.manifest import load_manifest
 
 # docs/firmware.md "Servo map": XL330s on IDs 1 and 2 at 1 Mbps, zero 2048, ticks [1024, 3072],

@@ -7,7 +7,7 @@ from argparse import ArgumentTypeError
 import pytest
 
 from nervo.host import servo_tools as st
-from nervo.host.cli import main
+from nervo.cli import main
 from nervo.host.errors import InputError
 
 

@@ -14,7 +14,7 @@ import pytest
 
 from nervo.host import link, robot_port, upload
 from nervo.host.bench_gait import bench_gait
-from nervo.host.cli import main
+from nervo.cli import main
 from nervo.host.errors import NervoError
 from nervo.host.gait_image import GaitImage
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from nervo.host.bench_gait import bench_gait
-from nervo.host.cli import main
+from nervo.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 BM = ROOT / "firmware" / "hal" / "baremetal"

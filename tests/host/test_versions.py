@@ -4,7 +4,7 @@ import shutil
 from importlib import metadata
 
 from nervo.host import versions
-from nervo.host.cli import main
+from nervo.cli import main
 
 
 def test_versions_name_the_installed_packages():

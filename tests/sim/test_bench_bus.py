@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from nervo.host.cli import main
+from nervo.cli import main
 from nervo.sim import bench_bus as bb
 
 

@@ -1,7 +1,7 @@
 """`nervo bench eval`: the JSON fields (never the speed)."""
 import json
 
-from nervo.host.cli import main
+from nervo.cli import main
 
 
 def test_bench_eval_json_fields(capsys):

@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from nervo.host.cli import main
+from nervo.cli import main
 
 LUXO2 = "docs/results/luxo2/best.gait"
 QUAD = "docs/results/quadruped_xl330/best.gait"

@@ -5,7 +5,7 @@ import json
 import numpy as np
 
 from nervo.host import evolution, gait_image, versions
-from nervo.host.cli import main
+from nervo.cli import main
 from nervo.sim.replay import replay
 
 

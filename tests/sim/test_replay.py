@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from nervo.host import evolution, gait_build, genome
-from nervo.host.cli import main
+from nervo.cli import main
 from nervo.host.manifest import load_manifest
 from nervo.sim.batch_eval import PopulationEvaluator
 from nervo.sim.servo_eval import ServoPopulationEvaluator

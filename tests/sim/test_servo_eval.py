@@ -210,7 +210,7 @@ def test_manifest_randomization_section(tmp_path):
 def test_cli_evolve_then_held_out_check(tmp_path, capsys):
     import json
 
-    from nervo.host import cli
+    from nervo import cli
     from nervo.host.gait_image import GaitImage
 
     run = tmp_path / "run"
@@ -236,7 +236,7 @@ def test_compile_of_a_servo_run_is_its_best_gait(tmp_path, capsys):
     (run.json), so G is byte for byte the best.gait the run writes."""
     import json
 
-    from nervo.host import cli
+    from nervo import cli
 
     run = tmp_path / "run"
     assert cli.main(["evolve-servo", BODY, "--loads", "--out", str(run), "--population", "6",
@@ -259,7 +259,7 @@ def test_compile_of_a_servo_run_is_its_best_gait(tmp_path, capsys):
 
 def test_nervo_evolve_args_route_here(tmp_path, capsys):
     """The hook sim/evolve_cli.py can call for a servo body: its own parsed options."""
-    from nervo.host import cli
+    from nervo import cli
     from nervo.host.gait_image import GaitImage
     from nervo.sim.servo_eval_cli import evolve_from_evolve_args
 
@@ -308,7 +308,7 @@ def test_the_cli_defaults_are_the_evaluators_and_the_servo_maps():
 
 
 def test_the_terminal_set_of_an_image_is_read_from_its_terminal_count(tmp_path, capsys):
-    from nervo.host.cli import main
+    from nervo.cli import main
     from nervo.sim.servo_eval import terminal_set_of
 
     assert terminal_set_of(16, BODY) == (False, False)
