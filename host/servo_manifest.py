@@ -31,8 +31,8 @@ import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from nervo.host.manifest import (Manifest, ManifestError, N_CONSTANTS, MAX_TERMINALS,
-                                 parse_manifest, resolve_manifest_path)
+from nervo.host.manifest_base import (Manifest, ManifestError, N_CONSTANTS, MAX_TERMINALS,
+                                      parse_manifest, resolve_manifest_path)
 
 SERVO_TERMINAL_SET = "onboard"
 BAUDS_BPS = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000)

@@ -46,7 +46,7 @@ import numpy as np
 
 from nervo.host import gait_build
 from nervo.host.fixed import ONE
-from nervo.sim.episode import EpisodeStops, LoopTimes, row_sum
+from nervo.sim.episode import Episode, EpisodeStops, LoopTimes, row_sum
 
 THESIS_STEPS = 10_000          # thesis table 5.1: 10,000 steps of h = 1 ms
 _TRIAL_TAG = 0x7E1A            # mixed into the trial seed: thesis-body trials
@@ -94,18 +94,6 @@ class Trials:
     joint_velocity_rad_s: np.ndarray  # (K, J) start velocities
     mass_scale: np.ndarray            # (K, nbody), the world body's 1
     friction_scale: np.ndarray        # (K,)
-
-
-@dataclass
-class Episode:
-    """Per-simulation results of one evaluation (arrays of length n_sims)."""
-
-    distance_m: np.ndarray      # COG x at the end (or at the fall) minus COG x at the start
-    fell: np.ndarray            # bool: stopped by the fall rule
-    steps: np.ndarray           # steps simulated
-    energy_rad: np.ndarray      # sum of |ctrl change| over steps and joints
-    x_start_m: np.ndarray
-    x_end_m: np.ndarray
 
 
 class PopulationEvaluator:

@@ -18,6 +18,8 @@ individual's fitness the same alone and in any batch.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 
@@ -145,4 +147,16 @@ class LoopTimes:
                 profile[key] = profile.get(key, 0.0) + getattr(self, key)
 
 
-__all__ = ["EpisodeStops", "LoopTimes", "row_sum"]
+@dataclass
+class Episode:
+    """Per-simulation results of one evaluation (arrays of length n_sims)."""
+
+    distance_m: np.ndarray      # COG x at the end (or at the fall) minus COG x at the start
+    fell: np.ndarray            # bool: stopped by the fall rule
+    steps: np.ndarray           # steps simulated
+    energy_rad: np.ndarray      # sum of |ctrl change| over steps and joints
+    x_start_m: np.ndarray
+    x_end_m: np.ndarray
+
+
+__all__ = ["Episode", "EpisodeStops", "LoopTimes", "row_sum"]

@@ -26,6 +26,8 @@ import time
 
 import numpy as np
 
+from nervo.sim.episode import Episode
+
 CHUNK_TICKS = 1000   # ticks per kernel call: a progress point, a chance to stop
 
 try:
@@ -130,8 +132,6 @@ def run_thesis(ev, images, trials, trial_of, steps: int, profile: dict | None = 
     """PopulationEvaluator.run_images without record: the same Episode, from the kernel.
     trials, trial_of: its perturbed trials (masses and friction into the kernel's per-
     simulation fields, start-pose offsets and velocities into the start), or None."""
-    from nervo.sim.batch_eval import Episode
-
     lazy = ev._setup()
     n = len(images)
     nj = lazy["body"].manifest.n_joints
