@@ -132,3 +132,15 @@ def _open_sdk_port_fixture():
 def pytest_configure(config):
     config.addinivalue_line("markers", "hil: runs a nervo sim-bus (or virtual robot) subprocess")
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
+
+
+@pytest.fixture(scope="module")
+def firmware():
+    """The posix firmware the virtual robot runs (built when its sources are newer), or a skip."""
+    from nervo.host.errors import NervoError
+    from nervo.sim.firmware_build import find_firmware
+
+    try:
+        return find_firmware()
+    except NervoError as exc:
+        pytest.skip(f"no posix firmware: {exc}")

@@ -95,17 +95,6 @@ def test_simulator_commands_say_what_to_install(host_env):
     assert r.returncode == 0 and json.loads(r.stdout), r.stderr
 
 
-@pytest.fixture(scope="module")
-def firmware():
-    from nervo.host.errors import NervoError
-    from nervo.sim.firmware_build import find_firmware
-
-    try:
-        return find_firmware()
-    except NervoError as exc:
-        pytest.skip(f"no posix firmware: {exc}")
-
-
 def test_upload_from_a_host_only_install_to_the_virtual_robot(host_env, firmware, tmp_path):
     from nervo.host.gait_image import GaitImage
     from nervo.sim.demo_gait import demo_gait

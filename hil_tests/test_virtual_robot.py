@@ -28,17 +28,6 @@ ADDR_GOAL_POSITION = 116
 WALL_GUARD_S = 120.0        # per wait: only a hang gets anywhere near it
 
 
-@pytest.fixture(scope="module")
-def firmware():
-    from nervo.host.errors import NervoError
-    from nervo.sim.firmware_build import find_firmware
-
-    try:
-        return find_firmware()
-    except NervoError as exc:
-        pytest.skip(f"no posix firmware: {exc}")
-
-
 class Host:
     """A virtual robot on a thread (as fast as it goes) and a LinkClient on its pty."""
 
