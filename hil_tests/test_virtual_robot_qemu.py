@@ -13,12 +13,12 @@ from pathlib import Path
 import pytest
 
 from nervo.host import link
-from nervo.host.servo_map_cli import from_manifest
-from nervo.host.servo_map_cli import load_body as load_map_body
+from nervo.host.servo_map import from_manifest
+from nervo.host.servo_map import load_body as load_map_body
 
 pytest.importorskip("mujoco")
 from nervo.sim.dxl_bus import sync_writes_in_log  # noqa: E402
-from nervo.sim.virtual_robot import demo_gait  # noqa: E402
+from nervo.sim.demo_gait import demo_gait  # noqa: E402
 
 RUNNING = 2
 STOP_NONE = 0
@@ -30,7 +30,7 @@ BODY = "quadruped_xl330"
 
 @pytest.fixture(scope="module")
 def elf():
-    from nervo.host.cli import CliError
+    from nervo.host.errors import NervoError
     from nervo.sim.virtual_robot_qemu import find_qemu_firmware
 
     if shutil.which("arm-none-eabi-gcc") is None:
@@ -38,7 +38,7 @@ def elf():
                     "libnewlib-arm-none-eabi)")
     try:
         return find_qemu_firmware()
-    except CliError as exc:
+    except NervoError as exc:
         pytest.skip(f"no QEMU lockstep firmware: {exc}")
 
 
@@ -162,7 +162,7 @@ def test_the_evolved_gait_on_qemu_walks_as_native_and_replay_do(elf, tmp_path, c
     lockstep clock: only the bus timing of the two builds could differ). How far the posix
     build walks against the evaluator is a statistic over matched randomized trials
     (hil_tests/test_matched_trials.py), not one trajectory."""
-    from nervo.host.cli import main
+    from nervo.cli import main
 
     gait = Path(__file__).resolve().parent.parent / "docs/results/quadruped_xl330/best.gait"
     runs = {}
@@ -182,7 +182,7 @@ def test_the_qemu_image_reads_the_imu_as_the_posix_build_does(elf, capsys):
     """Clock protocol 2 on the Cortex-M4 image too: the shipped IMU biped gait
     (docs/results/biped_xl330) runs 1 s of simulated time, asking for the IMU every tick over
     UART3, and walks as the posix build does (one C source, one lockstep clock)."""
-    from nervo.host.cli import main
+    from nervo.cli import main
 
     gait = Path(__file__).resolve().parent.parent / "docs/results/biped_xl330/best.gait"
     runs = {}

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from nervo.host.atomic import write_atomic
-from nervo.host.errors import NervoError
+from nervo.host.errors import InputError, NervoError
 
 ROOT = Path(__file__).resolve().parents[1]
 BM_DIR = ROOT / "firmware" / "hal" / "baremetal"
@@ -152,7 +152,7 @@ def budget(instructions_per_tick: float | None, clock_hz: float, rate_hz: float)
 
 def bench_gait_bytes(gait_path, height: int, seed: int, step_us: int) -> tuple[bytes, dict]:
     """Image bytes (from the file, checked, or the default generated gait) and a description."""
-    from nervo.host.export_cli import read_checked_image
+    from nervo.host.gait_image import read_checked_image
 
     if gait_path is not None:
         data, image = read_checked_image(gait_path)
@@ -172,7 +172,7 @@ def bench_gait_bytes(gait_path, height: int, seed: int, step_us: int) -> tuple[b
 def run_bench(*, target: str = "cortex-m4", gait=None, height: int = 10, seed: int = 0,
               ticks: int = 200, rate_hz: float = DEFAULT_RATE_HZ, board: str = DEFAULT_BOARD,
               clock_hz: float | None = None, opt: str = "O2", build_dir=None) -> dict:
-    from nervo.host.export_cli import header_text
+    from nervo.host.gait_header import header_text
 
     if not BENCH_SRC.is_file():
         raise BenchError(f"{BENCH_SRC} not found: nervo bench firmware runs from a source checkout")
@@ -230,18 +230,17 @@ def run_bench(*, target: str = "cortex-m4", gait=None, height: int = 10, seed: i
 def cmd_bench_firmware(args) -> int:
     import json
 
-    from nervo.host.cli import CliError
 
     if args.ticks < 1 or args.ticks > 100_000:
-        raise CliError(f"--ticks {args.ticks}: give 1 to 100000")
+        raise InputError(f"--ticks {args.ticks}: give 1 to 100000")
     if args.rate_hz <= 0:
-        raise CliError("--rate-hz must be above 0")
+        raise InputError("--rate-hz must be above 0")
     try:
         rep = run_bench(target=args.target, gait=args.gait, height=args.height, seed=args.seed,
                         ticks=args.ticks, rate_hz=args.rate_hz, board=args.board,
                         clock_hz=args.clock_hz, opt=args.opt, build_dir=args.build_dir)
     except BenchError as exc:
-        raise CliError(str(exc)) from None
+        raise InputError(str(exc)) from None
     if args.json:
         print(json.dumps(rep))
         return 0
@@ -271,7 +270,7 @@ def cmd_bench_firmware(args) -> int:
 def add_parser(bench_sub) -> None:
     from nervo.host.cli_args import float_range, int_range, output_dir, seed_int
 
-    """Register `nervo bench firmware` under the bench group (host/bench_cli.py)."""
+    """Register `nervo bench firmware` under the bench group (nervo/cli.py BENCHMARKS)."""
     p = bench_sub.add_parser(
         "firmware", help="instructions of one control tick under qemu-system-arm, beside a "
                          "board's budget",

@@ -17,7 +17,7 @@ log.jsonl and replaces the others atomically, so a read never sees half a file.
 
 Robot: one LinkClient (nervo.host.link) on the port, as `nervo robot` opens it
 (robot_port.connect). A thread streams TELEMETRY (nervo robot telemetry's records, parsed by
-robot_cli.parse_telemetry) and asks STATUS twice a second; START, STOP and ESTOP from the
+telemetry.parse_telemetry) and asks STATUS twice a second; START, STOP and ESTOP from the
 page's buttons go over the same client under the same lock, so requests and the stream never
 interleave on the line. Joints are named from the manifest of the body the robot's gait names.
 """
@@ -34,6 +34,8 @@ from pathlib import Path
 from urllib.parse import parse_qs, urlparse
 
 from nervo.host import evolution
+from nervo.host.errors import DeviceError, InputError, UsageError
+from nervo.host.telemetry import parse_telemetry, state_name
 
 STATIC = Path(__file__).resolve().parent / "dashboard_static"
 HOST = "127.0.0.1"
@@ -212,8 +214,6 @@ class RobotSession:
 
     # -- the thread
     def _take(self, payloads: list[bytes]) -> None:
-        from nervo.host.robot_cli import parse_telemetry
-
         with self.data_lock:
             for p in payloads:
                 try:
@@ -232,11 +232,9 @@ class RobotSession:
 
     def _poll_status(self) -> None:
         from nervo.host import robot_port
-        from nervo.host.robot_cli import _state_name
-
         st = self.robot.client.status()
         self.status = {
-            "run_state": _state_name(st.run_state),
+            "run_state": state_name(st.run_state),
             "stop_reason": robot_port.STOP_REASONS.get(st.stop_reason,
                                                        f"reason {st.stop_reason}"),
             "stop_text": st.text, "stop_servo_id": st.stop_servo_id, "ticks": st.ticks,
@@ -446,13 +444,10 @@ def _finite(obj):
 def cmd_dashboard(args) -> int:
     import sys
 
-    from nervo.host.cli import CliError
-    from nervo.host.errors import UsageError
-
     if args.runs_dir is None and args.robot_port is None:
         raise UsageError("give a RUNS_DIR (e.g. runs/), --robot-port PORT, or both")
     if args.runs_dir is not None and not Path(args.runs_dir).is_dir():
-        raise CliError(f"{args.runs_dir}: no such directory (give the folder your runs write "
+        raise InputError(f"{args.runs_dir}: no such directory (give the folder your runs write "
                        f"to, e.g. nervo evolve ... --out runs/NAME, then nervo dashboard runs)")
     robot = None
     if args.robot_port is not None:
@@ -460,20 +455,20 @@ def cmd_dashboard(args) -> int:
 
         robot = RobotSession(args.robot_port, args.baud)
         try:
-            robot.open()        # robot_port.connect's CliError says what is wrong
+            robot.open()        # robot_port.connect's DeviceError says what is wrong
         except link.RemoteError as exc:
             robot.close()
-            raise CliError(robot_port.remote_error_text(exc)) from None
+            raise DeviceError(robot_port.remote_error_text(exc)) from None
         except link.LinkTimeout:
             robot.close()
-            raise CliError(robot_port.no_answer_text(args.robot_port, args.baud,
+            raise DeviceError(robot_port.no_answer_text(args.robot_port, args.baud,
                                                      "TELEMETRY")) from None
     try:
         dash = Dashboard(args.runs_dir, args.port, robot)
     except OSError as exc:
         if robot is not None:
             robot.close()
-        raise CliError(f"cannot serve on {HOST}:{args.port}: {exc.strerror}; choose another "
+        raise DeviceError(f"cannot serve on {HOST}:{args.port}: {exc.strerror}; choose another "
                        f"--port") from None
     print(f"nervo dashboard on {dash.url} (Ctrl-C to stop)", file=sys.stderr, flush=True)
     if args.json:

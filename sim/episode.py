@@ -18,6 +18,8 @@ individual's fitness the same alone and in any batch.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 
@@ -145,4 +147,34 @@ class LoopTimes:
                 profile[key] = profile.get(key, 0.0) + getattr(self, key)
 
 
-__all__ = ["EpisodeStops", "LoopTimes", "row_sum"]
+@dataclass
+class Episode:
+    """Per-simulation results of one evaluation (arrays of length n_sims)."""
+
+    distance_m: np.ndarray      # COG x at the end (or at the fall) minus COG x at the start
+    fell: np.ndarray            # bool: stopped by the fall rule
+    steps: np.ndarray           # steps simulated
+    energy_rad: np.ndarray      # sum of |ctrl change| over steps and joints
+    x_start_m: np.ndarray
+    x_end_m: np.ndarray
+
+
+AGGREGATES = ("mean", "worst")
+
+
+def check_aggregate(aggregate: str) -> None:
+    if aggregate not in AGGREGATES:
+        raise ValueError(f"aggregate must be one of {', '.join(map(repr, AGGREGATES))}, got "
+                         f"{aggregate!r}")
+
+
+def aggregate_trials(f: np.ndarray, dist: np.ndarray, fell: np.ndarray, aggregate: str):
+    """Per-trial results (trials, individuals) made one per individual, for every evaluator:
+    (fitness, fell, distance_m) -- fitness and distance the trials' mean, or their minimum
+    with aggregate "worst"; fell if any trial fell."""
+    agg = np.min if aggregate == "worst" else np.mean
+    return agg(f, axis=0), fell.any(axis=0), agg(dist, axis=0)
+
+
+__all__ = ["AGGREGATES", "Episode", "EpisodeStops", "LoopTimes", "aggregate_trials",
+           "check_aggregate", "row_sum"]

@@ -23,11 +23,9 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from nervo.sim import servo_eval_cli as sec
-
-TRIALS = 20
+from nervo.sim import servo_options as sec
+from nervo.sim.held_out import HELD_OUT_SEED, TRIALS, summary
+from nervo.host.errors import InputError, UsageError
 
 
 def add_parser(subparsers) -> None:
@@ -45,8 +43,8 @@ def add_parser(subparsers) -> None:
                                     "while a servo run goes on its best upright individual)")
         p.add_argument("--body", help="body name or manifest path (default: the one the image "
                                       "names)")
-        p.add_argument("--seed", type=seed_int, default=sec.HELD_OUT_SEED,
-                       help=f"trial seed (default {sec.HELD_OUT_SEED}, never a training seed)")
+        p.add_argument("--seed", type=seed_int, default=HELD_OUT_SEED,
+                       help=f"trial seed (default {HELD_OUT_SEED}, never a training seed)")
         p.add_argument("--json", action="store_true", help="print one JSON object")
         t = p.add_argument_group("thesis bodies")
         t.add_argument("--steps", type=int_range(1, 10_000_000), default=10_000,
@@ -59,21 +57,6 @@ def add_parser(subparsers) -> None:
                        help="friction x U(lo, hi) (default 0.95 1.05)")
         sec.add_randomization_arguments(p)
         p.set_defaults(func=cmd_evaluate)
-
-
-def summary(distance_m: np.ndarray, fell: np.ndarray, body_length_m: float) -> dict:
-    """The figures of K trials; ValueError when a distance is not finite (a gait that cannot
-    run on the body, or a simulation that broke), never a NaN result."""
-    d = np.asarray(distance_m, dtype=np.float64)
-    if not np.isfinite(d).all():
-        raise ValueError(f"{int((~np.isfinite(d)).sum())} of {d.size} trials gave no distance "
-                         f"(the gait does not run on this body, or its simulation broke)")
-    return {"trials": int(d.size), "falls": int(np.count_nonzero(fell)),
-            "worst_m": float(d.min()), "median_m": float(np.median(d)),
-            "mean_m": float(d.mean()), "body_length_m": float(body_length_m),
-            "worst_body_lengths": float(d.min() / body_length_m),
-            "distance_m": [round(float(v), 6) for v in d],
-            "fell": [bool(v) for v in fell]}
 
 
 def thesis_perturbation(args):
@@ -110,7 +93,6 @@ SERVO_ONLY = (("friction", "--friction"), ("kp_scale", "--kp-scale"), ("latency"
 def evaluate_thesis(args, body: str, trials: int):
     """(summary dict, the evaluator) of a thesis-body gait in `trials` perturbed trials; a
     servo body's randomization option given for a thesis body is a usage error, not ignored."""
-    from nervo.host.errors import UsageError
     from nervo.sim.batch_eval import PopulationEvaluator
 
     given = [opt for dest, opt in SERVO_ONLY if getattr(args, dest, None) not in (None, False)]
@@ -130,7 +112,6 @@ def evaluate_thesis(args, body: str, trials: int):
 
 def evaluate_servo(args, body: str, trials: int):
     """(summary dict, the evaluator) of a servo-body gait in `trials` randomized trials."""
-    from nervo.host.cli import CliError
 
     args.body = body
     if not (args.loads or args.imu):
@@ -139,7 +120,7 @@ def evaluate_servo(args, body: str, trials: int):
     image = sec.gait_of(args.gait, ev)
     man = ev.manifest
     if image.n_terminals != len(man.terminal_names):
-        raise CliError(f"{args.gait} reads {image.n_terminals} terminals; {man.name} evaluated "
+        raise InputError(f"{args.gait} reads {image.n_terminals} terminals; {man.name} evaluated "
                        f"with {len(man.terminal_names)} (add or drop --loads / --imu)")
     if int(image.step_us) != ev.control_period_us:
         print(f"warning: the gait's CPG step is {image.step_us} us, the board's control period "
@@ -165,22 +146,21 @@ def body_of_gait(path: Path) -> str:
 
 def evaluate_gait(args) -> dict:
     """The result of `nervo evaluate` with these parsed arguments (the JSON line's object);
-    CliError for what the user must fix."""
-    from nervo.host.cli import CliError
+    InputError for what the user must fix."""
     from nervo.host.manifest import ManifestError
     from nervo.host.versions import mujoco_mismatch
     from nervo.sim.servo_eval import is_servo_body
 
     trials = args.trials or TRIALS
     if trials < 1:
-        raise CliError("--trials must be >= 1")
+        raise InputError("--trials must be >= 1")
     if args.steps < 1:
-        raise CliError("--steps must be >= 1")
+        raise InputError("--steps must be >= 1")
     gait = Path(args.gait)
     try:
         body = args.body or body_of_gait(gait)
     except (OSError, ValueError, KeyError) as exc:
-        raise CliError(f"cannot read {gait}: {exc}") from None
+        raise InputError(f"cannot read {gait}: {exc}") from None
     warning = mujoco_mismatch(gait)
     if warning:
         print(warning, file=sys.stderr)
@@ -191,7 +171,7 @@ def evaluate_gait(args) -> dict:
         else:
             out, ev = evaluate_thesis(args, body, trials)
     except (ManifestError, ValueError, OSError) as exc:
-        raise CliError(f"cannot evaluate {gait} on {body}: {exc}") from None
+        raise InputError(f"cannot evaluate {gait} on {body}: {exc}") from None
     return {"gait": str(gait), "body": ev.body.name, "terrain": args.terrain,
             "seed": args.seed, **out, "wall_s": round(time.perf_counter() - t, 2)}
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from nervo.host.errors import InputError
 
 RESULTS_DIR = Path(__file__).resolve().parent.parent / "docs" / "results"
 RESULTS_MD = RESULTS_DIR.parent / "results.md"
@@ -114,8 +115,7 @@ def evaluate_all(trials: int, seed: int, bodies=None, results_dir: Path = RESULT
 
 def add_parser(subparsers) -> None:
     from nervo.host.cli_args import int_range, seed_int
-    from nervo.sim.evaluate_cli import TRIALS
-    from nervo.sim.servo_eval_cli import HELD_OUT_SEED
+    from nervo.sim.held_out import HELD_OUT_SEED, TRIALS
 
     p = subparsers.add_parser(
         "results", help="write docs/results.md's held-out table from the shipped gaits' records",
@@ -137,10 +137,9 @@ def add_parser(subparsers) -> None:
 
 
 def cmd_results(args) -> int:
-    from nervo.host.cli import CliError
 
     if args.trials < 2:
-        raise CliError("--trials must be >= 2 (one trial is the nominal run, not held out)")
+        raise InputError("--trials must be >= 2 (one trial is the nominal run, not held out)")
     if args.evaluate and not args.check:
         evaluate_all(args.trials, args.seed, args.body,
                      progress=lambda b, t, o: print(
@@ -149,7 +148,7 @@ def cmd_results(args) -> int:
     try:
         new = write_page()
     except (OSError, ValueError) as exc:
-        raise CliError(str(exc)) from None
+        raise InputError(str(exc)) from None
     if args.check:
         current = new == RESULTS_MD.read_text()
         if args.json:

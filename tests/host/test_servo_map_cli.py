@@ -1,13 +1,13 @@
-"""nervo.host.servo_map_cli without a board: the payload against docs/firmware.md's example and
-the firmware's own decoder, the map derived from a manifest, overrides and refusals. The
+"""nervo.host.servo_map (the codec) and servo_map_cli without a board: the payload against
+docs/firmware.md's example and the firmware's own decoder, the map derived from a manifest, overrides and refusals. The
 command against the posix firmware is in tests/firmware/test_posix_firmware.py."""
 import json
 import math
 
 import pytest
 
-from nervo.host import servo_map_cli as smc
-from nervo.host.cli import main
+from nervo.host import servo_map as smc
+from nervo.cli import main
 from nervo.host.manifest import load_manifest
 
 # docs/firmware.md "Servo map": XL330s on IDs 1 and 2 at 1 Mbps, zero 2048, ticks [1024, 3072],
@@ -103,7 +103,7 @@ def test_a_servo_body_manifest_gives_its_servo_fields_as_written(monkeypatch, tm
     monkeypatch.setitem(sys.modules, "nervo.host.servo_manifest", fake)
     import nervo.host
     monkeypatch.setattr(nervo.host, "servo_manifest", fake, raising=False)
-    man, got = servo_map_cli.load_body("luxo")
+    man, got = smc.load_body("luxo")
     assert man is luxo and got is fields_
     over = tmp_path / "o.json"
     over.write_text(json.dumps({"joints": {"b2_b3": {"max_ticks": 3400}}}))
@@ -113,10 +113,10 @@ def test_a_servo_body_manifest_gives_its_servo_fields_as_written(monkeypatch, tm
     assert (j0.direction, j0.zero_ticks, j0.min_ticks, j0.max_ticks) == (-1, 2000, 2050, 2750)
     assert (j1.model, j1.baud_bps, j1.max_ticks) == (1060, 57600, 3400)
     # wider than the manifest's 0..2.2 rad (2100..3535 ticks at zero 2100): refused, named
-    from nervo.host.cli import CliError
+    from nervo.host.errors import InputError
 
     over.write_text(json.dumps({"joints": {"b2_b3": {"max_ticks": 3600}}}))
-    with pytest.raises(CliError, match=r"joint 1 \(b2_b3\): tick limits 2150..3600 are wider "
+    with pytest.raises(InputError, match=r"joint 1 \(b2_b3\): tick limits 2150..3600 are wider "
                                        r"than the manifest's joint limits 0..2.2 rad, 2100..3535"):
         servo_map_cli.build_map(args)
     assert m.return_delay_us == 0 and m.stop_mode == "hold"
