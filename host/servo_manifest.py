@@ -31,17 +31,18 @@ import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from nervo.host import dxl_data
 from nervo.host.manifest import (Manifest, ManifestError, N_CONSTANTS, MAX_TERMINALS,
                                  parse_manifest, resolve_manifest_path)
 
 SERVO_TERMINAL_SET = "onboard"
-BAUDS_BPS = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000)
+BAUDS_BPS = dxl_data.servo_map_bauds_bps()
 BOARD_TARGETS = ("cortex-m0plus", "cortex-m4", "cortex-m7")
 
 
 @dataclass(frozen=True)
 class ServoRegisters:
-    """What the firmware knows of a model (firmware/app/nv_servo_map.c MODELS; ROBOTIS e-manual).
+    """What the firmware knows of a model (firmware/app/nv_dxl_models.h; ROBOTIS e-manual).
 
     The Q0.32 constants are the firmware's integers, so conversions here are bit-exact with
     nv_servo_ticks_to_rad, nv_servo_velocity_to_rad_s and nv_servo_load_to_nm. load_unit_q32
@@ -71,21 +72,20 @@ class ServoRegisters:
         return 1.0 / self.rad_per_tick
 
 
-def _q32(x: float) -> int:
-    return int(round(x * 2.0 ** 32))
+def _registers(m: dxl_data.ModelSpec) -> ServoRegisters:
+    """A simulated model's ServoRegisters, its constants derived in nervo.host.dxl_data (the
+    same derivation tools/gen_dxl_header.py writes into firmware/app/nv_dxl_models.h)."""
+    fw = m.firmware_registers()
+    return ServoRegisters(m.name, m.number, m.protocol, 0, m.max_count, m.center_count,
+                          m.rad_per_tick_q32, m.ticks_per_rad_q16, m.rad_s_per_unit_q32,
+                          fw.velocity_sign_bit10, m.load["register"], fw.load_sign_bit10,
+                          m.load_unit_q32)
 
 
-# The load units: XL330-M288 Present Current, 1 mA, 0.52 N m at the 1.47 A stall (5 V), so
-# 0.52 / 1470 N m per mA; XL430-W250 Present Load, 0.1 % of 1.4 N m; AX-12A Present Load, 1023 =
-# 100 % of 1.5 N m (e-manual). Rounded once here; the sim and the firmware (nv_servo_map.c) share them.
-SERVO_REGISTERS = {r.name: r for r in (
-    ServoRegisters("XL330-M288", 1200, 2, 0, 4095, 2048, 6588397, 42722830, 102996854,
-                   False, "current_ma", False, _q32(0.52 / 1470.0)),
-    ServoRegisters("XL430-W250", 1060, 2, 0, 4095, 2048, 6588397, 42722830, 102996854,
-                   False, "load_permille", False, _q32(1.4 / 1000.0)),
-    ServoRegisters("AX-12A", 12, 1, 0, 1023, 512, 21961324, 12816849, 49924240,
-                   True, "load_permille", True, _q32(1.5 / 1023.0)),
-)}
+# The load units (host/data/dxl_models.json): XL330-M288 Present Current, 1 mA, 0.52 N m at the
+# 1.47 A stall (5 V); XL430-W250 Present Load, 0.1 % of 1.4 N m; AX-12A Present Load, 1023 =
+# 100 % of 1.5 N m (e-manual). The sim and the firmware share them.
+SERVO_REGISTERS = {m.name: _registers(m) for m in dxl_data.simulated_models()}
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ import struct
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from nervo.host import link, robot_port
+from nervo.host import dxl_data, link, robot_port
 from nervo.host.control_table import KNOWN_MODELS
 from nervo.host.errors import InputError, UsageError
 
@@ -32,8 +32,8 @@ MAX_JOINTS = 16
 MAX_SERVO_ID = 252
 
 STOP_MODES = {"hold": 0, "torque-off": 1}
-# The X series Baud Rate register (address 8) codes, as nv_servo_baud_bps.
-BAUDS_BPS = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000)
+# The X series Baud Rate register (address 8) codes, as nv_servo_baud_bps (host/data/dxl_models.json).
+BAUDS_BPS = dxl_data.servo_map_bauds_bps()
 
 
 @dataclass(frozen=True)

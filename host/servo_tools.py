@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from nervo.host import control_table as ct
+from nervo.host import dxl_data
 from nervo.host.atomic import write_atomic
 from nervo.host.cli import CliError
 
@@ -39,8 +40,8 @@ from nervo.host.cli import CliError
 # 9600 (X value 0) is left out of the default 2.0 scan: its broadcast ping alone takes 4.5 s.
 SCAN_BAUDS = {2: (57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000),
               1: (1_000_000, 500_000, 115200, 57600, 19200, 9600)}
-# X series Baud Rate register values (the XL430's, the widest set)
-X_BAUD_VALUES = {bps: v for v, bps in ct.XL430_W250.baud_values.items()}
+# X series Baud Rate register values (host/data/dxl_models.json; the XL430 takes them all)
+X_BAUD_VALUES = {bps: v for v, bps in dxl_data.x_baud_codes().items()}
 
 # What every model of a protocol has at the same address (before the model is known)
 COMMON = ct.COMMON
@@ -466,9 +467,11 @@ def baud_register_value(protocol: int, bps: int) -> int:
             raise CliError(f"--new-baud {bps}: X-series servos run at "
                            + ", ".join(str(b) for b in X_BAUD_VALUES))
         return X_BAUD_VALUES[bps]
-    value = round(2_000_000 / bps) - 1
-    if value < 0 or value > 254 or abs(2_000_000 / (value + 1) - bps) > 0.03 * bps:
-        raise CliError(f"--new-baud {bps}: an AX-12A runs at 2000000 / (n + 1) bit/s, n = 0..254")
+    value = dxl_data.ax_baud_value(bps)
+    if value is None:
+        ax = dxl_data.table()["baud_codes"]["ax"]
+        raise CliError(f"--new-baud {bps}: an AX-12A runs at {ax['numerator_bps']} / (n + 1) "
+                       f"bit/s, n = 0..{ax['max_value']}")
     return value
 
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nervo.host import dxl_data
 from nervo.host.servo_manifest import SERVO_REGISTERS, ServoRegisters
 
 RPM = 2.0 * math.pi / 60.0
@@ -127,18 +128,25 @@ class ServoType:
         return raw
 
 
-# Datasheets (ROBOTIS e-manual): mass, W x H x D, gear ratio, stall torque and current,
-# no-load speed at the voltage given; factory gains. Rotor inertia and friction: ours, see
-# docs/servo_model.md (small cored DC motors of this size: 0.5-1 g cm^2 ... measured by the
-# free-swing test there).
-SERVO_TYPES = {s.name: s for s in (
-    ServoType("XL330-M288", 0.018, (0.020, 0.034, 0.026), 288.4, 5.0, 0.52, 1.47, 103 * RPM,
-              400, 0, 1.0e-8, 0.005),
-    ServoType("XL430-W250", 0.0572, (0.0285, 0.0465, 0.034), 258.5, 11.1, 1.4, 1.3, 57 * RPM,
-              640, 4000, 3.0e-8, 0.020),
-    ServoType("AX-12A", 0.0546, (0.032, 0.050, 0.040), 254.0, 12.0, 1.5, 1.5, 59 * RPM,
-              32, 0, 3.0e-8, 0.040),
-)}
+def _servo_type(m: dxl_data.ModelSpec) -> ServoType:
+    """Datasheets (ROBOTIS e-manual, host/data/dxl_models.json): mass, W x H x D, gear ratio,
+    stall torque and current, no-load speed at the nominal voltage; the factory gains are the
+    control table's defaults (Position P / D Gain; AX: CW Compliance Slope). Rotor inertia and
+    friction: ours, see docs/servo_model.md (small cored DC motors of this size: 0.5-1 g cm^2
+    ... measured by the free-swing test there)."""
+    ph = m.physics
+    if m.protocol == 1:
+        p_gain, d_gain = m.item("cw_compliance_slope")["default"], 0
+    else:
+        p_gain = m.item("position_p_gain")["default"]
+        d_gain = m.item("position_d_gain")["default"]
+    return ServoType(m.name, ph["mass_kg"], tuple(ph["size_m"]), ph["gear_ratio"],
+                     m.nominal_voltage_dv / 10, ph["stall_torque_nm"], ph["stall_current_a"],
+                     m.no_load_speed_rpm * RPM, p_gain, d_gain, ph["rotor_inertia_kg_m2"],
+                     ph["frictionloss_nm"])
+
+
+SERVO_TYPES = {m.name: _servo_type(m) for m in dxl_data.simulated_models()}
 
 
 def servo_type(name: str) -> ServoType:
@@ -146,7 +154,7 @@ def servo_type(name: str) -> ServoType:
         return SERVO_TYPES[name]
     except KeyError:
         raise ValueError(f"servo model {name!r} has no physical model; known: "
-                         f"{', '.join(SERVO_TYPES)} (sim/servo_model.py)") from None
+                         f"{', '.join(SERVO_TYPES)} (host/data/dxl_models.json)") from None
 
 
 @dataclass(frozen=True)
