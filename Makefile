@@ -23,7 +23,7 @@ ARM_CPUS  := cortex-m0plus cortex-m4 cortex-m7
 ARM_CFLAGS := -std=c11 -Os $(WARN) -mthumb -ffreestanding -ffunction-sections -fdata-sections \
               -Ifirmware/core -Ifirmware/hal
 
-.PHONY: system-deps lock results core-rules check-arm-toolchain check-qemu qemu-test help venv ext native ctest cross firmware-size pytest test demo clean
+.PHONY: system-deps lock results core-rules check-arm-toolchain check-qemu qemu-test help venv ext native ctest cross firmware-size pytest test demo clean dxl-header dxl-header-check
 
 help:
 	@echo "make demo           run the demo on the built-in simulated robot"
@@ -62,7 +62,7 @@ venv: $(VENV)/.stamp
 
 # pip install -e builds the extension once; rebuild it in place whenever the C changes.
 $(BUILD)/.ext-stamp: $(VENV)/.stamp $(CORE_SRC) $(CORE_HDR) $(BIND_SRC) $(wildcard sim/kernel/*.[ch]) \
-                    firmware/app/nv_servo_map.c firmware/app/nv_servo_map.h setup.py
+                    firmware/app/nv_servo_map.c firmware/app/nv_servo_map.h firmware/app/nv_dxl_models.h setup.py
 	@mkdir -p $(BUILD)
 	$(VPY) setup.py -q build_ext --inplace
 	touch $@
@@ -136,11 +136,20 @@ firmware-size: cross
 	    printf "  %-16s text %6s  data %4s  bss %5s\n", n, $$1, $$2, $$3 }'; \
 	done
 
+# --- the firmware's copy of the DYNAMIXEL table (docs/servo_map.md "The DYNAMIXEL table") -------
+# firmware/app/nv_dxl_models.h is generated from host/data/dxl_models.json and committed (the
+# firmware builds without Python); the check regenerates it into build/ and compares.
+dxl-header: $(VENV)/.stamp
+	$(VPY) tools/gen_dxl_header.py --out firmware/app/nv_dxl_models.h
+
+dxl-header-check: $(VENV)/.stamp
+	$(VPY) tools/gen_dxl_header.py --out $(BUILD)/dxl/nv_dxl_models.h --check firmware/app/nv_dxl_models.h
+
 # --- everything ---------------------------------------------------------------------------
 pytest: ext
 	$(VPY) -m pytest
 
-test: system-deps ctest core-rules qemu-test firmware-builds arduino-pio-check boards fuzz-ci pytest
+test: system-deps dxl-header-check ctest core-rules qemu-test firmware-builds arduino-pio-check boards fuzz-ci pytest
 
 # The main job on the built-in simulated robot, in two minutes or so (out/ is git-ignored):
 # evolve a gait for the virtual Dynamixel quadruped, compile it, upload it over the host link to

@@ -3,46 +3,17 @@
 
 #include <string.h>
 
+#include "nv_dxl_models.h"
 #include "nv_link.h"
 
-/* Control tables (ROBOTIS e-manual):
- *  X series, Protocol 2.0: Torque Enable 64, Goal Position 116 (4 B), Present Current/Load 126
- *    (2 B), Present Velocity 128 (4 B, 0.229 rpm), Present Position 132 (4 B, 4096 per turn).
- *    One read of 126..135 gets all three.
- *  AX-12A, Protocol 1.0: Torque Enable 24, Goal Position 30 (2 B), Present Position 36 (2 B,
- *    1024 over 300 degrees), Present Speed 38 (2 B, 0.111 rpm, bit 10 = CW), Present Load 40
- *    (2 B, 0..2047: bits 0-9 the magnitude in 0.1 % of the stall torque, bit 10 = CW).
- * Constants: 2 pi / 4096 * 2^32 = 6588397.3; 4096 / (2 pi) * 2^16 = 42722829.7;
- *            0.229 rpm = 0.0239808 rad/s, * 2^32 = 102996854.5;
- *            (300 deg / 1024) * 2^32 = 21961324.4 rad; 1024 / 300 deg * 2^16 = 12816848.9;
- *            0.111 rpm = 0.0116239 rad/s, * 2^32 = 49924239.5.
- * Load units (the load terminal, ours: N m per register unit * 2^32, the stall torque over the
- * register's count at the stall, from the specification tables of the ROBOTIS e-manual, the
- * same figures as sim/servo_model.py SERVO_TYPES and host/servo_manifest.py SERVO_REGISTERS,
- * so the simulator's terminals equal these bit for bit; tests/sim/test_onboard_terminals.py):
- *   XL330-M288: Present Current in 1 mA; stall 0.52 N m at 5.0 V, 1.47 A:
- *               0.52 / 1470 * 2^32 = 1519308.2
- *   XL430-W250: Present Load in 0.1 % of the stall torque; 1.4 N m at 11.1 V:
- *               1.4 / 1000 * 2^32 = 6012954.2
- *   AX-12A:     Present Load, 1023 = 100 % of the stall torque; 1.5 N m at 12 V:
- *               1.5 / 1023 * 2^32 = 6297606.0
- *   XM430-W350, XM430-W210, XL330-M077: 0, no load unit yet (the simulator does not model
- *               them): a gait that reads loads is refused at START on them. */
-#define X_SERIES(num, nm, load_q32)                                                       \
-    {num, 2, nm, 64, 116, 4, 126, 10, 0, 2, 6, 4, 4, false, false, 6588397, 42722830, 102996854, \
-     load_q32, 0, 4095}
-#define AX_SERIES(num, nm, load_q32)                                                      \
-    {num, 1, nm, 24, 30, 2, 36, 6, 4, 2, 0, 2, 2, true, true, 21961324, 12816849, 49924240, load_q32, \
-     0, 1023}
-
-static const nv_servo_model_t MODELS[] = {
-    X_SERIES(1020, "XM430-W350", 0),
-    X_SERIES(1030, "XM430-W210", 0),
-    X_SERIES(1060, "XL430-W250", 6012954),
-    X_SERIES(1190, "XL330-M077", 0),
-    X_SERIES(1200, "XL330-M288", 1519308),
-    AX_SERIES(12, "AX-12A", 6297606),
-};
+/* The models, their control-table addresses, units and Q0.32 constants: nv_dxl_models.h,
+ * generated from host/data/dxl_models.json (the ROBOTIS e-manual's control tables and
+ * specification figures), the table the host tools and the simulator read, so the simulator's
+ * terminals equal these bit for bit (tests/sim/test_onboard_terminals.py). The X series read
+ * one block, Present Current/Load .. Present Position (126..135); the AX-12A's Present Speed
+ * and Load are sign-magnitude (bit 10 = clockwise). A model without a load unit (0: the
+ * simulator does not model it) refuses, at START, a gait that reads loads. */
+static const nv_servo_model_t MODELS[] = {NV_DXL_MODELS};
 
 const nv_servo_model_t *nv_servo_model_find(uint16_t model)
 {
@@ -53,8 +24,7 @@ const nv_servo_model_t *nv_servo_model_find(uint16_t model)
 
 uint32_t nv_servo_baud_bps(uint8_t code)
 {
-    static const uint32_t bps[] = {9600u, 57600u, 115200u, 1000000u,
-                                   2000000u, 3000000u, 4000000u, 4500000u};
+    static const uint32_t bps[] = NV_DXL_BAUD_BPS;
     return code < sizeof bps / sizeof bps[0] ? bps[code] : 0u;
 }
 
@@ -128,7 +98,7 @@ bool nv_servo_map_decode(const uint8_t *p, size_t n, nv_servo_map_t *m, const ch
             return false;
         }
         if (md == NULL) {
-            *why = "servo map: unknown servo model number (known: 12, 1020, 1030, 1060, 1190, 1200)";
+            *why = "servo map: unknown servo model number (known: " NV_DXL_MODEL_NUMBERS_TEXT ")";
             return false;
         }
         if (md->proto != s->proto) {

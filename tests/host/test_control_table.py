@@ -1,5 +1,6 @@
-"""host/control_table.py: the one control table, and the copies of it that cannot read it
-(the firmware's C) held to it."""
+"""host/control_table.py: the control tables built from host/data/dxl_models.json, and the
+firmware's generated header (firmware/app/nv_dxl_models.h) held to them by an independent
+reading of the items."""
 from __future__ import annotations
 
 import math
@@ -64,23 +65,18 @@ def test_servo_map_models_are_the_known_models():
 
 
 def _firmware_models():
-    """firmware/app/nv_servo_map.c's MODELS, macros expanded: one dict a model."""
-    src = (ROOT / "firmware/app/nv_servo_map.c").read_text()
-    macros = {}
-    for name in ("X_SERIES", "AX_SERIES"):
-        body = re.search(rf"#define {name}\(num, nm, load_q32\)\s*\\\s*\{{([^}}]*)\}}", src, re.S)
-        macros[name] = [x.strip() for x in body.group(1).replace("\\", " ").split(",")]
+    """firmware/app/nv_dxl_models.h's NV_DXL_MODELS (generated, committed): one dict a model."""
+    src = (ROOT / "firmware/app/nv_dxl_models.h").read_text()
     keys = ("model", "proto", "name", "torque", "goal", "goal_bytes", "present",
             "present_bytes", "off_load", "off_velocity", "off_position", "velocity_bytes",
             "position_bytes", "velocity_sign_bit10", "load_sign_bit10", "rad_per_tick_q32",
-            "ticks_per_rad_q16", "rad_s_per_unit_q32", "load_q32")
+            "ticks_per_rad_q16", "rad_s_per_unit_q32", "load_q32", "range_min", "range_max")
     out = []
-    for macro, num, nm in re.findall(r"^\s*(X_SERIES|AX_SERIES)\((\d+), \"([^\"]+)\"", src, re.M):
-        vals = dict(zip(keys, macros[macro]))
-        vals.update(model=num, name=nm)
-        out.append({k: (v if k == "name" else
-                        (v == "true") if v in ("true", "false") else
-                        None if v in ("load_q32",) else int(v)) for k, v in vals.items()})
+    for body in re.findall(r"^\s*\{(\d+, \d, \"[^\"]+\",[^}]*)\}, \\$", src, re.M):
+        vals = dict(zip(keys, [x.strip() for x in body.split(",")], strict=True))
+        out.append({k: (v.strip('"') if k == "name" else
+                        (v == "true") if v in ("true", "false") else int(v))
+                    for k, v in vals.items()})
     return out
 
 
