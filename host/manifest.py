@@ -156,6 +156,32 @@ def resolve_manifest_path(name_or_path: str | Path) -> Path:
     raise ManifestError(f"{p}: no such manifest file or folder")
 
 
+def parse_body_spec(spec: str | Path) -> tuple[str, str | None]:
+    """A body spec `name[:variant]` ("quadruped_xl330", "quadruped_xl330:xl430") as (name,
+    variant or None). A path that exists is returned whole, even with a ':' in it. The one
+    parser of the form (docs/servo_robots.md); ManifestError for a malformed spec, naming the
+    accepted form and, when the body is known, its variants. Whether the variant exists is the
+    manifest's to say (nervo.host.servo_manifest)."""
+    text = str(spec)
+    if ":" not in text or Path(text).exists():
+        return text, None
+    name, _, variant = text.partition(":")
+    if name and variant and ":" not in variant:
+        return name, variant
+    raise ManifestError(f"body {text!r}: give NAME or NAME:VARIANT (e.g. quadruped_xl330:xl430)"
+                        f"{_variants_hint(name)}")
+
+
+def _variants_hint(name: str) -> str:
+    """'; NAME's variants are a, b' for a shipped body with variants, else ''."""
+    try:
+        raw = json.loads((BODIES_DIR / name / MANIFEST_FILE).read_text(encoding="utf-8"))
+        keys = list(raw.get("variants") or {})
+    except (OSError, ValueError, AttributeError):
+        return ""
+    return f"; {name}'s variants are {', '.join(keys)}" if keys else f"; {name} has no variants"
+
+
 def load_manifest(name_or_path: str | Path) -> Manifest:
     """Read and validate a manifest, by body name or path; raises ManifestError.
 

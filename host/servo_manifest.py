@@ -33,7 +33,7 @@ from pathlib import Path
 
 from nervo.host import dxl_data
 from nervo.host.manifest import (Manifest, ManifestError, N_CONSTANTS, MAX_TERMINALS,
-                                 parse_manifest, resolve_manifest_path)
+                                 parse_body_spec, parse_manifest, resolve_manifest_path)
 
 SERVO_TERMINAL_SET = "onboard"
 BAUDS_BPS = dxl_data.servo_map_bauds_bps()
@@ -359,8 +359,8 @@ def load_servo_manifest(name_or_path, variant: str | None = None) -> ServoManife
     """Read a servo body's manifest (by body name, folder or file; a variant by key or by its
     file) and validate it; raises ManifestError naming the file and the field."""
     text = str(name_or_path)
-    if variant is None and ":" in text and not Path(text).exists():
-        text, variant = text.split(":", 1)      # "biped_xl330:xl430"
+    if variant is None:
+        text, variant = parse_body_spec(text)      # "biped_xl330:xl430"
     path = resolve_manifest_path(text)
     raw = _read_json(path)
     return parse_servo_manifest(raw, path, variant)

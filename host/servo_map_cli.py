@@ -392,14 +392,14 @@ def load_body(name: str):
     (nervo.host.servo_manifest: per-joint direction, zero and tick limits, the bus's model,
     protocol and baud) gives its servo fields in this module's JSON; a thesis body's manifest
     has none, and the map is derived with the defaults."""
-    from nervo.host.manifest import load_manifest, resolve_manifest_path
+    from nervo.host.manifest import load_manifest, parse_body_spec, resolve_manifest_path
 
     try:
         from nervo.host import servo_manifest as sm
     except ImportError:
         sm = None
     if sm is not None and hasattr(sm, "load_servo_manifest"):
-        base_name = name.split(":", 1)[0] if not Path(name).exists() else name
+        base_name, _ = parse_body_spec(name)
         try:
             raw = json.loads(resolve_manifest_path(base_name).read_text())
         except (OSError, ValueError):

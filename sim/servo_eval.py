@@ -156,13 +156,10 @@ class Randomization:
         """The defaults, overridden by the manifest's optional "randomization" object (keys
         as the fields: {"friction": [0.4, 1.0], "backlash_deg": [0, 3]}); ValueError names a
         bad key or value."""
-        from pathlib import Path
-
+        from nervo.host.manifest import parse_body_spec
         from nervo.host.servo_manifest import _read_json, resolve_manifest_path
 
-        text = str(name_or_path)
-        if ":" in text and not Path(text).exists():
-            text = text.split(":", 1)[0]
+        text, _ = parse_body_spec(name_or_path)
         path = resolve_manifest_path(text)
         raw = _read_json(path).get("randomization") or {}
         if not isinstance(raw, dict):
@@ -602,14 +599,10 @@ def terminal_set_of(n_terminals: int, body) -> tuple[bool, bool]:
 
 def is_servo_body(name_or_path) -> bool:
     """True if the body's manifest is a servo manifest: `nervo evolve` routes it here."""
-    from pathlib import Path
-
-    from nervo.host.manifest import ManifestError
+    from nervo.host.manifest import ManifestError, parse_body_spec
     from nervo.host.servo_manifest import _read_json, is_servo_manifest, resolve_manifest_path
 
-    text = str(name_or_path)
-    if ":" in text and not Path(text).exists():
-        text = text.split(":", 1)[0]
+    text, _ = parse_body_spec(name_or_path)     # a malformed spec says so here
     try:
         return is_servo_manifest(_read_json(resolve_manifest_path(text)))
     except (ManifestError, OSError, ValueError):

@@ -135,13 +135,13 @@ def load_world_body(body: str, terrain: str = "flat", timestep_s: float | None =
     """(compiled body, its servo map) for a thesis body (sim/body.py) or a servo body
     (sim/servo_body.py). The map is what `nervo servo-map set --from-manifest BODY` sends."""
     from nervo.host.cli import CliError
-    from nervo.host.manifest import ManifestError, resolve_manifest_path
+    from nervo.host.manifest import ManifestError, parse_body_spec, resolve_manifest_path
     from nervo.host.servo_map_cli import ServoMapError, from_manifest
     from nervo.host.servo_map_cli import load_body as load_map_body
     from nervo.sim.body import BodyError
 
-    name = body.split(":", 1)[0] if not Path(body).exists() else body
     try:
+        name, variant = parse_body_spec(body)
         raw = json.loads(resolve_manifest_path(name).read_text())
         manifest, servo_fields = load_map_body(body)
         smap = from_manifest(manifest, servo_fields)
@@ -157,7 +157,6 @@ def load_world_body(body: str, terrain: str = "flat", timestep_s: float | None =
         if servo:
             from nervo.sim.servo_body import load_servo_body
 
-            variant = body.split(":", 1)[1] if ":" in body and not Path(body).exists() else None
             kw = {} if timestep_s is None else {"timestep_s": timestep_s}
             b = load_servo_body(name, terrain, variant=variant, **kw)
         else:
