@@ -9,8 +9,9 @@ from pathlib import Path
 
 from nervo.host.manifest_base import (available_bodies, BODIES_DIR, FALL_RULES, Manifest,
                                       MANIFEST_FILE, MANIFEST_FORMAT, ManifestError, MAX_JOINTS,
-                                      MAX_TERMINALS, N_CONSTANTS, parse_manifest,
-                                      resolve_manifest_path, TERMINAL_SETS, thesis_terminal_names)
+                                      MAX_TERMINALS, N_CONSTANTS, parse_body_spec,
+                                      parse_manifest, resolve_manifest_path, TERMINAL_SETS,
+                                      thesis_terminal_names)
 from nervo.host.servo_manifest import parse_servo_manifest
 
 
@@ -39,5 +40,6 @@ def load_manifest(name_or_path: str | Path) -> Manifest:
 
 __all__ = ["BODIES_DIR", "FALL_RULES", "MANIFEST_FILE", "MANIFEST_FORMAT", "MAX_JOINTS",
            "MAX_TERMINALS", "Manifest", "ManifestError", "N_CONSTANTS", "TERMINAL_SETS",
-           "available_bodies", "load_manifest", "parse_manifest", "resolve_manifest_path",
+           "available_bodies", "load_manifest", "parse_body_spec", "parse_manifest",
+           "resolve_manifest_path",
            "thesis_terminal_names"]

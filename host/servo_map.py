@@ -19,6 +19,7 @@ import struct
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
+from nervo.host import dxl_data
 from nervo.host.control_table import KNOWN_MODELS
 from nervo.host.errors import InputError
 
@@ -29,8 +30,8 @@ MAX_JOINTS = 16
 MAX_SERVO_ID = 252
 
 STOP_MODES = {"hold": 0, "torque-off": 1}
-# The X series Baud Rate register (address 8) codes, as nv_servo_baud_bps.
-BAUDS_BPS = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000)
+# The X series Baud Rate register (address 8) codes, as nv_servo_baud_bps (host/data/dxl_models.json).
+BAUDS_BPS = dxl_data.servo_map_bauds_bps()
 
 
 @dataclass(frozen=True)
@@ -374,9 +375,9 @@ def load_body(name: str):
     protocol and baud) gives its servo fields in this module's JSON; a thesis body's manifest
     has none, and the map is derived with the defaults."""
     from nervo.host import servo_manifest as sm
-    from nervo.host.manifest import load_manifest, resolve_manifest_path
+    from nervo.host.manifest import load_manifest, parse_body_spec, resolve_manifest_path
 
-    base_name = name.split(":", 1)[0] if not Path(name).exists() else name
+    base_name, _ = parse_body_spec(name)
     try:
         raw = json.loads(resolve_manifest_path(base_name).read_text())
     except (OSError, ValueError):
