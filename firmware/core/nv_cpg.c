@@ -25,6 +25,18 @@
 /* Q30 <-> Q16 of the state: 14 bits. */
 #define NV_CPG_FRAC_BITS 14
 
+/* The stage's ARMv6-M form (nv_cpg_stage_split) is what nv_cpg_step runs on ARMv6-M, where
+ * 64-bit arithmetic is a sequence of 32-bit instructions; elsewhere nv_cpg_stage, the reference.
+ * NV_FIXED_SPLIT_MUL selects the split form on any target, as in nv_fixed.h. */
+#if defined(__ARM_ARCH_6M__) || defined(NV_FIXED_SPLIT_MUL)
+#define NV_CPG_SPLIT 1
+#else
+#define NV_CPG_SPLIT 0
+#endif
+
+/* The split stage's range: |x|, |v|, |u0| and |feed| up to 2^27 (Q16 2048.0). */
+#define NV_CPG_SPLIT_RANGE ((uint32_t)1 << 27)
+
 static int64_t nv_rshift_round(int64_t v, unsigned bits)
 {
     /* nearest, ties toward +infinity, as nv_q16_mul; needs arithmetic >> (see nv_fixed.h) */
@@ -55,6 +67,44 @@ static q30_t nv_step_coeff(uint32_t step_us, q16_t t_q16)
     uint64_t q = (num + den / 2u) / den;
     if (q >= (UINT64_C(1) << 31)) return 0;
     return (q30_t)q;
+}
+
+/* The link lists and the range of the split stage (docs/fixed_point.md "The network's tick on a
+ * Cortex-M0+"): the largest power of two B <= 2^27 such that, with every stage |x_j| and |v_j|
+ * below B, the row sums of w_ij y_j stay at or below 2^46 - 2^20 (so each coupling product is
+ * below 2^46, nv_q16_mul_nonneg_small, and their rounded sum below 2^30) and |b v| below 2^45
+ * (nv_q16_mul_small). 0 when |u0| > 2^27: the split stage is then never taken. */
+static void nv_cpg_split_limits(nv_cpg_t *cpg)
+{
+    uint16_t k = 0;
+    uint64_t w_max = 0;
+    for (uint8_t i = 0; i < cpg->n; i++) {
+        uint64_t row = 0;
+        for (uint8_t j = 0; j < cpg->n; j++) {
+            if (cpg->w[i][j] == 0) continue;
+            cpg->link_j[k++] = j;
+            row += (uint64_t)cpg->w[i][j];
+        }
+        cpg->link_end[i] = k;
+        if (row > w_max) w_max = row;
+    }
+    const uint64_t b_abs = cpg->b < 0 ? (uint64_t)0 - (uint64_t)cpg->b : (uint64_t)cpg->b;
+    uint64_t bound = NV_CPG_SPLIT_RANGE;
+    while (bound > 1u && (bound * w_max > (UINT64_C(1) << 46) - (UINT64_C(1) << 20)
+                          || bound * b_abs >= (UINT64_C(1) << 45)))
+        bound >>= 1;
+    const int in_range = cpg->u0 >= -(q16_t)NV_CPG_SPLIT_RANGE && cpg->u0 <= (q16_t)NV_CPG_SPLIT_RANGE;
+    cpg->split_bound = in_range ? (q16_t)bound : 0;
+}
+
+/* |feed_i| <= 2^27 for every i (or no feed): the split stage's other range. */
+static int nv_cpg_feed_in_range(const nv_cpg_t *cpg, const q16_t *feed)
+{
+    if (feed == NULL) return 1;
+    uint32_t bad = 0;
+    for (uint8_t i = 0; i < cpg->n; i++)
+        bad |= (uint32_t)feed[i] + NV_CPG_SPLIT_RANGE > 2u * NV_CPG_SPLIT_RANGE;
+    return !bad;
 }
 
 void nv_cpg_reset(nv_cpg_t *cpg)
@@ -95,6 +145,7 @@ nv_ctrl_err_t nv_cpg_init(nv_cpg_t *cpg, const nv_cpg_params_t *p)
     cpg->b = p->b;
     cpg->u0 = p->u0;
     cpg->n = n;
+    nv_cpg_split_limits(cpg);
     nv_cpg_reset(cpg);
     return NV_CTRL_OK;
 }
@@ -129,6 +180,48 @@ static void nv_cpg_stage(const nv_cpg_t *cpg, const q16_t *xs, const q16_t *vs,
     }
 }
 
+static const q16_t nv_cpg_no_feed[NV_MAX_NEURONS];
+
+/* nv_cpg_stage with 32-bit work where that gives the same bits, for ARMv6-M: returns 0 and
+ * writes nothing when a stage |x_j| or |v_j| reaches cpg->split_bound, and the caller then runs
+ * nv_cpg_stage; the caller has checked |feed_i| <= 2^27. Inside these ranges nothing
+ * saturates: each coupling product is below 2^46 before its shift, their sum s below 2^30,
+ * |b v| below 2^29 and |u0|, |x|, |feed| at most 2^27, so f = u0 - x - b v + feed - s stays
+ * inside int32 and is the reference's f exactly; |y - v| < 2^28 likewise. The increments are
+ * the reference's 64-bit values (nv_mul_r16_wide). */
+static int nv_cpg_stage_split(const nv_cpg_t *cpg, const q16_t *xs, const q16_t *vs,
+                              const q16_t *feed, int64_t *kx, int64_t *kv)
+{
+    const uint8_t n = cpg->n;
+    const uint32_t bound = (uint32_t)cpg->split_bound;
+    q16_t y[NV_MAX_NEURONS];
+    if (feed == NULL) feed = nv_cpg_no_feed;
+    /* each of x + B, v + B is in [0, 2B) iff |x|, |v| < B (B = 2^k): then so is their OR */
+    uint32_t any = 0;
+    for (uint8_t j = 0; j < n; j++) {
+        const q16_t x = xs[j];
+        any |= ((uint32_t)x + bound) | ((uint32_t)vs[j] + bound);
+        y[j] = nv_q16_relu(x);
+    }
+    if (bound == 0 || any >= 2u * bound) return 0;
+    const q16_t b = cpg->b, u0 = cpg->u0;
+    const uint8_t *link = cpg->link_j;
+    for (uint8_t i = 0; i < n; i++) {
+        const q16_t *w = cpg->w[i];
+        uint32_t s = 0;
+        for (const uint8_t *end = cpg->link_j + cpg->link_end[i]; link < end; link++) {
+            const uint8_t j = *link;
+            const q16_t yj = y[j];
+            if (yj != 0) s += (uint32_t)nv_q16_mul_nonneg_small(w[j], yj);
+        }
+        const q16_t v = vs[i];
+        const int32_t f = u0 - xs[i] - nv_q16_mul_small(b, v) - (int32_t)s + feed[i];
+        kx[i] = nv_mul_r16_wide(cpg->h_over_tau[i], f);
+        kv[i] = nv_mul_r16_wide(cpg->h_over_T[i], y[i] - v);
+    }
+    return 1;
+}
+
 /* The full state in Q30. */
 static int64_t nv_q30_state(q16_t v, int16_t frac)
 {
@@ -158,8 +251,17 @@ static void nv_store_state(int64_t s_q30, q16_t *out, int16_t *frac)
     }
 }
 
-void nv_cpg_step(nv_cpg_t *cpg, const q16_t *feed_q16)
+/* One stage, in the form `split` selects. */
+static void nv_cpg_stage_in(const nv_cpg_t *cpg, const q16_t *xs, const q16_t *vs,
+                            const q16_t *feed, int64_t *kx, int64_t *kv, int split)
 {
+    if (split && nv_cpg_stage_split(cpg, xs, vs, feed, kx, kv)) return;
+    nv_cpg_stage(cpg, xs, vs, feed, kx, kv);
+}
+
+static void nv_cpg_rk4(nv_cpg_t *cpg, const q16_t *feed_q16, int split)
+{
+    split = split && nv_cpg_feed_in_range(cpg, feed_q16);
     const uint8_t n = cpg->n;
     /* ~1.4 KB of stack at NV_MAX_NEURONS; the start state X (Q30) is rebuilt from x, x_frac
      * where needed rather than stored */
@@ -168,7 +270,7 @@ void nv_cpg_step(nv_cpg_t *cpg, const q16_t *feed_q16)
     q16_t xs[NV_MAX_NEURONS] = {0}, vs[NV_MAX_NEURONS] = {0};   /* {0}: quiets -Wmaybe-uninitialized past n */
 
     /* k1 at the start state (its Q16 part: the rest is below one LSB) */
-    nv_cpg_stage(cpg, cpg->x, cpg->v, feed_q16, kx, kv);
+    nv_cpg_stage_in(cpg, cpg->x, cpg->v, feed_q16, kx, kv, split);
     for (uint8_t i = 0; i < n; i++) {
         sx[i] = kx[i];
         sv[i] = kv[i];
@@ -179,7 +281,7 @@ void nv_cpg_step(nv_cpg_t *cpg, const q16_t *feed_q16)
                                              NV_CPG_FRAC_BITS + 1));
     }
     /* k2 at X + k1/2 */
-    nv_cpg_stage(cpg, xs, vs, feed_q16, kx, kv);
+    nv_cpg_stage_in(cpg, xs, vs, feed_q16, kx, kv, split);
     for (uint8_t i = 0; i < n; i++) {
         sx[i] += 2 * kx[i];
         sv[i] += 2 * kv[i];
@@ -189,7 +291,7 @@ void nv_cpg_step(nv_cpg_t *cpg, const q16_t *feed_q16)
                                              NV_CPG_FRAC_BITS + 1));
     }
     /* k3 at X + k2/2 */
-    nv_cpg_stage(cpg, xs, vs, feed_q16, kx, kv);
+    nv_cpg_stage_in(cpg, xs, vs, feed_q16, kx, kv, split);
     for (uint8_t i = 0; i < n; i++) {
         sx[i] += 2 * kx[i];
         sv[i] += 2 * kv[i];
@@ -197,7 +299,7 @@ void nv_cpg_step(nv_cpg_t *cpg, const q16_t *feed_q16)
         vs[i] = nv_q30_to_q16(nv_q30_state(cpg->v[i], cpg->v_frac[i]) + kv[i]);
     }
     /* k4 at X + k3, then X + (k1 + 2 k2 + 2 k3 + k4) / 6 */
-    nv_cpg_stage(cpg, xs, vs, feed_q16, kx, kv);
+    nv_cpg_stage_in(cpg, xs, vs, feed_q16, kx, kv, split);
     for (uint8_t i = 0; i < n; i++) {
         sx[i] += kx[i];
         sv[i] += kv[i];
@@ -207,3 +309,7 @@ void nv_cpg_step(nv_cpg_t *cpg, const q16_t *feed_q16)
                        &cpg->v_frac[i]);
     }
 }
+
+void nv_cpg_step(nv_cpg_t *cpg, const q16_t *feed_q16) { nv_cpg_rk4(cpg, feed_q16, NV_CPG_SPLIT); }
+void nv_cpg_step_reference(nv_cpg_t *cpg, const q16_t *feed_q16) { nv_cpg_rk4(cpg, feed_q16, 0); }
+void nv_cpg_step_split(nv_cpg_t *cpg, const q16_t *feed_q16) { nv_cpg_rk4(cpg, feed_q16, 1); }

@@ -21,6 +21,12 @@ void nv_cpg_reset(nv_cpg_t *cpg);
  * feed_q16 has cpg->n entries, or is NULL for feed = 0. No division, no floating point. */
 void nv_cpg_step(nv_cpg_t *cpg, const q16_t *feed_q16);
 
+/* nv_cpg_step in one form on any target, for tests: the portable reference (what nv_cpg_step is
+ * except on ARMv6-M) and the split form with 32-bit stages (what it is on ARMv6-M). Both give
+ * the same bits. */
+void nv_cpg_step_reference(nv_cpg_t *cpg, const q16_t *feed_q16);
+void nv_cpg_step_split(nv_cpg_t *cpg, const q16_t *feed_q16);
+
 /* y_i = max(0, x_i), the firing rate of neuron i. */
 static inline q16_t nv_cpg_output(const nv_cpg_t *cpg, uint8_t i) { return nv_q16_relu(cpg->x[i]); }
 

@@ -98,6 +98,56 @@ static inline q16_t nv_q16_mul_nonneg(q16_t a, q16_t b)
 #endif
 }
 
+/* The CPG's ARMv6-M forms (nv_cpg.c, docs/fixed_point.md "The network's tick on a Cortex-M0+"):
+ * 32-bit multiplies only, valid inside stated ranges that nv_cpg.c checks before using them.
+ * a = ah 2^16 + al and b = bh 2^16 + bl below are 16-bit halves, the high half signed where the
+ * value is (arithmetic >> 16), the low half in [0, 2^16). A term that is a multiple of 2^16
+ * passes through the rounding shift unchanged, which is what every form rests on. */
+
+/* (p + 2^15) >> 16 for any 32-bit p, as ((p >> 15) + 1) >> 1: the same floor, with no carry out
+ * of 32 bits and no constant to hold in a register. */
+static inline uint32_t nv_round16(uint32_t p) { return ((p >> 15) + 1u) >> 1; }
+
+/* nv_q16_mul_nonneg(w, y) when w >= 0, y >= 0 and w y < 2^46 (no saturation):
+ *   (w y + 2^15) >> 16 = wh y + wl yh + ((wl yl + 2^15) >> 16),
+ * where wh y <= w y / 2^16 < 2^30 and wl yh <= y: every term and the sum fit 32 bits. */
+static inline q16_t nv_q16_mul_nonneg_small(q16_t w, q16_t y)
+{
+    const uint32_t wl = (uint32_t)w & 0xFFFFu, wh = (uint32_t)w >> 16;
+    const uint32_t yl = (uint32_t)y & 0xFFFFu, yh = (uint32_t)y >> 16;
+    return (q16_t)(wh * (uint32_t)y + wl * yh + nv_round16(wl * yl));
+}
+
+/* nv_q16_mul(b, v) when |b| |v| < 2^45 and |v| < 2^27 (no saturation, |result| < 2^29):
+ *   (b v + 2^15) >> 16 = bh v + bl vh + ((bl vl + 2^15) >> 16),
+ * with |bh v| < 2^29 + 2^27 and |bl vh| < 2^27, so every partial sum fits int32. */
+static inline q16_t nv_q16_mul_small(q16_t b, q16_t v)
+{
+    const int32_t bh = b >> 16, vh = v >> 16;
+    const uint32_t bl = (uint32_t)b & 0xFFFFu, vl = (uint32_t)v & 0xFFFFu;
+    return (q16_t)((uint32_t)bh * (uint32_t)v + bl * (uint32_t)vh + nv_round16(bl * vl));
+}
+
+/* (a b + 2^15) >> 16 in 64 bits, exact, for 0 <= a < 2^31 and any b (the CPG's Q2.30 step
+ * coefficient times a Q16 derivative, giving a Q30 increment). With d = al bh,
+ *   = ah bh 2^16 + d + ah bl + ((al bl + 2^15) >> 16)
+ *   = (ah bh + (d >> 16)) 2^16 + ((d & 0xFFFF) + ah bl + ((al bl + 2^15) >> 16)),
+ * where |ah bh| < 2^30, |d| < 2^31 and the second bracket is in [0, 2^32): two 32-bit values and
+ * one shift into 64 bits, where nv_smul64 builds the whole 64-bit product first. */
+static inline int64_t nv_mul_r16_wide(int32_t a, int32_t b)
+{
+#if defined(__ARM_ARCH_6M__) || defined(NV_FIXED_SPLIT_MUL)
+    const int32_t ah = a >> 16, bh = b >> 16;
+    const uint32_t al = (uint32_t)a & 0xFFFFu, bl = (uint32_t)b & 0xFFFFu;
+    const int32_t d = (int32_t)al * bh;
+    const int32_t hi = ah * bh + (d >> 16);
+    const uint32_t lo = ((uint32_t)d & 0xFFFFu) + (uint32_t)ah * bl + nv_round16(al * bl);
+    return (int64_t)hi * 65536 + lo;
+#else
+    return ((int64_t)a * b + (int64_t)NV_Q16_HALF) >> 16;
+#endif
+}
+
 /* H(x) of the thesis (table 3.2): 1 if x >= 0 else 0. */
 static inline q16_t nv_q16_step(q16_t x) { return x >= 0 ? NV_Q16_ONE : 0; }
 /* Max(x) of the thesis: x if x >= 0 else 0 (a rectifier). */
