@@ -198,6 +198,71 @@ static void test_saturation_holds_at_bounds(void)
     }
 }
 
+static uint32_t lcg_state = 12345u;
+static uint32_t lcg(void)
+{
+    lcg_state = lcg_state * 1664525u + 1013904223u;
+    return lcg_state >> 8;   /* the low bits of a power-of-two LCG have short periods */
+}
+static q16_t lcg_q16(q16_t lo, q16_t hi)
+{
+    return (q16_t)((uint32_t)lo + (uint32_t)(((uint64_t)lcg() << 8 | (lcg() & 0xFFu)) % (uint64_t)((int64_t)hi - lo)));
+}
+
+/* nv_cpg_step_split (nv_cpg_step on ARMv6-M) gives the bits of nv_cpg_step_reference: random
+ * networks of every size, with weights, gains, tonic inputs and feeds mostly of the shipped
+ * gaits' size and sometimes far outside the split stage's range (so it hands over to the
+ * reference stage, also mid-step), compared after every step. */
+static void test_split_matches_reference(void)
+{
+    static nv_cpg_t a, b;
+    int mismatches = 0, split_trials = 0, outside = 0, steps = 0;
+    for (int trial = 0; trial < NV_TEST_ITERS(300); trial++) {
+        nv_cpg_params_t p;
+        memset(&p, 0, sizeof p);
+        p.n_neurons = (uint8_t)(2u + 2u * (lcg() % (NV_MAX_NEURONS / 2u)));
+        p.step_us = 1000u + lcg() % 20000u;
+        const int wild = lcg() % 4u == 0;          /* a quarter far outside the ranges */
+        for (uint8_t i = 0; i < p.n_neurons; i++) {
+            p.tau_s[i] = lcg_q16(Q(0.02), Q(1.0));
+            p.T_s[i] = lcg_q16(Q(0.04), Q(12.0));
+            for (uint8_t j = 0; j < p.n_neurons; j++)
+                if (i != j && lcg() % 2u)
+                    p.w[i][j] = wild && lcg() % 4u == 0 ? lcg_q16(0, INT32_MAX) : lcg_q16(0, Q(12.0));
+        }
+        p.b = wild && lcg() % 2u ? lcg_q16(-INT32_MAX, INT32_MAX) : lcg_q16(Q(-2.0), Q(12.0));
+        p.u0 = wild && lcg() % 2u ? lcg_q16(-INT32_MAX, INT32_MAX) : lcg_q16(0, Q(15.0));
+        if (nv_cpg_init(&a, &p) != NV_CTRL_OK) continue;
+        nv_cpg_init(&b, &p);
+        split_trials += a.split_bound > 0;
+        q16_t feed[NV_MAX_NEURONS];
+        for (int k = 0; k < 200; k++) {
+            const int big = wild && lcg() % 8u == 0;
+            for (uint8_t i = 0; i < p.n_neurons; i++)
+                feed[i] = big ? lcg_q16(-INT32_MAX, INT32_MAX) : lcg_q16(Q(-4.0), Q(4.0));
+            const q16_t *f = k % 5 == 0 ? NULL : feed;
+            nv_cpg_step_reference(&a, f);
+            nv_cpg_step_split(&b, f);
+            steps++;
+            if (memcmp(&a, &b, sizeof a) != 0) {
+                mismatches++;
+                b = a;
+            }
+            for (uint8_t i = 0; i < p.n_neurons; i++)
+                if (a.split_bound == 0 || a.x[i] >= a.split_bound || a.x[i] <= -a.split_bound ||
+                    a.v[i] >= a.split_bound || a.v[i] <= -a.split_bound) {
+                    outside++;
+                    break;
+                }
+        }
+    }
+    printf("test_cpg: split vs reference: %d steps, %d networks in the split range, %d steps "
+           "with a state outside it\n", steps, split_trials, outside);
+    NV_CHECK_EQ_INT(mismatches, 0);
+    NV_CHECK(split_trials > NV_TEST_ITERS(300) / 2);
+    NV_CHECK(outside > 0 && outside < steps / 2);
+}
+
 static void test_init_errors(void)
 {
     nv_cpg_params_t p = unit_params();
@@ -266,5 +331,6 @@ int main(void)
     test_large_step_stays_bounded();
     test_saturation_holds_at_bounds();
     test_init_errors();
+    test_split_matches_reference();
     return nv_test_summary("test_cpg");
 }
