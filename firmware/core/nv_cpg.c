@@ -228,10 +228,21 @@ static int64_t nv_q30_state(q16_t v, int16_t frac)
     return (int64_t)v * ((int64_t)1 << NV_CPG_FRAC_BITS) + frac;
 }
 
-/* Q30 value (state + scaled increment) to the Q16 stage state the next stage evaluates. */
-static q16_t nv_q30_to_q16(int64_t v_q30)
+/* The Q16 stage states the next stage evaluates, from the state (v, frac) and an increment k:
+ * X + k/2 rounded as (2X + k) / 2 (one rounding instead of halving k first), and X + k. With
+ * X = v 2^14 + frac, the multiple of the shift's unit, v, comes out of the rounding shift
+ * unchanged, so it is added after it: the same bits as shifting the whole Q30 sum, and on
+ * ARMv6-M a 64-bit add and shift fewer. */
+static q16_t nv_stage_half(q16_t v, int16_t frac, int64_t k)
 {
-    return nv_q16_sat64(nv_rshift_round(v_q30, NV_CPG_FRAC_BITS));
+    /* (2X + k + 2^14) >> 15 = v + ((k + 2 frac + 2^14) >> 15) */
+    return nv_q16_sat64(v + ((k + (2 * frac + (1 << NV_CPG_FRAC_BITS))) >> (NV_CPG_FRAC_BITS + 1)));
+}
+
+static q16_t nv_stage_full(q16_t v, int16_t frac, int64_t k)
+{
+    /* (X + k + 2^13) >> 14 = v + ((k + frac + 2^13) >> 14) */
+    return nv_q16_sat64(v + ((k + (frac + (1 << (NV_CPG_FRAC_BITS - 1)))) >> NV_CPG_FRAC_BITS));
 }
 
 /* Store a Q30 state as Q16 + rest; at saturation the rest is dropped so the state stays at the
@@ -274,29 +285,24 @@ static void nv_cpg_rk4(nv_cpg_t *cpg, const q16_t *feed_q16, int split)
     for (uint8_t i = 0; i < n; i++) {
         sx[i] = kx[i];
         sv[i] = kv[i];
-        /* X + k/2 as (2X + k) / 2: one rounding instead of halving k first */
-        xs[i] = nv_q16_sat64(nv_rshift_round(2 * nv_q30_state(cpg->x[i], cpg->x_frac[i]) + kx[i],
-                                             NV_CPG_FRAC_BITS + 1));
-        vs[i] = nv_q16_sat64(nv_rshift_round(2 * nv_q30_state(cpg->v[i], cpg->v_frac[i]) + kv[i],
-                                             NV_CPG_FRAC_BITS + 1));
+        xs[i] = nv_stage_half(cpg->x[i], cpg->x_frac[i], kx[i]);
+        vs[i] = nv_stage_half(cpg->v[i], cpg->v_frac[i], kv[i]);
     }
     /* k2 at X + k1/2 */
     nv_cpg_stage_in(cpg, xs, vs, feed_q16, kx, kv, split);
     for (uint8_t i = 0; i < n; i++) {
         sx[i] += 2 * kx[i];
         sv[i] += 2 * kv[i];
-        xs[i] = nv_q16_sat64(nv_rshift_round(2 * nv_q30_state(cpg->x[i], cpg->x_frac[i]) + kx[i],
-                                             NV_CPG_FRAC_BITS + 1));
-        vs[i] = nv_q16_sat64(nv_rshift_round(2 * nv_q30_state(cpg->v[i], cpg->v_frac[i]) + kv[i],
-                                             NV_CPG_FRAC_BITS + 1));
+        xs[i] = nv_stage_half(cpg->x[i], cpg->x_frac[i], kx[i]);
+        vs[i] = nv_stage_half(cpg->v[i], cpg->v_frac[i], kv[i]);
     }
     /* k3 at X + k2/2 */
     nv_cpg_stage_in(cpg, xs, vs, feed_q16, kx, kv, split);
     for (uint8_t i = 0; i < n; i++) {
         sx[i] += 2 * kx[i];
         sv[i] += 2 * kv[i];
-        xs[i] = nv_q30_to_q16(nv_q30_state(cpg->x[i], cpg->x_frac[i]) + kx[i]);
-        vs[i] = nv_q30_to_q16(nv_q30_state(cpg->v[i], cpg->v_frac[i]) + kv[i]);
+        xs[i] = nv_stage_full(cpg->x[i], cpg->x_frac[i], kx[i]);
+        vs[i] = nv_stage_full(cpg->v[i], cpg->v_frac[i], kv[i]);
     }
     /* k4 at X + k3, then X + (k1 + 2 k2 + 2 k3 + k4) / 6 */
     nv_cpg_stage_in(cpg, xs, vs, feed_q16, kx, kv, split);
