@@ -80,7 +80,7 @@ typedef struct nv_cpg {
     int16_t x_frac[NV_MAX_NEURONS];
     int16_t v_frac[NV_MAX_NEURONS];
     /* For the ARMv6-M stage (nv_cpg.c, docs/fixed_point.md): the non-zero links of each neuron,
-     * row i's j in link_j[link_end[i - 1] .. link_end[i]), and the ranges inside which the
+     * row i's j in link_j[link_end[i - 1] .. link_end[i]), and the range inside which the
      * stage's 32-bit forms give the same bits. */
     uint8_t link_j[NV_MAX_NEURONS * (NV_MAX_NEURONS - 1u)];
     uint16_t link_end[NV_MAX_NEURONS];
