@@ -21,7 +21,8 @@ import pytest
 from nervo.host import evolution, genome, link, presets
 from nervo.host.dashboard import Dashboard, RobotSession
 from nervo.host.manifest import load_manifest
-from nervo.host.toy_evaluator import ToyEvaluator
+
+from toy_evaluator import ToyEvaluator
 
 pytest.importorskip("mujoco")
 webdriver = pytest.importorskip("selenium.webdriver")

@@ -64,7 +64,7 @@ def test_compile_cli_reports_bytes_and_ops(humanoid, tmp_path, capsys):
 def test_compile_cli_builds_a_run_directory_image(tmp_path, capsys):
     m = load_manifest("humanoid")
     spec = genome.GenomeSpec(m.n_neurons, m.n_terminals_gp, 4)
-    from nervo.host.toy_evaluator import ToyEvaluator
+    from toy_evaluator import ToyEvaluator
     evolution.run_evolution(ToyEvaluator(spec, programs=False), spec,
                             presets.THESIS.with_(population=6, height=4), generations=2, seed=1,
                             out_dir=tmp_path / "run")

@@ -10,7 +10,8 @@ import pytest
 
 from nervo.host import dashboard, evolution, genome, presets
 from nervo.cli import main
-from nervo.host.toy_evaluator import ToyEvaluator
+
+from toy_evaluator import ToyEvaluator
 
 SPEC = genome.GenomeSpec(2, 6, 4)
 

@@ -6,14 +6,17 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from nervo.host import evolution, executors, genome, presets, versions
-from nervo.host.toy_evaluator import ToyEvaluator
+
+from toy_evaluator import ToyEvaluator
 
 SPEC = genome.GenomeSpec(2, 6, 4)
+TESTS_DIR = str(Path(__file__).resolve().parents[1])
 
 
 def small(preset, population=20):
@@ -68,7 +71,9 @@ def test_checkpoint_resume_and_log(tmp_path):
 
 KILLED_RUN = """
 import sys
-from nervo.host import atomic, evolution, genome, presets, toy_evaluator
+sys.path.insert(0, {tests!r})   # tests/toy_evaluator.py
+import toy_evaluator
+from nervo.host import atomic, evolution, genome, presets
 atomic.WRITE_PAUSE_S = 0.05   # widen the window inside a checkpoint write
 spec = genome.GenomeSpec(2, 6, 4)
 preset = presets.{preset}.with_(population=10, height=4)
@@ -84,7 +89,7 @@ def test_sigkill_at_random_instants_then_resume_equals_uninterrupted(tmp_path, p
     ref = evolution.run_evolution(ToyEvaluator(SPEC), SPEC,
                                   getattr(presets, preset).with_(population=10, height=4),
                                   generations=gens, seed=5)
-    script = KILLED_RUN.format(preset=preset, gens=gens)
+    script = KILLED_RUN.format(preset=preset, gens=gens, tests=TESTS_DIR)
     rng = np.random.default_rng(0)
     kills, mid_write, finished = 0, 0, False
     for attempt in range(12):
@@ -136,8 +141,11 @@ def test_local_processes_give_the_serial_result():
     assert np.array_equal(a.population, b.population) and np.array_equal(a.fitness, b.fitness)
 
 
-def test_ray_executor_gives_the_serial_result():
+def test_ray_executor_gives_the_serial_result(monkeypatch):
     pytest.importorskip("ray", reason="ray is optional: pip install 'nervo[ray]'")
+    # the local Ray instance's workers unpickle a ToyEvaluator: tests/toy_evaluator.py
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
+        [TESTS_DIR] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
     ev, preset = ToyEvaluator(SPEC, programs=False), small(presets.DEFAULT, 12)
     a = evolution.run_evolution(ev, SPEC, preset, generations=2, seed=4)
     ray_exec = executors.RayExecutor(None, num_cpus=1, include_dashboard=False)
