@@ -137,7 +137,7 @@ firmware-size: cross
 	done
 
 # --- the firmware's copy of the DYNAMIXEL table (docs/servo_map.md "The DYNAMIXEL table") -------
-# firmware/app/nv_dxl_models.h is generated from host/data/dxl_models.json and committed (the
+# firmware/app/nv_dxl_models.h is generated from host/servo/data/dxl_models.json and committed (the
 # firmware builds without Python); the check regenerates it into build/ and compares.
 dxl-header: $(VENV)/.stamp
 	$(VPY) tools/gen_dxl_header.py --out firmware/app/nv_dxl_models.h
@@ -175,7 +175,7 @@ demo: system-deps ext firmware-posix
 
 # The held-out table of docs/results.md: 20 perturbed trials per shipped gait, flat and ramp,
 # into docs/results/<body>/heldout_<terrain>.json, then the table from those records
-# (sim/results_cli.py). Slow: minutes per gait.
+# (sim/evaluator/results_cli.py). Slow: minutes per gait.
 results: ext
 	$(NERVO) results --evaluate
 
@@ -288,7 +288,7 @@ pio-unity-test: $(PIO_UNITY_BIN)
 
 arduino-pio-check: arduino-check pio-unity-test
 
-# --- QEMU firmware in lockstep with the simulator (sim/virtual_robot_qemu.py) ---
+# --- QEMU firmware in lockstep with the simulator (sim/robot/virtual_robot_qemu.py) ---
 # The mps2-an386 image with hal_mps2_lockstep.c instead of hal_mps2.c: its clock is the
 # simulator's, over UART3 (docs/hil_clock.md, docs/bench_bus.md "QEMU"). Hooked into nothing
 # else: `nervo virtual-robot BODY --firmware qemu` and hil_tests/test_virtual_robot_qemu.py

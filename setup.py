@@ -7,7 +7,7 @@
   headers. Build it with the environment's own mujoco and numpy (`make ext`, or
   `pip install --no-build-isolation -e .`): a build-isolated mujoco would be deleted after the
   build. Without mujoco or numpy at build time it is skipped, and the evaluators run their
-  Python loops (sim/episode_kernel.py says so).
+  Python loops (sim/evaluator/episode_kernel.py says so).
 """
 import glob
 import os

@@ -138,7 +138,7 @@ def pytest_configure(config):
 def firmware():
     """The posix firmware the virtual robot runs (built when its sources are newer), or a skip."""
     from nervo.host.errors import NervoError
-    from nervo.sim.firmware_build import find_firmware
+    from nervo.sim.robot.firmware_build import find_firmware
 
     try:
         return find_firmware()

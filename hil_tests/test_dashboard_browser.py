@@ -18,9 +18,10 @@ from pathlib import Path
 
 import pytest
 
-from nervo.host import evolution, genome, link, presets
+from nervo.host.cognitive import evolution, genome, presets
+from nervo.host.robot import link
 from nervo.host.dashboard import Dashboard, RobotSession
-from nervo.host.manifest import load_manifest
+from nervo.host.bodies.manifest import load_manifest
 
 from toy_evaluator import ToyEvaluator
 
@@ -64,7 +65,7 @@ def browser():
 @pytest.fixture
 def firmware():
     from nervo.host.errors import NervoError
-    from nervo.sim.firmware_build import find_firmware
+    from nervo.sim.robot.firmware_build import find_firmware
 
     try:
         return find_firmware()
@@ -89,7 +90,7 @@ class SlowRun:
     (the formulas, with evolve's write_best) after the third generation."""
 
     def __init__(self, out: Path, generations: int = 40):
-        from nervo.sim.evolve_run import write_best
+        from nervo.sim.evaluator.evolve_run import write_best
 
         man = load_manifest(BODY)
         preset = presets.DEFAULT.with_(population=12, height=4)
@@ -128,7 +129,7 @@ class SlowRun:
 def prepare_robot(vr) -> None:
     """The servo map and a gait, as nervo servo-map set and nervo upload store them; not
     started: the page's START button does that."""
-    from nervo.sim.demo_gait import demo_gait
+    from nervo.sim.robot.demo_gait import demo_gait
 
     ser = link.open_serial(vr.link_path)
     try:
@@ -150,7 +151,7 @@ def attr(drv, id_: str, name: str) -> str:
 
 def test_the_page_follows_a_run_and_a_robot_and_its_stop_button_stops_the_robot(
         browser, firmware, tmp_path):
-    from nervo.sim.virtual_robot import VirtualRobot
+    from nervo.sim.robot.virtual_robot import VirtualRobot
 
     runs = tmp_path / "runs"
     out = runs / "quad_toy"

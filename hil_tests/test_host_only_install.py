@@ -60,8 +60,8 @@ def test_the_blocker_blocks(host_env):
 
 
 def test_every_nervo_host_module_imports_without_mujoco(host_env):
-    names = sorted(f"nervo.host.{p.stem}" for p in (ROOT / "host").glob("*.py")
-                   if p.stem != "__init__")
+    names = sorted(".".join(("nervo", *p.relative_to(ROOT).with_suffix("").parts))
+                   .removesuffix(".__init__") for p in (ROOT / "host").rglob("*.py"))
     assert len(names) > 30
     r = run_py(host_env, textwrap.dedent(f"""
         import importlib, sys
@@ -96,9 +96,9 @@ def test_simulator_commands_say_what_to_install(host_env):
 
 
 def test_upload_from_a_host_only_install_to_the_virtual_robot(host_env, firmware, tmp_path):
-    from nervo.host.gait_image import GaitImage
-    from nervo.sim.demo_gait import demo_gait
-    from nervo.sim.virtual_robot import VirtualRobot
+    from nervo.host.gait.gait_image import GaitImage
+    from nervo.sim.robot.demo_gait import demo_gait
+    from nervo.sim.robot.virtual_robot import VirtualRobot
 
     body = "luxo2"
     gait = tmp_path / "gait.bin"

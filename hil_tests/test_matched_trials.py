@@ -1,4 +1,4 @@
-"""The firmware under the evaluator's randomized trials, trial for trial (sim/matched_trial.py):
+"""The firmware under the evaluator's randomized trials, trial for trial (sim/robot/matched_trial.py):
 trial k's masses, friction, servo gains, bus latency, sensor noise and gear play on both sides,
 compared as distributions, never as one chaotic trajectory."""
 from __future__ import annotations
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 pytest.importorskip("mujoco")
-from nervo.sim.dxl_servo import PlantState  # noqa: E402
-from nervo.sim.matched_trial import MatchedTrial, compare_matched_trials  # noqa: E402
-from nervo.sim.servo_eval import Randomization, ServoPopulationEvaluator  # noqa: E402
+from nervo.sim.bus.dxl_servo import PlantState  # noqa: E402
+from nervo.sim.robot.matched_trial import MatchedTrial, compare_matched_trials  # noqa: E402
+from nervo.sim.evaluator.servo_eval import Randomization, ServoPopulationEvaluator  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 QUAD_GAIT = ROOT / "docs" / "results" / "quadruped_xl330" / "best.gait"
@@ -25,7 +25,7 @@ def _trial(k=1, seconds=1.0):
 
 
 def test_the_trials_masses_friction_and_gains_reach_the_world():
-    from nervo.sim.robot_world import load_world_body
+    from nervo.sim.robot.robot_world import load_world_body
 
     ev, params, trial = _trial(k=2)
     body, _ = load_world_body("quadruped_xl330", timestep_s=trial.timestep_s)
@@ -62,7 +62,7 @@ class _World:
 
 
 def test_a_servo_reports_its_state_latency_ticks_late_with_the_trials_noise():
-    from nervo.sim.matched_trial import TrialPlant
+    from nervo.sim.robot.matched_trial import TrialPlant
 
     _, params, trial = _trial(k=1)          # latency 2 ticks for this seed
     world = _World()
@@ -87,7 +87,7 @@ def test_a_servo_reports_its_state_latency_ticks_late_with_the_trials_noise():
 
 
 def test_the_motor_goal_trails_the_written_goal_through_the_play():
-    from nervo.sim.matched_trial import TrialPlant
+    from nervo.sim.robot.matched_trial import TrialPlant
 
     _, params, trial = _trial(k=0)
     world = _World()

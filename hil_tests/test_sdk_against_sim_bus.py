@@ -13,8 +13,8 @@ import time
 
 import pytest
 
-from nervo.host import servo_tools
-from nervo.host.manifest import BODIES_DIR, load_manifest
+from nervo.host.servo import servo_tools
+from nervo.host.bodies.manifest import BODIES_DIR, load_manifest
 
 N = 12
 # Reply timeouts budget this much "USB latency" (dynamixel_sdk's formula: 2 x latency + 2 ms):

@@ -12,7 +12,7 @@ import logging
 
 import pytest
 
-from nervo.host import control_table as ct
+from nervo.host.servo import control_table as ct
 
 # Reply timeouts budget this much "USB latency" (2 x latency + 2 ms a reply): the sim-bus
 # shares two cores with other work, and a 100 ms deadline is missed now and then.

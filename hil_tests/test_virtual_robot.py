@@ -1,4 +1,4 @@
-"""The posix firmware on the virtual robot (sim/virtual_robot.py): simulated DYNAMIXEL servos whose
+"""The posix firmware on the virtual robot (sim/robot/virtual_robot.py): simulated DYNAMIXEL servos whose
 joints live in MuJoCo, the firmware's clock in lockstep with the simulation, its host link on a
 pty that the host tools open as a board's port.
 
@@ -13,14 +13,14 @@ from pathlib import Path
 
 import pytest
 
-from nervo.host import link
+from nervo.host.robot import link
 from nervo.cli import main
-from nervo.host.servo_map import from_manifest
-from nervo.host.servo_map import load_body as load_map_body
+from nervo.host.servo.servo_map import from_manifest
+from nervo.host.servo.servo_map import load_body as load_map_body
 
 pytest.importorskip("mujoco")
-from nervo.sim.dxl_bus import sync_writes_in_log  # noqa: E402
-from nervo.sim.demo_gait import demo_gait  # noqa: E402
+from nervo.sim.bus.dxl_bus import sync_writes_in_log  # noqa: E402
+from nervo.sim.robot.demo_gait import demo_gait  # noqa: E402
 
 RUNNING, STOPPED = 2, 3
 STOP_NONE, STOP_SERVO_ALERT, STOP_BUS_SILENT = 0, 3, 4
@@ -32,7 +32,7 @@ class Host:
     """A virtual robot on a thread (as fast as it goes) and a LinkClient on its pty."""
 
     def __init__(self, body: str, tmp: Path, firmware: Path) -> None:
-        from nervo.sim.virtual_robot import VirtualRobot
+        from nervo.sim.robot.virtual_robot import VirtualRobot
 
         self.body = body
         self.tmp = tmp
@@ -181,7 +181,7 @@ def ensure_running(h: Host) -> None:
 def fresh_telemetry(h: Host, period_ms: int = 20) -> list[dict]:
     """Records from a stream turned on now: the firmware sends a pending stop record first,
     then samples of the present state (none queued from earlier: the stream was off)."""
-    from nervo.host.telemetry import parse_telemetry
+    from nervo.host.robot.telemetry import parse_telemetry
 
     h.client.telemetry.clear()
     h.client.set_telemetry(period_ms)
@@ -374,7 +374,7 @@ def test_an_evolved_gait_walks_through_the_firmware_as_far_as_replay_says(firmwa
     virtual robot, runs 10 s of simulated time, and --compare puts `nervo replay` of the same
     image and the randomized spread beside it. Both count from the first tick (the firmware
     arms the servos where the held body stands, then soft-starts; replay models that:
-    sim/servo_eval.py) and measure the centre of mass. How close the two walk is a statistic
+    sim/evaluator/servo_eval.py) and measure the centre of mass. How close the two walk is a statistic
     over matched randomized trials (hil_tests/test_matched_trials.py), never this one
     trajectory; what this test holds is the run, the figures --compare reports, and that two
     runs walk the same to the micrometre."""
@@ -426,7 +426,7 @@ def test_a_gait_that_reads_the_servo_loads_runs_and_one_that_reads_the_imu_is_re
     evolves them) whose extensors are fed by their joint's load runs through START on the
     posix firmware, where it used to be refused (the board built 2 J terminals only). A gait
     that also reads the IMU's 4 terminals is still refused at START, saying what is read."""
-    from nervo.host.gait_image import GaitImage
+    from nervo.host.gait.gait_image import GaitImage
 
     man, _ = load_map_body("quadruped_xl330")
     nj = man.n_joints
@@ -469,7 +469,7 @@ def _biped_imu_gait(path: Path) -> Path:
     """A biped_xl330 gait of 2 J + 4 terminals (`nervo evolve-servo --imu` without --loads):
     each extensor fed by one of the IMU's pitch, roll, pitch rate, roll rate (terminals
     2J..2J+3) * 0.5, small joint gains so the biped stands and sways instead of falling."""
-    from nervo.host.gait_image import GaitImage
+    from nervo.host.gait.gait_image import GaitImage
 
     man, _ = load_map_body("biped_xl330")
     nj = man.n_joints
@@ -495,8 +495,8 @@ def test_a_biped_gait_that_reads_the_imu_runs_on_the_simulated_imu(firmware, tmp
     is within 5 % of `nervo replay` (whose terminals come from OnboardTerminals too) and not
     what the firmware does when its IMU reads zeros; an IMU that stops answering stops the
     loop with reason 6; the quadruped (no IMU) refuses the gait at START, saying why."""
-    from nervo.sim.virtual_robot import VirtualRobot
-    from nervo.sim.robot_drive import drive
+    from nervo.sim.robot.virtual_robot import VirtualRobot
+    from nervo.sim.robot.robot_drive import drive
 
     gait = _biped_imu_gait(tmp_path / "imu.gait")
     capsys.readouterr()
@@ -550,7 +550,7 @@ def test_a_biped_gait_that_reads_the_imu_runs_on_the_simulated_imu(firmware, tmp
     # the quadruped has no IMU (the virtual robot answers `imu <seq> none`): refused
     man, _ = load_map_body("quadruped_xl330")
     nj = man.n_joints
-    from nervo.host.gait_image import GaitImage
+    from nervo.host.gait.gait_image import GaitImage
 
     n = 2 * nj
     img = GaitImage(body_name=man.name, servo_ids=list(man.servo_ids), n_terminals=2 * nj + 4,
@@ -629,7 +629,7 @@ def _wild_gait(body: str, *, limit_rad: float = 3.0, gain: float = 50.0) -> byte
     into +-3 rad, far outside the manifest's limits. Only the servo map's tick limits, which
     the firmware checks against the servo model and the gait and the host against the
     manifest, keep the goals inside the body's range."""
-    from nervo.host.gait_image import GaitImage
+    from nervo.host.gait.gait_image import GaitImage
 
     g = GaitImage.from_bytes(demo_gait(body))
     nj = g.n_joints
@@ -649,7 +649,7 @@ def test_bug_a_hand_widened_servo_map_drove_a_joint_past_the_manifest(firmware, 
     limits (naming the joint), and no goal on the bus leaves the manifest's limits."""
     import struct
 
-    from nervo.host.servo_map import ServoMap
+    from nervo.host.servo.servo_map import ServoMap
 
     body = "quadruped_xl330"
     h = Host(body, tmp_path, firmware)

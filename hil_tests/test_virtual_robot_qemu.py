@@ -1,4 +1,4 @@
-"""The Cortex-M4 image under QEMU on the virtual robot (sim/virtual_robot_qemu.py): its clock in
+"""The Cortex-M4 image under QEMU on the virtual robot (sim/robot/virtual_robot_qemu.py): its clock in
 lockstep with the simulation over UART3, its servo bus on UART2 to the simulated servos, its
 host link on QEMU's pty. INFO, a servo map and a gait over the link, START, then 1.5 s of
 simulated time; every assertion is about simulated time or what the firmware and the bus log
@@ -12,13 +12,13 @@ from pathlib import Path
 
 import pytest
 
-from nervo.host import link
-from nervo.host.servo_map import from_manifest
-from nervo.host.servo_map import load_body as load_map_body
+from nervo.host.robot import link
+from nervo.host.servo.servo_map import from_manifest
+from nervo.host.servo.servo_map import load_body as load_map_body
 
 pytest.importorskip("mujoco")
-from nervo.sim.dxl_bus import sync_writes_in_log  # noqa: E402
-from nervo.sim.demo_gait import demo_gait  # noqa: E402
+from nervo.sim.bus.dxl_bus import sync_writes_in_log  # noqa: E402
+from nervo.sim.robot.demo_gait import demo_gait  # noqa: E402
 
 RUNNING = 2
 STOP_NONE = 0
@@ -31,7 +31,7 @@ BODY = "quadruped_xl330"
 @pytest.fixture(scope="module")
 def elf():
     from nervo.host.errors import NervoError
-    from nervo.sim.virtual_robot_qemu import find_qemu_firmware
+    from nervo.sim.robot.virtual_robot_qemu import find_qemu_firmware
 
     if shutil.which("arm-none-eabi-gcc") is None:
         pytest.skip("needs arm-none-eabi-gcc (apt-get install gcc-arm-none-eabi "
@@ -43,7 +43,7 @@ def elf():
 
 
 def test_qemu_firmware_runs_a_gait_in_lockstep(elf, tmp_path):
-    from nervo.sim.virtual_robot_qemu import QemuVirtualRobot
+    from nervo.sim.robot.virtual_robot_qemu import QemuVirtualRobot
 
     log_path = tmp_path / "bus.jsonl"
     log = open(log_path, "w")

@@ -152,13 +152,13 @@ def budget(instructions_per_tick: float | None, clock_hz: float, rate_hz: float)
 
 def bench_gait_bytes(gait_path, height: int, seed: int, step_us: int) -> tuple[bytes, dict]:
     """Image bytes (from the file, checked, or the default generated gait) and a description."""
-    from nervo.host.gait_image import read_checked_image
+    from nervo.host.gait.gait_image import read_checked_image
 
     if gait_path is not None:
         data, image = read_checked_image(gait_path)
         source = str(gait_path)
     else:
-        from nervo.host.bench_gait import bench_gait
+        from nervo.host.gait.bench_gait import bench_gait
 
         image, _ = bench_gait(height=height, seed=seed, step_us=step_us)
         data = image.to_bytes()
@@ -172,7 +172,7 @@ def bench_gait_bytes(gait_path, height: int, seed: int, step_us: int) -> tuple[b
 def run_bench(*, target: str = "cortex-m4", gait=None, height: int = 10, seed: int = 0,
               ticks: int = 200, rate_hz: float = DEFAULT_RATE_HZ, board: str = DEFAULT_BOARD,
               clock_hz: float | None = None, opt: str = "O2", build_dir=None) -> dict:
-    from nervo.host.gait_header import header_text
+    from nervo.host.gait.gait_header import header_text
 
     if not BENCH_SRC.is_file():
         raise BenchError(f"{BENCH_SRC} not found: nervo bench firmware runs from a source checkout")

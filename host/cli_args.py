@@ -20,7 +20,7 @@ import re
 import sys
 from pathlib import Path
 
-from nervo.host.robot_port import DEFAULT_BAUD
+from nervo.host.robot.robot_port import DEFAULT_BAUD
 
 ArgumentTypeError = argparse.ArgumentTypeError
 

@@ -15,7 +15,7 @@ heldout_*.json (nervo evaluate-servo's held-out trials, where the run has them) 
 GIF in the directory. Files are read as the run writes them: the engine appends whole lines to
 log.jsonl and replaces the others atomically, so a read never sees half a file.
 
-Robot: one LinkClient (nervo.host.link) on the port, as `nervo robot` opens it
+Robot: one LinkClient (nervo.host.robot.link) on the port, as `nervo robot` opens it
 (robot_port.connect). A thread streams TELEMETRY (nervo robot telemetry's records, parsed by
 telemetry.parse_telemetry) and asks STATUS twice a second; START, STOP and ESTOP from the
 page's buttons go over the same client under the same lock, so requests and the stream never
@@ -33,9 +33,9 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import parse_qs, urlparse
 
-from nervo.host import evolution
+from nervo.host.cognitive import evolution
 from nervo.host.errors import DeviceError, InputError, UsageError
-from nervo.host.telemetry import parse_telemetry, state_name
+from nervo.host.robot.telemetry import parse_telemetry, state_name
 
 STATIC = Path(__file__).resolve().parent / "dashboard_static"
 HOST = "127.0.0.1"
@@ -162,7 +162,7 @@ class RobotSession:
     connect: a callable returning a robot_port.Robot (robot_port.connect by default)."""
 
     def __init__(self, port: str, baud: int, *, connect=None, period_ms: int = TELEMETRY_PERIOD_MS):
-        from nervo.host import robot_port
+        from nervo.host.robot import robot_port
 
         self.port = port
         self.baud = baud
@@ -186,7 +186,7 @@ class RobotSession:
 
     # -- connection
     def open(self) -> None:
-        from nervo.host import robot_port
+        from nervo.host.robot import robot_port
 
         self.robot = self._connect()
         self.info = robot_port.info_dict(self.robot.info)
@@ -198,7 +198,7 @@ class RobotSession:
         self._thread.start()
 
     def close(self) -> None:
-        from nervo.host import link
+        from nervo.host.robot import link
 
         self._stop.set()
         if self._thread is not None:
@@ -231,7 +231,7 @@ class RobotSession:
                     self.stops.append(rec)
 
     def _poll_status(self) -> None:
-        from nervo.host import robot_port
+        from nervo.host.robot import robot_port
         st = self.robot.client.status()
         self.status = {
             "run_state": state_name(st.run_state),
@@ -241,7 +241,7 @@ class RobotSession:
             "wall_s": time.time()}
 
     def _loop(self) -> None:
-        from nervo.host import link
+        from nervo.host.robot import link
 
         next_status = 0.0
         while not self._stop.is_set():
@@ -267,7 +267,7 @@ class RobotSession:
     # -- commands
     def command(self, name: str) -> dict:
         """START, STOP or ESTOP; the state after it (INFO), or the firmware's refusal."""
-        from nervo.host import link, robot_port
+        from nervo.host.robot import link, robot_port
 
         methods = {"start": "start", "stop": "stop", "estop": "estop"}
         if name not in methods:
@@ -304,7 +304,7 @@ def joint_names_for(body: str | None, n_joints: int) -> list[str]:
     """The manifest's joint names of the robot's body, else "joint 0", "joint 1", ..."""
     if body:
         try:
-            from nervo.host.manifest import load_manifest
+            from nervo.host.bodies.manifest import load_manifest
 
             names = list(load_manifest(body).joint_names)
             if len(names) == n_joints:
@@ -451,7 +451,7 @@ def cmd_dashboard(args) -> int:
                        f"to, e.g. nervo evolve ... --out runs/NAME, then nervo dashboard runs)")
     robot = None
     if args.robot_port is not None:
-        from nervo.host import link, robot_port
+        from nervo.host.robot import link, robot_port
 
         robot = RobotSession(args.robot_port, args.baud)
         try:
@@ -486,7 +486,7 @@ def cmd_dashboard(args) -> int:
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host import robot_port
+    from nervo.host.robot import robot_port
     from nervo.host.cli_args import int_range, positive_int
 
     p = subparsers.add_parser(

@@ -31,27 +31,27 @@ BENCH = "bench"
 # (module, the simulator's?, its command names and their one-line help when the simulator is
 # missing), in the order `nervo --help` lists them. Add a sub-command by adding its module here.
 COMMANDS: list[tuple[str, bool, dict[str, str]]] = [
-    ("nervo.host.gp_cli", False, {}),
-    ("nervo.host.genome_cli", False, {}),
-    ("nervo.host.compile_cli", False, {}),
-    ("nervo.host.cpg_tool", False, {}),
-    ("nervo.host.bodies_cli", False, {}),
-    ("nervo.host.export_cli", False, {}),
+    ("nervo.host.cognitive.gp_cli", False, {}),
+    ("nervo.host.cognitive.genome_cli", False, {}),
+    ("nervo.host.gait.compile_cli", False, {}),
+    ("nervo.host.gait.cpg_tool", False, {}),
+    ("nervo.host.bodies.bodies_cli", False, {}),
+    ("nervo.host.gait.export_cli", False, {}),
     (BENCH, False, {}),                            # `nervo bench`: BENCHMARKS below
-    ("nervo.host.upload", False, {}),
-    ("nervo.host.flash", False, {}),
-    ("nervo.host.robot_cli", False, {}),
-    ("nervo.host.servo_map_cli", False, {}),
-    ("nervo.sim.sim_bus_cli", True, {"sim-bus": "run a body's simulated DYNAMIXEL servos on a pty"}),
-    ("nervo.host.servo_cli", False, {}),
-    ("nervo.sim.evolve_cli", True, {"evolve": "evolve a gait for a body in MuJoCo"}),
-    ("nervo.sim.replay_cli", True, {"replay": "re-run a gait image in MuJoCo"}),
-    ("nervo.sim.virtual_robot_cli", True,
+    ("nervo.host.robot.upload", False, {}),
+    ("nervo.host.robot.flash", False, {}),
+    ("nervo.host.robot.robot_cli", False, {}),
+    ("nervo.host.servo.servo_map_cli", False, {}),
+    ("nervo.sim.bus.sim_bus_cli", True, {"sim-bus": "run a body's simulated DYNAMIXEL servos on a pty"}),
+    ("nervo.host.servo.servo_cli", False, {}),
+    ("nervo.sim.evaluator.evolve_cli", True, {"evolve": "evolve a gait for a body in MuJoCo"}),
+    ("nervo.sim.evaluator.replay_cli", True, {"replay": "re-run a gait image in MuJoCo"}),
+    ("nervo.sim.robot.virtual_robot_cli", True,
      {"virtual-robot": "run the firmware on simulated servos in MuJoCo"}),
-    ("nervo.sim.servo_eval_cli", True, {"evolve-servo": "evolve a gait for a servo body"}),
-    ("nervo.sim.evaluate_cli", True, {"evaluate": "held-out perturbed trials of a gait",
+    ("nervo.sim.evaluator.servo_eval_cli", True, {"evolve-servo": "evolve a gait for a servo body"}),
+    ("nervo.sim.evaluator.evaluate_cli", True, {"evaluate": "held-out perturbed trials of a gait",
                                       "evaluate-servo": "the older name of `nervo evaluate`"}),
-    ("nervo.sim.results_cli", True, {"results": "write docs/results.md's held-out table"}),
+    ("nervo.sim.evaluator.results_cli", True, {"results": "write docs/results.md's held-out table"}),
     ("nervo.host.dashboard", False, {}),
 ]
 
@@ -59,10 +59,10 @@ COMMANDS: list[tuple[str, bool, dict[str, str]]] = [
 # Benchmarks print figures; tests never assert on their speed.
 BENCHMARKS: list[tuple[str, bool, dict[str, str]]] = [
     ("nervo.host.bench_firmware", False, {}),
-    ("nervo.host.bench_tick", False, {}),
-    ("nervo.host.bench_cognitive", False, {}),
-    ("nervo.sim.bench_eval", True, {"eval": "population evaluation in MuJoCo"}),
-    ("nervo.sim.bench_bus", True, {"bus": "the simulated bus with the posix firmware"}),
+    ("nervo.host.gait.bench_tick", False, {}),
+    ("nervo.host.cognitive.bench_cognitive", False, {}),
+    ("nervo.sim.evaluator.bench_eval", True, {"eval": "population evaluation in MuJoCo"}),
+    ("nervo.sim.bus.bench_bus", True, {"bus": "the simulated bus with the posix firmware"}),
 ]
 
 

@@ -11,8 +11,9 @@ import time
 
 import numpy as np
 
-from nervo.host import fixed, gp_tree
-from nervo.host.genome import GenomeSpec
+from nervo.host import fixed
+from nervo.host.cognitive import gp_tree
+from nervo.host.cognitive.genome import GenomeSpec
 
 
 def target_feed(terms: np.ndarray) -> np.ndarray:

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Write firmware/app/nv_dxl_models.h from host/data/dxl_models.json (docs/servo_map.md "The
+"""Write firmware/app/nv_dxl_models.h from host/servo/data/dxl_models.json (docs/servo_map.md "The
 DYNAMIXEL table").
 
 The header is committed, so the firmware builds without Python (PlatformIO, arduino-cli);
@@ -9,7 +9,7 @@ The header is committed, so the firmware builds without Python (PlatformIO, ardu
   gen_dxl_header.py --out firmware/app/nv_dxl_models.h
   gen_dxl_header.py --out build/dxl/nv_dxl_models.h --check firmware/app/nv_dxl_models.h
 
-The constants come from nervo.host.dxl_data, the derivation the host and the simulator use, so
+The constants come from nervo.host.servo.dxl_data, the derivation the host and the simulator use, so
 the firmware's conversions equal theirs bit for bit.
 """
 from __future__ import annotations
@@ -18,7 +18,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from nervo.host import dxl_data
+from nervo.host.servo import dxl_data
 
 HEADER_PATH = "firmware/app/nv_dxl_models.h"
 
@@ -30,7 +30,7 @@ def _c_bool(b: bool) -> str:
 def render() -> str:
     """The header's text."""
     lines = [
-        "/* nv_dxl_models.h - GENERATED from host/data/dxl_models.json by tools/gen_dxl_header.py:",
+        "/* nv_dxl_models.h - GENERATED from host/servo/data/dxl_models.json by tools/gen_dxl_header.py:",
         " * do not edit. Change the table and run `make dxl-header` (docs/servo_map.md \"The DYNAMIXEL",
         " * table\"); `make test` fails while this file and the table disagree.",
         " *",
@@ -86,11 +86,11 @@ def main(argv=None) -> int:
         committed = Path(args.check)
         old = committed.read_text(encoding="utf-8") if committed.is_file() else None
         if old != text:
-            what = "is missing" if old is None else "differs from host/data/dxl_models.json"
+            what = "is missing" if old is None else "differs from host/servo/data/dxl_models.json"
             print(f"error: {committed} {what} (regenerated: {out}); run make dxl-header and "
                   f"commit the header", file=sys.stderr)
             return 1
-        print(f"{committed}: matches host/data/dxl_models.json")
+        print(f"{committed}: matches host/servo/data/dxl_models.json")
     return 0
 
 

@@ -120,7 +120,7 @@ nv_link_err_t nv_app_start(nv_app_t *a, const char **text)
         *text = a->text;
         return NV_LINK_E_STATE;
     }
-    /* The onboard set (docs/firmware.md "Onboard terminal set", host/servo_manifest.py
+    /* The onboard set (docs/firmware.md "Onboard terminal set", host/bodies/servo_manifest.py
      * onboard_terminal_names): 2J terminals (angles, velocities), 3J (and loads), then the
      * IMU's 4 after them: 2J + 4 or 3J + 4, on a board with an IMU. Any other count is a set
      * the board does not build, and reading it would feed the gait the wrong sensor. With 4
@@ -374,7 +374,7 @@ static void control_tick(nv_app_t *a)
         if (done) a->state = NV_RUN_RUNNING;   /* the oscillators start at the next tick */
     } else {
         /* onboard terminals: angles 0..J-1, velocities J..2J-1, loads 2J..3J-1 (N m, from
-         * Present Current/Load; docs/firmware.md, sim/onboard_terminals.py). A gait of 2J
+         * Present Current/Load; docs/firmware.md, sim/world/onboard_terminals.py). A gait of 2J
          * terminals never reads the loads; building them anyway keeps the tick's time the
          * same for every gait. */
         for (uint8_t j = 0; j < n_j; j++) {
@@ -383,7 +383,7 @@ static void control_tick(nv_app_t *a)
             a->terminals[2u * n_j + j] = nv_servo_load_to_nm(&a->map.joint[j], a->load_raw[j]);
         }
         /* then the IMU's pitch, roll, pitch rate, roll rate at 2J or 3J (over the loads when
-         * the gait has none), in rad and rad/s as sim/onboard_terminals.py converts them */
+         * the gait has none), in rad and rad/s as sim/world/onboard_terminals.py converts them */
         if (a->imu_used)
             for (uint8_t k = 0; k < NV_APP_IMU_TERMINALS; k++)
                 a->terminals[a->imu_base + k] = nv_imu_deg16_to_q16(a->imu_deg16[k]);

@@ -1,4 +1,4 @@
-/* nv_dxl_models.h - GENERATED from host/data/dxl_models.json by tools/gen_dxl_header.py:
+/* nv_dxl_models.h - GENERATED from host/servo/data/dxl_models.json by tools/gen_dxl_header.py:
  * do not edit. Change the table and run `make dxl-header` (docs/servo_map.md "The DYNAMIXEL
  * table"); `make test` fails while this file and the table disagree.
  *

@@ -7,7 +7,7 @@
 #include "nv_link.h"
 
 /* The models, their control-table addresses, units and Q0.32 constants: nv_dxl_models.h,
- * generated from host/data/dxl_models.json (the ROBOTIS e-manual's control tables and
+ * generated from host/servo/data/dxl_models.json (the ROBOTIS e-manual's control tables and
  * specification figures), the table the host tools and the simulator read, so the simulator's
  * terminals equal these bit for bit (tests/sim/test_onboard_terminals.py). The X series read
  * one block, Present Current/Load .. Present Position (126..135); the AX-12A's Present Speed

@@ -113,7 +113,7 @@ q16_t nv_servo_velocity_to_rad_s(const nv_servo_joint_t *j, int32_t raw);
 q16_t nv_servo_load_to_nm(const nv_servo_joint_t *j, int32_t load_raw);
 /* The IMU terminals (hal_imu_read: BNO055 Euler angles and gyro rates, 16 LSB per degree or
  * degree per second) in Q16 rad and rad/s: sat((raw * NV_IMU_DEG16_Q32 + 2^15) >> 16), the
- * arithmetic of sim/onboard_terminals.py (DEG16_Q32), bit for bit. */
+ * arithmetic of sim/world/onboard_terminals.py (DEG16_Q32), bit for bit. */
 #define NV_IMU_DEG16_Q32 4685083   /* round(pi / 180 / 16 * 2^32) */
 q16_t nv_imu_deg16_to_q16(int32_t raw_deg16);
 /* Position, velocity and load of one servo from its present block (little-endian, signed as

@@ -1,7 +1,7 @@
 /* nv_gait.h - the gait image: one versioned, CRC-32-protected, little-endian binary holding a
  * whole controller (body signature, Matsuoka parameters, joint map, constants, feed programs).
  * Layout, byte by byte, with a hex example: docs/gait_image.md. The Python writer/reader is
- * nervo.host.gait_image; both refuse the same images with the same texts.
+ * nervo.host.gait.gait_image; both refuse the same images with the same texts.
  *
  * Checks, in this order (the first failure is reported):
  *   1. length: at least NV_GAIT_MIN_BYTES                        NV_GAIT_ERR_SHORT

@@ -1,5 +1,5 @@
 /* nv_link.h - the host link: framed, CRC'd, versioned messages over the board's USB serial.
- * docs/host_link.md has every byte; nervo.host.link (host/link.py) is the same codec in Python.
+ * docs/host_link.md has every byte; nervo.host.robot.link (host/robot/link.py) is the same codec in Python.
  *
  * A frame, before framing (all integers little-endian):
  *   off size field

@@ -59,7 +59,7 @@ bool hal_imu_present(void);
 /* One reading, in BNO055 units (datasheet tables 3-22 and 3-29: 16 LSB per unit):
  *   out_deg16[0] pitch, [1] roll       Euler angles, 1/16 degree
  *   out_deg16[2] pitch rate, [3] roll rate   gyro, 1/16 degree per second
- * with the signs and axes of the simulator's IMU (sim/onboard_terminals.py: pitch about the
+ * with the signs and axes of the simulator's IMU (sim/world/onboard_terminals.py: pitch about the
  * body's y axis, roll about its x axis, rates from the gyro's y and x). Called once per control
  * tick after the servos are read; blocks at most 1 ms (a 12-byte I2C burst at 400 kHz takes
  * about 0.35 ms). Returns false when there is no IMU or this read failed (bus error, no

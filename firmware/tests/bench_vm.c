@@ -17,7 +17,7 @@
  *     u32 count, then count times (u16 length, bytes), little-endian. The programs of
  *     `nervo bench eval`'s random population can be written with
  *       .venv/bin/python -c "import struct,sys; from nervo import _nvcore; \
- *       from nervo.sim.bench_eval import random_images as r; \
+ *       from nervo.sim.evaluator.bench_eval import random_images as r; \
  *       ps=[p for i in r(sys.argv[1],100,10,1)[0] for p in _nvcore.gait_decode(i)['programs']]; \
  *       nt=_nvcore.gait_decode(r(sys.argv[1],1,10,1)[0][0])['n_terminals']; \
  *       open(sys.argv[2],'wb').write(struct.pack('<II',nt,len(ps))+b''.join( \

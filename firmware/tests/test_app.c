@@ -576,7 +576,7 @@ static void test_conversions(void)
 }
 
 /* The load terminal (docs/firmware.md "Units"): load = sat((direction * raw * load_unit_q32 +
- * 2^15) >> 16) N m, with the same load units as sim/onboard_terminals.py. The expected values
+ * 2^15) >> 16) N m, with the same load units as sim/world/onboard_terminals.py. The expected values
  * are worked by hand from the datasheet figures in nv_servo_map.c. */
 static void test_load_conversion(void)
 {
@@ -1332,7 +1332,7 @@ static void test_a_gait_that_reads_the_loads_runs(void)
 }
 
 /* The IMU terminals (BNO055 units, 1/16 degree and degree/s) in Q16 rad: the values of
- * sim/onboard_terminals.py (raw * DEG16_Q32 + 2^15) >> 16, worked out by hand from
+ * sim/world/onboard_terminals.py (raw * DEG16_Q32 + 2^15) >> 16, worked out by hand from
  * DEG16_Q32 = round(pi / 180 / 16 * 2^32) = 4685083. */
 static void test_imu_conversion(void)
 {

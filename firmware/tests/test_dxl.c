@@ -343,7 +343,7 @@ typedef struct fake_bus {
     int corrupt_next;      /* flip a bit in the next reply byte k (1-based); 0 = off */
     int writes;
     uint8_t last_inst;
-    /* Wire mode (baud != 0): the line of the posix port in lockstep (sim/dxl_bus.py), whose
+    /* Wire mode (baud != 0): the line of the posix port in lockstep (sim/bus/dxl_bus.py), whose
      * write returns at once. The master's bytes go out one after another from when the line
      * is free, the servos answer return_delay_us after the request's last byte, and a reply
      * byte can be read only once its stop bit has arrived. An empty read waits one bus poll

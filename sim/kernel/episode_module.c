@@ -7,7 +7,7 @@
  * description; run(until) advances every running simulation to tick `until` through
  * mjb_apply, so each of the batch's threads runs whole stretches of its simulations' episodes
  * with the GIL released, and returns how many still run. The results go straight into the
- * numpy arrays given in cfg. sim/episode_kernel.py is the only caller.
+ * numpy arrays given in cfg. sim/evaluator/episode_kernel.py is the only caller.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -528,7 +528,7 @@ static PyMethodDef kernel_methods[] = {
      "expand(name) -> (memoryview, size, elemsize): mjb_expand, nsim x size elements."},
     {"set_const", (PyCFunction)kernel_set_const, METH_NOARGS, "set_const(): mjb_setConst."},
     {"start", (PyCFunction)kernel_start, METH_VARARGS,
-     "start(images, cfg): one controller per simulation and the run (sim/episode_kernel.py)."},
+     "start(images, cfg): one controller per simulation and the run (sim/evaluator/episode_kernel.py)."},
     {"run", (PyCFunction)kernel_run, METH_VARARGS,
      "run(until) -> n running: advance every running simulation to tick until."},
     {NULL, NULL, 0, NULL},
@@ -552,7 +552,7 @@ static PyTypeObject kernel_type = {
     .tp_new = kernel_new,
 };
 
-/* ---- module-level helpers: the noise, for sim/counter_rng.py's test ------------------- */
+/* ---- module-level helpers: the noise, for sim/world/counter_rng.py's test ------------------- */
 static PyObject *py_noise(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -578,7 +578,7 @@ static PyMethodDef module_methods[] = {
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "nervo._nvepisode",
-    "The evaluators' episode loop in C (sim/kernel/, sim/episode_kernel.py).", -1,
+    "The evaluators' episode loop in C (sim/kernel/, sim/evaluator/episode_kernel.py).", -1,
     module_methods, NULL, NULL, NULL, NULL,
 };
 

@@ -1,8 +1,8 @@
 /* nv_episode.c - the episode loop of both evaluators in C (nv_episode.h).
  *
  * Compiled with -ffp-contract=off: every floating-point expression below is the one numpy
- * evaluates in sim/batch_eval.py, sim/servo_eval.py, sim/terminals.py, sim/fall.py,
- * sim/servo_body.py and sim/onboard_terminals.py, in the same order, so the results are equal
+ * evaluates in sim/evaluator/batch_eval.py, sim/evaluator/servo_eval.py, sim/world/terminals.py, sim/world/fall.py,
+ * sim/world/servo_body.py and sim/world/onboard_terminals.py, in the same order, so the results are equal
  * bit for bit. The transcendental functions (the thesis body angles, the IMU's roll and pitch)
  * go through nv_ep_atan2 / nv_ep_asin, which episode_module.c points at numpy's own loops.
  */
@@ -56,7 +56,7 @@ double nv_ep_noise(uint64_t key, uint64_t trial, uint64_t tick, uint64_t lane)
 }
 
 /* ---- numpy's arithmetic ---------------------------------------------------------------- */
-/* sim/episode.py row_sum: a row's values added left to right */
+/* sim/evaluator/episode.py row_sum: a row's values added left to right */
 static double row_sum(const double *a, int n)
 {
     double r = a[0];
@@ -90,7 +90,7 @@ static q16_t to_q16(double x)
 /* numpy's astype(int64) of a rounded finite value */
 static int64_t rint_i64(double x) { return (int64_t)rint(x); }
 
-/* ---- the stops (sim/episode.py, sim/fall.py) ------------------------------------------ */
+/* ---- the stops (sim/evaluator/episode.py, sim/world/fall.py) ------------------------------------------ */
 static void stages_vel(const mjModel *m, mjData *d)
 {
     mj_fwdPosition(m, d);
@@ -165,7 +165,7 @@ static int physics(const nv_ep_cfg_t *c, nv_ep_sim_t *sim, const nv_ep_out_t *ou
     return 1;
 }
 
-/* ---- the thesis loop (sim/batch_eval.py) ---------------------------------------------- */
+/* ---- the thesis loop (sim/evaluator/batch_eval.py) ---------------------------------------------- */
 static void thesis_terminals(const nv_ep_cfg_t *c, const mjtNum *sd, q16_t *tq)
 {
     for (int i = 0; i < c->nt; i++) {
@@ -195,7 +195,7 @@ static void thesis_start(const nv_ep_cfg_t *c, nv_ep_sim_t *sim, int s, const mj
             d->ctrl[j] = q;
         }
     }
-    if (c->start_qvel != NULL)   /* a perturbed trial's start velocities (sim/batch_eval.py) */
+    if (c->start_qvel != NULL)   /* a perturbed trial's start velocities (sim/evaluator/batch_eval.py) */
         for (int j = 0; j < c->nj; j++) d->qvel[c->jd_adr[j]] = c->start_qvel[s * c->nj + j];
     stages_vel(m, d);
     for (int j = 0; j < c->nj; j++) sim->prev_ctrl[j] = d->ctrl[j];
@@ -234,7 +234,7 @@ static void thesis_ticks(const nv_ep_cfg_t *c, nv_ep_sim_t *sim, const nv_ep_out
     }
 }
 
-/* ---- the servo loop (sim/servo_eval.py) ------------------------------------------------ */
+/* ---- the servo loop (sim/evaluator/servo_eval.py) ------------------------------------------------ */
 /* OnboardTerminals.registers of this tick, with the trial's noise: position ticks,
  * velocity and load raw values (signed), the IMU's 4 values */
 static void servo_registers(const nv_ep_cfg_t *c, const nv_ep_sim_t *sim, int s,

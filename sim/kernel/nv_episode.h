@@ -1,18 +1,18 @@
 /* nv_episode.h - whole evaluation episodes in C: sensors -> terminals -> nv_ctrl_tick ->
  * actuators -> physics -> falls, divergence and fitness accumulators, for every simulation of
- * an mjBatch, without returning to Python (sim/episode_kernel.py drives it; docs/simulation.md).
+ * an mjBatch, without returning to Python (sim/evaluator/episode_kernel.py drives it; docs/simulation.md).
  *
  * It is the C form of the two Python reference loops, step for step and operation for
  * operation, so that both give the same numbers bit for bit (tests/sim/test_episode_kernel.py):
- *   NV_EP_THESIS  sim/batch_eval.py PopulationEvaluator.run_images: a tick on every physics
- *                 step, the thesis terminals from MuJoCo sensors (sim/terminals.py), the joint
+ *   NV_EP_THESIS  sim/evaluator/batch_eval.py PopulationEvaluator.run_images: a tick on every physics
+ *                 step, the thesis terminals from MuJoCo sensors (sim/world/terminals.py), the joint
  *                 targets straight into the position actuators;
- *   NV_EP_SERVO   sim/servo_eval.py ServoPopulationEvaluator.run_images: a tick every nstep
+ *   NV_EP_SERVO   sim/evaluator/servo_eval.py ServoPopulationEvaluator.run_images: a tick every nstep
  *                 physics steps, servo registers with noise and quantisation
- *                 (sim/onboard_terminals.py), the bus latency, the firmware's conversions
+ *                 (sim/world/onboard_terminals.py), the bus latency, the firmware's conversions
  *                 (firmware/app/nv_servo_map.c, compiled in), soft start, clamps and goal rate
  *                 limit, the backlash play operator.
- * Stops (sim/episode.py): a fall ends a simulation at the state where it is seen; a diverged
+ * Stops (sim/evaluator/episode.py): a fall ends a simulation at the state where it is seen; a diverged
  * one (MuJoCo raised, or its bad qpos/qvel/qacc warning count rose) at its last good state.
  *
  * Everything here is per simulation: one simulation's results depend on its own gait, trial
@@ -29,7 +29,7 @@
 #include "nv_servo_map.h"
 
 enum { NV_EP_THESIS = 0, NV_EP_SERVO = 1 };
-/* thesis terminal kinds (sim/terminals.py ThesisTerminals.values) */
+/* thesis terminal kinds (sim/world/terminals.py ThesisTerminals.values) */
 enum { NV_TERM_COPY = 0, NV_TERM_CONTACT = 1, NV_TERM_ANGLE = 2 };
 #define NV_EP_RING 4            /* BusDelay depth: latency 0..3 ticks */
 #define NV_EP_MAX_REGS (3 * NV_MAX_JOINTS + 4)
@@ -116,7 +116,7 @@ typedef double (*nv_ep_fn1_t)(double);
 extern nv_ep_fn2_t nv_ep_atan2;
 extern nv_ep_fn1_t nv_ep_asin;
 
-/* The counter-based noise (sim/counter_rng.py is its numpy twin, bit for bit). */
+/* The counter-based noise (sim/world/counter_rng.py is its numpy twin, bit for bit). */
 uint64_t nv_ep_noise_key(uint64_t trial_seed);
 double nv_ep_noise(uint64_t key, uint64_t trial, uint64_t tick, uint64_t lane);
 

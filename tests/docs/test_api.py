@@ -23,7 +23,7 @@ def test_every_block_is_found():
 
 
 def test_the_api_page_runs(tmp_path, monkeypatch, capsys):
-    from nervo.sim.firmware_build import find_firmware
+    from nervo.sim.robot.firmware_build import find_firmware
 
     try:
         find_firmware()

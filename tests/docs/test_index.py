@@ -1,5 +1,5 @@
-"""README.md's folder table names every folder of the repository (and firmware/'s), and
-docs/README.md links every page in docs/."""
+"""README.md's folder table names every folder of the repository (and firmware/'s, host/'s and
+sim/'s), and docs/README.md links every page in docs/."""
 from __future__ import annotations
 
 import re
@@ -27,8 +27,9 @@ def test_readme_lists_every_folder():
     table = folder_table()
     assert set(table) >= {"firmware", "host", "sim"}
     assert sorted(tracked_dirs() - set(table)) == []
-    firmware_row = table["firmware"]
-    assert sorted(d for d in tracked_dirs("firmware") if f"`{d}/`" not in firmware_row) == []
+    for folder in ("firmware", "host", "sim"):   # and their sub-folders (sub-packages)
+        row = table[folder]
+        assert sorted(d for d in tracked_dirs(folder) if f"`{d}/`" not in row) == [], folder
 
 
 def test_docs_readme_links_every_page():

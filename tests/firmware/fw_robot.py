@@ -14,7 +14,7 @@ import struct
 import threading
 
 from nervo import _nvcore
-from nervo.host.gait_image import GaitImage
+from nervo.host.gait.gait_image import GaitImage
 
 ADDR_TORQUE = 64
 ADDR_GOAL = 116

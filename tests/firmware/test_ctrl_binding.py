@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from nervo import _nvcore
-from nervo.host.cpg import make_controller, unit_weights
+from nervo.host.gait.cpg import make_controller, unit_weights
 from nervo.host.fixed import to_q16
 
 ONE = 65536
@@ -140,7 +140,7 @@ def test_tick_batch_is_each_controller_ticked_alone():
 
 # --- CtrlBatch.tick(nthread > 1): the batch's worker pool (bind_gait.c) ---------------------
 def _random_batch_images(n: int, seed: int = 4) -> list[bytes]:
-    from nervo.sim.bench_eval import random_images
+    from nervo.sim.evaluator.bench_eval import random_images
 
     return random_images("luxo2", n, 6, seed)[0]
 

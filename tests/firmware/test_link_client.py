@@ -10,7 +10,7 @@ import zlib
 import pytest
 
 from nervo import _nvcore as c
-from nervo.host import link
+from nervo.host.robot import link
 
 READ_TIMEOUT_S = 0.05
 

@@ -1,4 +1,4 @@
-"""The host link: nervo.host.link (Python) against firmware/core/nv_link.c (through
+"""The host link: nervo.host.robot.link (Python) against firmware/core/nv_link.c (through
 nervo._nvcore), on good frames and on a corpus of bad ones, and LinkClient against a fake
 firmware that speaks the protocol as docs/host_link.md says."""
 from __future__ import annotations
@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nervo import _nvcore as c
-from nervo.host import link
+from nervo.host.robot import link
 
 
 def c_events(data: bytes) -> list:

@@ -1,5 +1,5 @@
 """The firmware built for the PC (build/posix/nervo-fw) end to end: the host link on a pty
-through nervo.host.link.LinkClient, the servo bus on a socket to simulated servos, and, in
+through nervo.host.robot.link.LinkClient, the servo bus on a socket to simulated servos, and, in
 lockstep, the clock owned by this test (docs/hil_clock.md). No assertion on wall-clock speed:
 timeouts only guard against a hang."""
 from __future__ import annotations
@@ -18,7 +18,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 import fw_robot  # noqa: E402
-from nervo.host.link import Err, Info, LinkClient, RemoteError  # noqa: E402
+from nervo.host.robot.link import Err, Info, LinkClient, RemoteError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 FW = ROOT / "build" / "posix" / "nervo-fw"
@@ -286,10 +286,10 @@ def test_servo_map_cli_set_get_then_start_and_status(firmware, tmp_path, capsys)
     same map, and START then runs the gait on the fake servos. STATUS gives the stop text."""
     import json
 
-    from nervo.host import link
+    from nervo.host.robot import link
     from nervo.cli import main
-    from nervo.host.manifest import load_manifest
-    from nervo.host.servo_map import from_manifest
+    from nervo.host.bodies.manifest import load_manifest
+    from nervo.host.servo.servo_map import from_manifest
 
     servos = fw_robot.FakeServos({1: 2048 - 100, 2: 2048 + 100})
     proc, path, sim, master = start_fw_on_path(firmware, tmp_path / "st.bin", servos)
@@ -346,7 +346,7 @@ def test_servo_map_cli_set_get_then_start_and_status(firmware, tmp_path, capsys)
 def imu_gait_image() -> bytes:
     """fw_robot.gait_image's two joints reading 2J + 4 = 8 terminals: neuron 0 fed the IMU's
     pitch (terminal 4) * c0."""
-    from nervo.host.gait_image import GaitImage
+    from nervo.host.gait.gait_image import GaitImage
 
     n = 4
     w = [[2.5 if (i // 2 == j // 2 and i != j) else 0.0 for j in range(n)] for i in range(n)]

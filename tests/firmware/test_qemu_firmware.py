@@ -16,7 +16,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 import fw_robot  # noqa: E402
-from nervo.host.link import Err, LinkClient, RemoteError  # noqa: E402
+from nervo.host.robot.link import Err, LinkClient, RemoteError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 ELF = ROOT / "build" / "mps2" / "nervo-fw.elf"

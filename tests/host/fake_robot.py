@@ -4,7 +4,7 @@
 Two boards behind the pty:
   - CBoard: the firmware's own link server (nv_link_server + nv_slots over RAM, through
     nervo._nvcore), so uploads meet the real C code; robot commands answer E_COMMAND there.
-  - PyBoard: a small Python robot speaking nervo.host.link's codec, with a body signature,
+  - PyBoard: a small Python robot speaking nervo.host.robot.link's codec, with a body signature,
     START/STOP/ESTOP, TELEMETRY samples in the firmware's record layout (firmware/app), and
     faults to inject (lost replies, a wrong protocol version, silence).
 """
@@ -19,9 +19,9 @@ import tty
 import zlib
 
 from nervo import _nvcore
-from nervo.host import link
+from nervo.host.robot import link
 from nervo.host.fixed import to_q16
-from nervo.host.gait_image import GaitImage, GaitImageError
+from nervo.host.gait.gait_image import GaitImage, GaitImageError
 
 
 class CBoard:

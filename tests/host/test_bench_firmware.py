@@ -6,7 +6,7 @@ import shutil
 import pytest
 
 from nervo.host import bench_firmware as bf
-from nervo.host.bench_gait import bench_gait
+from nervo.host.gait.bench_gait import bench_gait
 from nervo.cli import main
 
 needs_arm = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None,
@@ -43,7 +43,7 @@ def test_known_loop_is_counted_exactly_under_icount(tmp_path):
     """The method itself: QEMU -icount shift=0 with the MPS2 timer counts the 2-instruction loop
     exactly, and at shift=1 (2 ns per instruction) the check would catch the wrong scale."""
     data, info = bf.bench_gait_bytes(None, 3, 1, 5000)
-    from nervo.host.gait_header import header_text
+    from nervo.host.gait.gait_header import header_text
 
     header = tmp_path / "bench_gait.h"
     header.write_text(header_text(data))

@@ -273,7 +273,7 @@ def test_exit_codes_success_runtime_usage(tmp_path):
 
 
 def test_a_bug_is_one_line_and_its_traceback_under_nervo_debug(monkeypatch):
-    from nervo.host import bodies_cli
+    from nervo.host.bodies import bodies_cli
 
     def boom(args):
         raise KeyError("bug")
@@ -297,10 +297,10 @@ def test_a_bug_is_one_line_and_its_traceback_under_nervo_debug(monkeypatch):
 def test_library_errors_are_nervo_errors():
     from nervo.host.errors import (DependencyError, DeviceError, InputError, NervoError,
                                    ResultError, UsageError)
-    from nervo.host.evolution import RunDirError
-    from nervo.host.gait_image import GaitImageError
-    from nervo.host.link import LinkTimeout, RemoteError
-    from nervo.host.manifest import ManifestError
+    from nervo.host.cognitive.evolution import RunDirError
+    from nervo.host.gait.gait_image import GaitImageError
+    from nervo.host.robot.link import LinkTimeout, RemoteError
+    from nervo.host.bodies.manifest import ManifestError
 
     for cls in (DependencyError, DeviceError, ResultError, ManifestError, GaitImageError,
                 RunDirError, RemoteError, LinkTimeout):
@@ -448,7 +448,7 @@ def test_evaluate_servo_on_another_body_is_an_error_not_nan(monkeypatch):
 
 
 def test_a_generation_without_a_finite_fitness_is_an_error():
-    from nervo.host import evolution, genome, presets
+    from nervo.host.cognitive import evolution, genome, presets
     from nervo.host.errors import ResultError
 
     spec = genome.GenomeSpec(2, 6, 4)
@@ -505,7 +505,7 @@ def test_write_atomic_keeps_the_old_file_when_a_write_fails(tmp_path, monkeypatc
 def test_gait_watch_writes_best_upright_and_first_gait_atomically(tmp_path, monkeypatch):
     """A write of best_upright.npz that dies half-way leaves the previous one readable (it was
     written in place, and a truncated one crashed the resume)."""
-    from nervo.sim import evolve_run
+    from nervo.sim.evaluator import evolve_run
 
     np.savez(tmp_path / "best_upright.npz", fitness=np.array(0.5), genes=np.zeros(3),
              generation=np.array(0))

@@ -5,10 +5,12 @@ import numpy as np
 import pytest
 
 from nervo import _nvcore
-from nervo.host import evolution, fixed, gait_build, genome, gp_tree, presets
+from nervo.host.cognitive import evolution, genome, gp_tree, presets
+from nervo.host import fixed
+from nervo.host.gait import gait_build
 from nervo.cli import main
-from nervo.host.gait_image import GaitImage
-from nervo.host.manifest import load_manifest
+from nervo.host.gait.gait_image import GaitImage
+from nervo.host.bodies.manifest import load_manifest
 
 
 @pytest.fixture(scope="module")

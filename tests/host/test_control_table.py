@@ -1,4 +1,4 @@
-"""host/control_table.py: the control tables built from host/data/dxl_models.json, and the
+"""host/servo/control_table.py: the control tables built from host/servo/data/dxl_models.json, and the
 firmware's generated header (firmware/app/nv_dxl_models.h) held to them by an independent
 reading of the items."""
 from __future__ import annotations
@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from nervo.host import control_table as ct
-from nervo.host import servo_map
-from nervo.sim import dxl_control_table
+from nervo.host.servo import control_table as ct
+from nervo.host.servo import servo_map
+from nervo.sim.bus import dxl_control_table
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -108,7 +108,7 @@ def test_the_firmware_addresses_agree_with_the_table():
 
 
 def test_the_servo_manifest_registers_agree_with_the_table():
-    from nervo.host.servo_manifest import SERVO_REGISTERS
+    from nervo.host.bodies.servo_manifest import SERVO_REGISTERS
 
     for name, r in SERVO_REGISTERS.items():
         k = ct.KNOWN_MODELS[r.number]

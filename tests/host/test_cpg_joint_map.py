@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nervo import _nvcore
-from nervo.host.cpg import make_controller
+from nervo.host.gait.cpg import make_controller
 from nervo.host.fixed import Q16_MAX, Q16_MIN, from_q16, to_q16
 
 q16 = st.integers(min_value=Q16_MIN, max_value=Q16_MAX)

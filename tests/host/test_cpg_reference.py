@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nervo.host.cpg import make_controller, measure_oscillation, run_unit, unit_weights
+from nervo.host.gait.cpg import make_controller, measure_oscillation, run_unit, unit_weights
 from nervo.host.fixed import from_q16, to_q16
 
 

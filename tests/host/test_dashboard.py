@@ -8,7 +8,8 @@ import urllib.request
 
 import pytest
 
-from nervo.host import dashboard, evolution, genome, presets
+from nervo.host import dashboard
+from nervo.host.cognitive import evolution, genome, presets
 from nervo.cli import main
 
 from toy_evaluator import ToyEvaluator

@@ -1,4 +1,4 @@
-"""host/data/dxl_models.json through nervo.host.dxl_data: the table loads, agrees with itself,
+"""host/servo/data/dxl_models.json through nervo.host.servo.dxl_data: the table loads, agrees with itself,
 gives the values the hand-written tables gave, and the firmware's generated header is checked."""
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from nervo.host import dxl_data
-from nervo.host.manifest import ManifestError, parse_body_spec
+from nervo.host.servo import dxl_data
+from nervo.host.bodies.manifest import ManifestError, parse_body_spec
 
 ROOT = Path(__file__).resolve().parents[2]
 GEN = ROOT / "tools" / "gen_dxl_header.py"
@@ -118,7 +118,7 @@ def test_the_header_check_reports_a_stale_header(tmp_path):
     out = subprocess.run([sys.executable, str(GEN), "--out", str(tmp_path / "h.h"), "--check",
                           str(stale)], capture_output=True, text=True)
     assert out.returncode == 1
-    assert "differs from host/data/dxl_models.json" in out.stderr
+    assert "differs from host/servo/data/dxl_models.json" in out.stderr
     assert "run make dxl-header" in out.stderr
     # the regenerated header is the committed one, so only the perturbed copy was stale
     assert (tmp_path / "h.h").read_text() == HEADER.read_text()

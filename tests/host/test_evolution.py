@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nervo.host import evolution, executors, genome, presets, versions
+from nervo.host.cognitive import evolution, executors, genome, presets
+from nervo.host import versions
 
 from toy_evaluator import ToyEvaluator
 
@@ -73,7 +74,8 @@ KILLED_RUN = """
 import sys
 sys.path.insert(0, {tests!r})   # tests/toy_evaluator.py
 import toy_evaluator
-from nervo.host import atomic, evolution, genome, presets
+from nervo.host import atomic
+from nervo.host.cognitive import evolution, genome, presets
 atomic.WRITE_PAUSE_S = 0.05   # widen the window inside a checkpoint write
 spec = genome.GenomeSpec(2, 6, 4)
 preset = presets.{preset}.with_(population=10, height=4)
@@ -171,7 +173,7 @@ def test_shared_evolution_options_run_and_resume(tmp_path):
     from types import SimpleNamespace
 
     from nervo.host.errors import NervoError
-    from nervo.host.evolve_options import add_evolution_arguments, run_from_args
+    from nervo.host.cognitive.evolve_options import add_evolution_arguments, run_from_args
 
     parser = argparse.ArgumentParser()
     add_evolution_arguments(parser)

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from nervo.host import flash as fl
+from nervo.host.robot import flash as fl
 from nervo.cli import main
 
 

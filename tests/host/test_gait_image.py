@@ -1,4 +1,4 @@
-"""The gait image: Python writer/reader (nervo.host.gait_image) against the C loader
+"""The gait image: Python writer/reader (nervo.host.gait.gait_image) against the C loader
 (nervo._nvcore.gait_verify / gait_decode / CtrlBatch, i.e. firmware/core/nv_gait.c)."""
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 
 from nervo import _nvcore
 from nervo.host import fixed
-from nervo.host.gait_image import GaitError, GaitImage, GaitImageError
+from nervo.host.gait.gait_image import GaitError, GaitImage, GaitImageError
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "gait_image.md"
 

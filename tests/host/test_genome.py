@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from nervo.host import genome as gn
+from nervo.host.cognitive import genome as gn
 from nervo.cli import main
 
 # docs/thesis.md section 4: (neurons, parameter genes, total genes, terminals) at height 10.

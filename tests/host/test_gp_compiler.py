@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 
 from nervo import _nvcore
-from nervo.host import fixed, gp_compiler, gp_tree
-from nervo.host.genome import GenomeSpec, draw_genes
+from nervo.host import fixed
+from nervo.host.cognitive import gp_compiler, gp_tree
+from nervo.host.cognitive.genome import GenomeSpec, draw_genes
 
 F = ("+", "-", "*", "H", "Max")
 

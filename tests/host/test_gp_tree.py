@@ -4,7 +4,8 @@ import json
 import numpy as np
 import pytest
 
-from nervo.host import fixed, gp_tree
+from nervo.host import fixed
+from nervo.host.cognitive import gp_tree
 from nervo.cli import main
 
 F = ("+", "-", "*", "H", "Max")

@@ -1,10 +1,10 @@
-"""host/manifest.py: the shipped manifests match docs/thesis.md section 4, bad ones are refused."""
+"""host/bodies/manifest.py: the shipped manifests match docs/thesis.md section 4, bad ones are refused."""
 import json
 import shutil
 
 import pytest
 
-from nervo.host.manifest import (ManifestError, available_bodies, load_manifest,
+from nervo.host.bodies.manifest import (ManifestError, available_bodies, load_manifest,
                                  thesis_terminal_names)
 
 # docs/thesis.md section 4: joints, neurons, terminals t = 7q + 2b + 10

@@ -3,8 +3,8 @@ block-boundary crossover, mutation rate and domains."""
 import numpy as np
 import pytest
 
-from nervo.host import genome as gn
-from nervo.host import operators as ops
+from nervo.host.cognitive import genome as gn
+from nervo.host.cognitive import operators as ops
 
 SPEC = gn.GenomeSpec(4, 9, 3)
 

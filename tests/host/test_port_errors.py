@@ -10,8 +10,8 @@ import pytest
 import serial
 
 from fake_robot import PtyRobot, PyBoard
-from nervo.host import link
-from nervo.host.bench_gait import bench_gait
+from nervo.host.robot import link
+from nervo.host.gait.bench_gait import bench_gait
 from nervo.cli import main
 
 # pyserial's own text when the other end of a port goes away (serialposix.py read())

@@ -5,10 +5,10 @@ import struct
 import pytest
 
 from fake_robot import PtyRobot, PyBoard
-from nervo.host import link
-from nervo.host.bench_gait import bench_gait
+from nervo.host.robot import link
+from nervo.host.gait.bench_gait import bench_gait
 from nervo.cli import main
-from nervo.host.telemetry import parse_telemetry
+from nervo.host.robot.telemetry import parse_telemetry
 
 
 @pytest.fixture(scope="module")

@@ -7,10 +7,10 @@ import json
 
 import pytest
 
-from nervo.host import control_table as ct
-from nervo.host import servo_bench as sb
+from nervo.host.servo import control_table as ct
+from nervo.host.servo import servo_bench as sb
 from nervo.host.errors import DeviceError, NervoError
-from nervo.host.servo_tools import ServoPort, parse_ids, scan_until, spans
+from nervo.host.servo.servo_tools import ServoPort, parse_ids, scan_until, spans
 
 
 class MemoryPort(ServoPort):
@@ -39,7 +39,7 @@ class MemoryPort(ServoPort):
 
 @pytest.fixture
 def xl330():
-    from nervo.sim.dxl_servo import DxlServo
+    from nervo.sim.bus.dxl_servo import DxlServo
 
     return MemoryPort(DxlServo(ct.XL330_M288, 1))
 

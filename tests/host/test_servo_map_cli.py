@@ -1,4 +1,4 @@
-"""nervo.host.servo_map (the codec) and servo_map_cli without a board: the payload against
+"""nervo.host.servo.servo_map (the codec) and servo_map_cli without a board: the payload against
 docs/firmware.md's example and the firmware's own decoder, the map derived from a manifest, overrides and refusals. The
 command against the posix firmware is in tests/firmware/test_posix_firmware.py."""
 import json
@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from nervo.host import servo_map as smc
+from nervo.host.servo import servo_map as smc
 from nervo.cli import main
-from nervo.host.manifest import load_manifest
+from nervo.host.bodies.manifest import load_manifest
 
 # docs/firmware.md "Servo map": XL330s on IDs 1 and 2 at 1 Mbps, zero 2048, ticks [1024, 3072],
 # hold, 3 rad/s, soft start 2 rad/s, 5 failures, 1000 ms
@@ -82,12 +82,12 @@ def test_set_needs_a_source_and_reads_the_file_before_opening_the_port(tmp_path,
 
 
 def test_a_servo_body_manifest_gives_its_servo_fields_as_written(monkeypatch, tmp_path, capsys):
-    """A servo body (nervo.host.servo_manifest) names each joint's direction, zero and tick
+    """A servo body (nervo.host.bodies.servo_manifest) names each joint's direction, zero and tick
     limits: --from-manifest must take them, not the defaults (a mirrored joint driven with +1
     would move the wrong way)."""
     import types
 
-    from nervo.host import servo_map_cli
+    from nervo.host.servo import servo_map_cli
 
     luxo = load_manifest("luxo")
     fields_ = {"return_delay_us": 0, "joints": [
@@ -100,9 +100,9 @@ def test_a_servo_body_manifest_gives_its_servo_fields_as_written(monkeypatch, tm
         load_servo_manifest=lambda name: types.SimpleNamespace(
             base=luxo, servo_map_dict=lambda: fields_))
     import sys
-    monkeypatch.setitem(sys.modules, "nervo.host.servo_manifest", fake)
-    import nervo.host
-    monkeypatch.setattr(nervo.host, "servo_manifest", fake, raising=False)
+    monkeypatch.setitem(sys.modules, "nervo.host.bodies.servo_manifest", fake)
+    import nervo.host.bodies
+    monkeypatch.setattr(nervo.host.bodies, "servo_manifest", fake)
     man, got = smc.load_body("luxo")
     assert man is luxo and got is fields_
     over = tmp_path / "o.json"

@@ -6,7 +6,7 @@ from argparse import ArgumentTypeError
 
 import pytest
 
-from nervo.host import servo_tools as st
+from nervo.host.servo import servo_tools as st
 from nervo.cli import main
 from nervo.host.errors import InputError
 

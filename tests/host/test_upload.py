@@ -6,10 +6,10 @@ import pytest
 import serial
 
 from fake_robot import CBoard, PtyRobot, PyBoard
-from nervo.host import link, robot_port
-from nervo.host.bench_gait import bench_gait
+from nervo.host.robot import link, robot_port
+from nervo.host.gait.bench_gait import bench_gait
 from nervo.cli import main
-from nervo.host.gait_image import body_hash
+from nervo.host.gait.gait_image import body_hash
 
 FAST = ["--timeout", "0.3", "--retries", "2"]
 

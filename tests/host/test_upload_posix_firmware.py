@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from nervo.host import link, robot_port, upload
-from nervo.host.bench_gait import bench_gait
+from nervo.host.robot import link, robot_port, upload
+from nervo.host.gait.bench_gait import bench_gait
 from nervo.cli import main
 from nervo.host.errors import NervoError
-from nervo.host.gait_image import GaitImage
+from nervo.host.gait.gait_image import GaitImage
 
 ROOT = Path(__file__).resolve().parents[2]
 POSIX = ROOT / "firmware" / "hal" / "posix"

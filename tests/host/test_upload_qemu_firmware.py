@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from nervo.host.bench_gait import bench_gait
+from nervo.host.gait.bench_gait import bench_gait
 from nervo.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -19,12 +19,13 @@ PACKAGES = {"nervo": ROOT / "nervo", "nervo.host": ROOT / "host", "nervo.sim": R
 
 
 def modules() -> dict[str, Path]:
-    """Every nervo.* module's name and file (the package-dir map of pyproject.toml)."""
+    """Every nervo.* module's name and file, sub-packages included (the package-dir map of
+    pyproject.toml)."""
     out = {}
     for pkg, d in PACKAGES.items():
-        for f in sorted(d.glob("*.py")):
-            name = pkg if f.stem == "__init__" else f"{pkg}.{f.stem}"
-            out[name] = f
+        for f in sorted(d.rglob("*.py")):
+            parts = f.relative_to(d).with_suffix("").parts
+            out[".".join((pkg, *parts)).removesuffix(".__init__")] = f
     return out
 
 
@@ -91,9 +92,10 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_the_graph_is_read():
     """The walk finds the modules and the imports it judges (else every rule below holds)."""
-    assert {"nervo.cli", "nervo.host.evolution", "nervo.sim.virtual_robot"} <= set(MODULES)
-    assert "nervo.host.errors" in GRAPH["nervo.host.evolution"]
-    assert "nervo.sim.evolve_cli" not in GRAPH["nervo.cli"]   # named in a string, not imported
+    assert {"nervo.cli", "nervo.host.cognitive", "nervo.host.cognitive.evolution",
+            "nervo.sim.robot.virtual_robot"} <= set(MODULES)
+    assert "nervo.host.errors" in GRAPH["nervo.host.cognitive.evolution"]
+    assert "nervo.sim.evaluator.evolve_cli" not in GRAPH["nervo.cli"]   # named in a string
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 

@@ -1,4 +1,4 @@
-"""sim/batch_eval.py: the population evaluator.
+"""sim/evaluator/batch_eval.py: the population evaluator.
 
 The central property: an individual's fitness does not depend on who else is in the batch
 (bit-exact), and equals a plain one-MjData loop with mj_step.
@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from nervo import _nvcore
-from nervo.host import evolution, genome
+from nervo.host.cognitive import evolution, genome
 from nervo.host.fixed import ONE
-from nervo.host.manifest import load_manifest
-from nervo.sim.batch_eval import PopulationEvaluator
+from nervo.host.bodies.manifest import load_manifest
+from nervo.sim.evaluator.batch_eval import PopulationEvaluator
 
 
 def _batch(body, n, height=4, seed=3, trials=1):
@@ -169,7 +169,7 @@ def test_a_perturbed_trial_is_the_same_alone_in_a_batch_and_after_one():
 def test_masses_and_friction_of_a_trial_reach_the_physics():
     """Only the model's masses (or only its friction) perturbed: the walk changes, so both
     reach the simulation and not just the start pose."""
-    from nervo.sim.batch_eval import Perturbation
+    from nervo.sim.evaluator.batch_eval import Perturbation
 
     batch = _batch("frog", 1, seed=5)
     for p in (Perturbation(joint_rad=0, joint_velocity_rad_s=0, friction_scale=(1, 1)),

@@ -6,7 +6,7 @@ import json
 import pytest
 
 from nervo.cli import main
-from nervo.sim import bench_bus as bb
+from nervo.sim.bus import bench_bus as bb
 
 
 def test_wire_bytes_match_field_notes_12_servos():
@@ -46,7 +46,7 @@ def test_sync_read_fallback_costs_a_status_packet_and_a_return_delay_per_servo()
 def bench_result():
     pytest.importorskip("mujoco")
     from nervo.host.errors import NervoError
-    from nervo.sim.firmware_build import find_firmware
+    from nervo.sim.robot.firmware_build import find_firmware
 
     try:
         find_firmware()

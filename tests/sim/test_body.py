@@ -1,4 +1,4 @@
-"""sim/body.py: every thesis body loads, stands and simulates; malformed bodies are refused."""
+"""sim/world/body.py: every thesis body loads, stands and simulates; malformed bodies are refused."""
 import json
 import shutil
 
@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from nervo.host.manifest import load_manifest
-from nervo.sim.body import TIMESTEP_S, BodyError, load_body
-from nervo.sim.fall import FallRule
+from nervo.host.bodies.manifest import load_manifest
+from nervo.sim.world.body import TIMESTEP_S, BodyError, load_body
+from nervo.sim.world.fall import FallRule
 
 BODIES = ["humanoid", "cheetah", "frog", "luxo", "luxo2"]
 # docs/thesis.md section 4 tables: total mass (kg) of each body

@@ -1,4 +1,4 @@
-"""The simulated bus (sim/dxl_bus.py) in simulated time: framing, byte timing, return delay,
+"""The simulated bus (sim/bus/dxl_bus.py) in simulated time: framing, byte timing, return delay,
 status return level, every instruction of both protocols, every error code, faults, the log.
 
 Instruction packets are built by the C core (nervo._nvcore, the firmware's own builders) and
@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from nervo import _nvcore as c
-from nervo.sim import dxl_servo as sv
-from nervo.sim.dxl_bus import (BROADCAST_ID, DxlBus, SimClock, byte_time_ns, fast_bulk_reply)
-from nervo.sim.dxl_control_table import AX_12A, XL330_M288, XL430_W250
-from nervo.sim.dxl_servo import DxlServo
+from nervo.sim.bus import dxl_servo as sv
+from nervo.sim.bus.dxl_bus import (BROADCAST_ID, DxlBus, SimClock, byte_time_ns, fast_bulk_reply)
+from nervo.sim.bus.dxl_control_table import AX_12A, XL330_M288, XL430_W250
+from nervo.sim.bus.dxl_servo import DxlServo
 
 US = 1000  # ns
 
@@ -453,7 +453,7 @@ def test_sync_writes_in_log_reads_back_the_goals_a_host_sent(tmp_path):
     import json
 
     from nervo import _nvcore
-    from nervo.sim.dxl_bus import sync_writes_in_log
+    from nervo.sim.bus.dxl_bus import sync_writes_in_log
 
     goals = _nvcore.dxl_sync_write(2, 116, 4, bytes([1, 2]), (2048).to_bytes(4, "little") +
                                    (-5).to_bytes(4, "little", signed=True))

@@ -1,14 +1,14 @@
-"""One simulated servo (sim/dxl_servo.py) and its control tables, without a bus."""
+"""One simulated servo (sim/bus/dxl_servo.py) and its control tables, without a bus."""
 from __future__ import annotations
 
 import math
 
 import pytest
 
-from nervo.sim import dxl_servo as sv
-from nervo.sim.dxl_control_table import (AX_12A, HW_OVERHEATING, HW_OVERLOAD, MODELS, XL330_M288,
+from nervo.sim.bus import dxl_servo as sv
+from nervo.sim.bus.dxl_control_table import (AX_12A, HW_OVERHEATING, HW_OVERLOAD, MODELS, XL330_M288,
                                          XL430_W250, find_model)
-from nervo.sim.dxl_servo import DxlServo, FirstOrderPlant, ThermalModel
+from nervo.sim.bus.dxl_servo import DxlServo, FirstOrderPlant, ThermalModel
 
 
 def u32(v: int) -> bytes:

@@ -1,11 +1,11 @@
-"""sim/episode.py: the stop rules both evaluators share, on a fake Batch whose steps we script."""
+"""sim/evaluator/episode.py: the stop rules both evaluators share, on a fake Batch whose steps we script."""
 from __future__ import annotations
 
 import mujoco
 import mujoco.batch
 import numpy as np
 
-from nervo.sim.episode import EpisodeStops
+from nervo.sim.evaluator.episode import EpisodeStops
 
 BADQVEL = int(mujoco.mjtWarning.mjWARN_BADQVEL)
 

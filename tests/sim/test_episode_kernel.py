@@ -1,4 +1,4 @@
-"""The C episode kernel (sim/episode_kernel.py, sim/kernel/) against the evaluators' Python
+"""The C episode kernel (sim/evaluator/episode_kernel.py, sim/kernel/) against the evaluators' Python
 loops, the reference: every distance, fall, step count, energy and divergence bit for bit, for
 both sensor models, on shipped and random gaits and on several terrains; a trial alone equals
 the same trial inside a batch, on 1 and on 2 threads; the noise is the same in C and numpy."""
@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nervo.host import genome as gn
-from nervo.sim import episode_kernel
-from nervo.sim.batch_eval import PopulationEvaluator
-from nervo.sim.bench_eval import random_images
-from nervo.sim.counter_rng import VELOCITY_LANE, trial_noise, unit_noise
-from nervo.sim.servo_eval import Randomization, ServoPopulationEvaluator
+from nervo.host.cognitive import genome as gn
+from nervo.sim.evaluator import episode_kernel
+from nervo.sim.evaluator.batch_eval import PopulationEvaluator
+from nervo.sim.evaluator.bench_eval import random_images
+from nervo.sim.world.counter_rng import VELOCITY_LANE, trial_noise, unit_noise
+from nervo.sim.evaluator.servo_eval import Randomization, ServoPopulationEvaluator
 
 RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results"
 

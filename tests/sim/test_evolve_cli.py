@@ -5,10 +5,12 @@ import json
 import numpy as np
 import pytest
 
-from nervo.host import evolution, gait_image, genome, versions
+from nervo.host.cognitive import evolution, genome
+from nervo.host.gait import gait_image
+from nervo.host import versions
 from nervo.cli import main
-from nervo.host.manifest import load_manifest
-from nervo.sim.replay import replay
+from nervo.host.bodies.manifest import load_manifest
+from nervo.sim.evaluator.replay import replay
 
 
 def test_short_evolution_improves_and_writes_files(tmp_path, capsys):
@@ -39,8 +41,8 @@ def test_short_evolution_improves_and_writes_files(tmp_path, capsys):
     assert held["trials"] == 10 and len(table) >= 3
     rank = lambda f: (-f["falls"], f.get("worst_m", float("-inf")), f.get("median_m", 0))
     assert rank(held) == max(rank(f) for f in table)
-    from nervo.sim.batch_eval import PopulationEvaluator
-    from nervo.sim.evolve_run import SELECT_SEED
+    from nervo.sim.evaluator.batch_eval import PopulationEvaluator
+    from nervo.sim.evaluator.evolve_run import SELECT_SEED
 
     ev = PopulationEvaluator("luxo2", steps=250)
     _, dist, _ = ev.evaluate_images([img.to_bytes()], SELECT_SEED, 10)
@@ -89,7 +91,7 @@ def test_trials_and_aggregate_are_the_runs_options(tmp_path, capsys):
     capsys.readouterr()
     doc = json.loads((out / "best.json").read_text())
     assert doc["options"]["trials"] == 2 and doc["options"]["aggregate"] == "worst"
-    from nervo.sim.batch_eval import PopulationEvaluator
+    from nervo.sim.evaluator.batch_eval import PopulationEvaluator
 
     _, log = evolution.read_log(out / "log.jsonl")
     state = np.load(out / "checkpoint.npz", allow_pickle=False)

@@ -1,12 +1,12 @@
-"""sim/fall.py: the thesis 5.1 fall rule of each body, on posed bodies."""
+"""sim/world/fall.py: the thesis 5.1 fall rule of each body, on posed bodies."""
 import math
 
 import mujoco
 import numpy as np
 import pytest
 
-from nervo.sim.body import geom_bounds, load_body
-from nervo.sim.fall import FallRule
+from nervo.sim.world.body import geom_bounds, load_body
+from nervo.sim.world.fall import FallRule
 
 BODIES = ["humanoid", "cheetah", "frog", "luxo", "luxo2"]
 

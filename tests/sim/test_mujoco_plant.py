@@ -1,4 +1,4 @@
-"""sim/mujoco_plant.py: a DYNAMIXEL servo's horn as a MuJoCo joint, on a tiny inline model."""
+"""sim/robot/mujoco_plant.py: a DYNAMIXEL servo's horn as a MuJoCo joint, on a tiny inline model."""
 from __future__ import annotations
 
 import math
@@ -6,9 +6,9 @@ import math
 import mujoco
 import pytest
 
-from nervo.sim.dxl_control_table import XL330_M288
-from nervo.sim.dxl_servo import DxlServo
-from nervo.sim.mujoco_plant import MujocoPlant, ServoWorld
+from nervo.sim.bus.dxl_control_table import XL330_M288
+from nervo.sim.bus.dxl_servo import DxlServo
+from nervo.sim.robot.mujoco_plant import MujocoPlant, ServoWorld
 
 # one arm on a hinge, no gravity, a PD position actuator with a force limit
 MJCF = """

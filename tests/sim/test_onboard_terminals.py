@@ -1,4 +1,4 @@
-"""sim/onboard_terminals.py: quantization, latency, and equality with the firmware's conversion.
+"""sim/world/onboard_terminals.py: quantization, latency, and equality with the firmware's conversion.
 
 The firmware's side is the real C code: firmware/app/nv_servo_map.c compiled here into a small
 shared library (it needs only nv_link.h's inline byte readers and libc) and called through
@@ -15,9 +15,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from nervo.host.servo_manifest import SERVO_REGISTERS
-from nervo.sim.onboard_terminals import BusDelay, OnboardTerminals, ServoRegisterValues
-from nervo.sim.servo_body import load_servo_body
+from nervo.host.bodies.servo_manifest import SERVO_REGISTERS
+from nervo.sim.world.onboard_terminals import BusDelay, OnboardTerminals, ServoRegisterValues
+from nervo.sim.world.servo_body import load_servo_body
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -125,7 +125,7 @@ def test_imu_terminals_equal_the_firmwares_conversion_bit_for_bit(fw):
     loads) against nv_imu_deg16_to_q16 (firmware/app/nv_servo_map.c, which nv_app_loop.c's
     tick applies to hal_imu_read's values): every value of the BNO055's 16-bit registers, and
     the registers of random biped_xl330 states, whose IMU is on the torso."""
-    from nervo.sim.onboard_terminals import DEG16_Q32
+    from nervo.sim.world.onboard_terminals import DEG16_Q32
 
     body = load_servo_body("biped_xl330")
     t = OnboardTerminals(body)

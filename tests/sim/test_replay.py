@@ -6,11 +6,12 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from nervo.host import evolution, gait_build, genome
+from nervo.host.cognitive import evolution, genome
+from nervo.host.gait import gait_build
 from nervo.cli import main
-from nervo.host.manifest import load_manifest
-from nervo.sim.batch_eval import PopulationEvaluator
-from nervo.sim.servo_eval import ServoPopulationEvaluator
+from nervo.host.bodies.manifest import load_manifest
+from nervo.sim.evaluator.batch_eval import PopulationEvaluator
+from nervo.sim.evaluator.servo_eval import ServoPopulationEvaluator
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +61,7 @@ def test_errors(gait, tmp_path, capsys):
     assert "cannot replay" in capsys.readouterr().err
 
 
-# --- servo bodies (sim/servo_eval.py's evaluator) ------------------------------------------
+# --- servo bodies (sim/evaluator/servo_eval.py's evaluator) ------------------------------------------
 
 RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results"
 QUAD_GAIT = RESULTS / "quadruped_xl330" / "best.gait"
@@ -131,14 +132,14 @@ def test_servo_refusals(tmp_path, capsys):
     assert main(["replay", str(thesis_gait), "--loads", "--seconds", "0.1"]) == 2
     assert "only for servo bodies" in capsys.readouterr().err
     # a gait evolved on a variant names the variant's manifest: replayed on BASE:VARIANT
-    from nervo.sim.replay import body_of_image
+    from nervo.sim.evaluator.replay import body_of_image
 
     assert body_of_image("quadruped_ax12a") == "quadruped_xl330:ax12a"
     assert body_of_image("luxo2") == "luxo2" and body_of_image("nobody") == "nobody"
     # the evaluator's NaN for an image nv_gait refuses becomes its reason
     from nervo import _nvcore
-    from nervo.host.gait_image import GaitError
-    from nervo.sim.replay import GaitRefused, replay_servo, servo_evaluator
+    from nervo.host.gait.gait_image import GaitError
+    from nervo.sim.evaluator.replay import GaitRefused, replay_servo, servo_evaluator
 
     bad = bytearray(QUAD_GAIT.read_bytes())
     bad[len(bad) // 2] ^= 0xFF
@@ -208,8 +209,8 @@ def test_rendering_leaves_the_replay_bit_for_bit(gait, tmp_path, capsys):
 def test_the_render_model_has_a_checker_floor_and_the_physics_model_has_not():
     import mujoco
 
-    from nervo.sim.body import load_body
-    from nervo.sim.replay import checker_square_m, render_model
+    from nervo.sim.world.body import load_body
+    from nervo.sim.evaluator.replay import checker_square_m, render_model
 
     b = load_body("luxo")
     before = b.model.geom_rgba.copy(), b.model.ngeom, b.model.nmat, b.model.ntex

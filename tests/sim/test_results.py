@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from nervo.sim import evaluate_cli, results_cli
+from nervo.sim.evaluator import evaluate_cli, results_cli
 
 BODIES = results_cli.shipped_bodies()
 

@@ -9,11 +9,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from nervo.host.manifest import ManifestError
-from nervo.host.servo_manifest import load_servo_manifest
-from nervo.sim.body import BodyError
-from nervo.sim.servo_body import ServoFallRule, load_servo_body
-from nervo.sim.servo_model import servo_type
+from nervo.host.bodies.manifest import ManifestError
+from nervo.host.bodies.servo_manifest import load_servo_manifest
+from nervo.sim.world.body import BodyError
+from nervo.sim.world.servo_body import ServoFallRule, load_servo_body
+from nervo.sim.world.servo_model import servo_type
 
 BODIES = ["quadruped_xl330", "biped_xl330", "biped10_xl330"]
 VARIANTS = ["", "xl430", "ax12a"]
@@ -196,7 +196,7 @@ def test_unknown_variant_names_the_known_ones():
 def test_servo_calibration_from_nervo_servo_calibrate_sets_zero_direction_and_limits(tmp_path):
     dst = _copy(tmp_path)
     raw = json.loads((dst / "manifest.json").read_text())
-    # what host/servo_tools.py calibrate writes
+    # what host/servo/servo_tools.py calibrate writes
     raw["servo_calibration"] = {"protocol": 2, "joints": {
         "hip_fl": {"servo_id": 1, "zero_count": 2100, "zero_offset_counts": 52, "direction": -1}}}
     (dst / "manifest.json").write_text(json.dumps(raw))

@@ -1,4 +1,4 @@
-"""The servo-body population evaluator (sim/servo_eval.py): randomization read back from the
+"""The servo-body population evaluator (sim/evaluator/servo_eval.py): randomization read back from the
 Batch, latency in the loop, the firmware's goal clamps, batch == alone, a tiny evolution."""
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import pickle
 import numpy as np
 import pytest
 
-from nervo.host import genome as gn
-from nervo.host.evolution import Batch
-from nervo.sim.servo_eval import Randomization, ServoPopulationEvaluator, is_servo_body
+from nervo.host.cognitive import genome as gn
+from nervo.host.cognitive.evolution import Batch
+from nervo.sim.evaluator.servo_eval import Randomization, ServoPopulationEvaluator, is_servo_body
 
 BODY = "quadruped_xl330"
 
@@ -105,7 +105,7 @@ def test_the_start_is_the_firmwares_soft_start(pop):
     """Armed where it stands, then the goal walks to the initial pose at the soft start speed
     with the controller idle; the oscillators start fresh on the tick after (nv_app_loop.c)."""
     from nervo import _nvcore
-    from nervo.sim.servo_eval import initial_pose_q16
+    from nervo.sim.evaluator.servo_eval import initial_pose_q16
 
     slow = ServoPopulationEvaluator(BODY, duration_s=1.0, nthread=1, randomization=None,
                                     soft_start_speed_rad_s=0.5)
@@ -171,8 +171,8 @@ def test_aggregate_energy_and_options(pop):
 
 
 def test_a_short_evolution_improves(tmp_path):
-    from nervo.host import evolution
-    from nervo.host.presets import get_preset
+    from nervo.host.cognitive import evolution
+    from nervo.host.cognitive.presets import get_preset
 
     ev = ServoPopulationEvaluator(BODY, duration_s=1.0, nthread=2)
     preset = get_preset("default").with_(population=16, height=4, trials=1)
@@ -211,7 +211,7 @@ def test_cli_evolve_then_held_out_check(tmp_path, capsys):
     import json
 
     from nervo import cli
-    from nervo.host.gait_image import GaitImage
+    from nervo.host.gait.gait_image import GaitImage
 
     run = tmp_path / "run"
     assert cli.main(["evolve-servo", BODY, "--out", str(run), "--population", "6",
@@ -258,10 +258,10 @@ def test_compile_of_a_servo_run_is_its_best_gait(tmp_path, capsys):
 
 
 def test_nervo_evolve_args_route_here(tmp_path, capsys):
-    """The hook sim/evolve_cli.py can call for a servo body: its own parsed options."""
+    """The hook sim/evaluator/evolve_cli.py can call for a servo body: its own parsed options."""
     from nervo import cli
-    from nervo.host.gait_image import GaitImage
-    from nervo.sim.servo_eval_cli import evolve_from_evolve_args
+    from nervo.host.gait.gait_image import GaitImage
+    from nervo.sim.evaluator.servo_eval_cli import evolve_from_evolve_args
 
     run = tmp_path / "run"
     args = cli.build_parser().parse_args(
@@ -297,8 +297,8 @@ def test_time_scale_scales_the_image_time_constants(pop):
 def test_the_cli_defaults_are_the_evaluators_and_the_servo_maps():
     """servo_options keeps the timestep as a literal (its parser must not import the evaluator): they must be
     the evaluator's defaults, which are the servo map's (what the firmware will be sent)."""
-    from nervo.host import servo_map
-    from nervo.sim import servo_eval, servo_options
+    from nervo.host.servo import servo_map
+    from nervo.sim.evaluator import servo_eval, servo_options
 
     assert servo_options.SERVO_MAX_SPEED_RAD_S == servo_eval.MAX_SPEED_RAD_S == \
         servo_map.DEFAULT_MAX_SPEED_RAD_S
@@ -309,7 +309,7 @@ def test_the_cli_defaults_are_the_evaluators_and_the_servo_maps():
 
 def test_the_terminal_set_of_an_image_is_read_from_its_terminal_count(tmp_path, capsys):
     from nervo.cli import main
-    from nervo.sim.servo_eval import terminal_set_of
+    from nervo.sim.evaluator.servo_eval import terminal_set_of
 
     assert terminal_set_of(16, BODY) == (False, False)
     assert terminal_set_of(24, BODY) == (True, False)

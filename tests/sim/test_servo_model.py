@@ -1,7 +1,7 @@
-"""sim/servo_model.py against the datasheet figures (ROBOTIS e-manual): stall torque, no-load
+"""sim/world/servo_model.py against the datasheet figures (ROBOTIS e-manual): stall torque, no-load
 speed (so the step response's rise time), and the P gain's stiffness.
 
-Each test builds one servo on a bench in MuJoCo, the way sim/servo_body.py builds it on a
+Each test builds one servo on a bench in MuJoCo, the way sim/world/servo_body.py builds it on a
 robot (ServoActuators: a general actuator, the joint's armature, damping and friction loss).
 """
 import math
@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from nervo.sim.servo_model import SERVO_TYPES, RPM, ServoActuators, servo_type
+from nervo.sim.world.servo_model import SERVO_TYPES, RPM, ServoActuators, servo_type
 
 # datasheet: (stall torque N m, no-load speed rpm) at the rated voltage
 DATASHEET = {"XL330-M288": (0.52, 103), "XL430-W250": (1.4, 57), "AX-12A": (1.5, 59)}

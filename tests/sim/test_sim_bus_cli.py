@@ -9,8 +9,8 @@ import tty
 import pytest
 
 from nervo.host.errors import InputError
-from nervo.sim.dxl_bus import DxlBus
-from nervo.sim.sim_bus import ControlChannel, line_baud, servos_for_body
+from nervo.sim.bus.dxl_bus import DxlBus
+from nervo.sim.bus.sim_bus import ControlChannel, line_baud, servos_for_body
 
 
 def test_servos_for_body_defaults_and_models(tmp_path):

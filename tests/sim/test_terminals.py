@@ -1,4 +1,4 @@
-"""sim/terminals.py: the thesis terminal vector against planar kinematics worked out by hand."""
+"""sim/world/terminals.py: the thesis terminal vector against planar kinematics worked out by hand."""
 import math
 
 import mujoco
@@ -7,8 +7,8 @@ import pytest
 from mujoco.batch import Batch
 
 from nervo.host.fixed import to_q16
-from nervo.sim.body import load_body
-from nervo.sim.terminals import ThesisTerminals
+from nervo.sim.world.body import load_body
+from nervo.sim.world.terminals import ThesisTerminals
 
 # docs/thesis.md section 4, humanoid: masses (kg) and lengths (m)
 M_THIGH, M_SHANK, M_FOOT = 8.40, 4.16, 1.20

@@ -1,12 +1,12 @@
-"""sim/terrain.py: flat, ramp and rough ground, measured with rays in the compiled model."""
+"""sim/world/terrain.py: flat, ramp and rough ground, measured with rays in the compiled model."""
 import math
 
 import mujoco
 import numpy as np
 import pytest
 
-from nervo.sim.body import load_body
-from nervo.sim.terrain import Terrain, height_at, rough_profile
+from nervo.sim.world.body import load_body
+from nervo.sim.world.terrain import Terrain, height_at, rough_profile
 
 
 def _ground_z(body, xs):

@@ -1,6 +1,6 @@
 /* bind_cpg.c - nervo._nvcore.Controller: the controller of firmware/core/nv_ctrl.h, for Python.
  *
- * Thin: parameters go in as Q16.16 ints (host/cpg.py converts reals with nervo.host.fixed.to_q16),
+ * Thin: parameters go in as Q16.16 ints (host/gait/cpg.py converts reals with nervo.host.fixed.to_q16),
  * nv_ctrl_init checks them, nv_ctrl_tick computes. Arrays come in through the buffer protocol
  * (any C-contiguous int32 buffer) or as sequences of ints, and go out as numpy int32 arrays made
  * through numpy's Python API, so the build needs no numpy headers.
@@ -457,7 +457,7 @@ static PyTypeObject ControllerType = {
     .tp_dealloc = (destructor)controller_dealloc,
     .tp_flags = Py_TPFLAGS_DEFAULT,
     .tp_doc = "A controller (nv_ctrl_t): Matsuoka network, feed programs, joint map. Build it "
-              "with _nvcore.Controller(...) or nervo.host.cpg.make_controller(...).",
+              "with _nvcore.Controller(...) or nervo.host.gait.cpg.make_controller(...).",
     .tp_methods = controller_methods,
     .tp_getset = controller_getset,
 };

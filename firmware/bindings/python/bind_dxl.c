@@ -1,6 +1,6 @@
 /* bind_dxl.c - nervo._nvcore wrappers of the DYNAMIXEL packets (nv_dxl.h) and the host-link
  * codec (nv_link.h), so Python tests can hold the C bytes against dynamixel_sdk and against
- * nervo.host.link. Thin: every byte is made by firmware/core.
+ * nervo.host.robot.link. Thin: every byte is made by firmware/core.
  *
  * Parsers run on a fresh decoder per call, fed one byte at a time exactly as the firmware
  * does, and return what came out plus the decoder's counters.

@@ -10,7 +10,7 @@
  * rings: a CMSDK UART holds one byte, and QEMU hands the next one over only when the guest
  * has read it, so the simulator can see (its socket's send queue empties) that every reply
  * byte it sent before `time` has reached the board before it sends `time`
- * (sim/virtual_robot_qemu.py). That keeps a run repeatable whatever the host's load.
+ * (sim/robot/virtual_robot_qemu.py). That keeps a run repeatable whatever the host's load.
  *
  * A protocol error prints on UART0 and ends QEMU with exit code 4 (semihosting), as the posix
  * port exits 4; the watchdog ends it with code 3, as the posix port does, since a reset would

@@ -1,0 +1,1 @@
+"""nervo.host.cognitive: the cognitive module: genome, operators, GP, the evolution engine."""

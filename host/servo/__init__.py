@@ -1,0 +1,1 @@
+"""nervo.host.servo: DYNAMIXEL servos: their data, control tables, the servo map, bench tools."""

@@ -1,0 +1,251 @@
+"""`nervo bench eval BODY`: closed-loop population evaluation vs open-loop mujoco.rollout
+(docs/results.md).
+
+    nervo bench eval humanoid --json
+    {"eval_steps_per_s": ..., "rollout_steps_per_s": ..., "ratio": ...}
+
+In one process, on the same threads (--threads, default 2):
+
+1. closed loop: P random individuals (generation-0 genes of the preset's tree height) through
+   sim/evaluator/batch_eval.py, N steps each or until they fall, the C core ticking every step;
+2. open loop: mujoco.rollout of the same model from the same start state, P simulations x N
+   steps, the controls held at the start pose (rollout computes no controller at all).
+
+A step here is one simulation advanced by one physics step (1 ms; servo bodies 2 ms); steps per second count all simulations. The
+closed loop counts the steps its simulations really took (fallen ones stop), so both rates are
+per simulated step. ratio = eval / rollout: 1.0 would mean the controller, the terminals and the
+Python step loop cost nothing beside the physics. The breakdown (seconds in the controller
+tick, in physics, in terminals and fall checks) says what limits it. On shared cores wall
+time depends on the other jobs, so the CPU time of this process per step is reported too
+(cpu_ratio), and --no-fall keeps every simulation running, which separates the per-step cost
+from the smaller batches left after falls. --repeat R runs both R times, alternating, and keeps
+the fastest of each (and the profile of the fastest closed loop): a burst of another job then
+spoils one round, not the figure.
+
+Servo bodies (sim/evaluator/servo_eval.py) are served too, with their randomized trials: P individuals x
+--trials K randomized trials, a control tick every board period (10 ms) over 2 ms physics
+steps; --steps counts physics steps, and the rollout runs the same model, P x K simulations,
+the same steps. By default the evaluators' C episode kernel runs the closed loop
+(sim/evaluator/episode_kernel.py); --python runs their Python loops, the reference, for comparison.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+from nervo.host.errors import InputError
+
+
+def add_parser(subparsers) -> None:
+    from nervo.host.cli_args import int_range, seed_int
+    from nervo.host.cognitive.evolve_options import MAX_POPULATION
+
+    p = subparsers.add_parser(
+        "eval", help="closed-loop population evaluation vs open-loop mujoco.rollout",
+        description="Steps per second of the closed-loop evaluation of random individuals "
+                    "against open-loop mujoco.rollout of the same model and steps, in one "
+                    "process on the same threads.")
+    p.add_argument("body", help="body name (bodies/NAME): a thesis body; servo bodies: see "
+                                "nervo bench bus")
+    p.add_argument("--population", type=int_range(1, MAX_POPULATION), default=100)
+    p.add_argument("--steps", type=int_range(1, 10_000_000), default=2000,
+                   help="steps of 1 ms per simulation")
+    p.add_argument("--threads", type=int_range(1, 256), default=2,
+                   help="threads for both (default 2)")
+    p.add_argument("--height", type=int_range(2, 12), default=10,
+                   help="program tree height (thesis 10)")
+    p.add_argument("--seed", type=seed_int, default=1)
+    p.add_argument("--no-fall", action="store_true",
+                   help="run every simulation the full steps even after a fall (isolates the "
+                        "per-step cost from the shrinking batch)")
+    p.add_argument("--repeat", type=int_range(1, 1000), default=1,
+                   help="run both R times, alternating, and keep the fastest of each "
+                        "(steadier figures on shared cores; default 1)")
+    p.add_argument("--trials", type=int_range(1, 100), default=3,
+                   help="servo bodies: randomized trials per individual (default 3)")
+    p.add_argument("--python", action="store_true",
+                   help="run the evaluator's Python loop (the reference) instead of the C kernel")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench_eval)
+
+
+def random_images(body_name: str, population: int, height: int, seed: int):
+    from nervo.host.gait import gait_build
+    from nervo.host.cognitive import genome
+    from nervo.host.bodies.manifest import load_manifest
+
+    man = load_manifest(body_name)
+    spec = genome.spec_for_body(man, height)
+    rng = np.random.Generator(np.random.PCG64(seed))
+    consts = genome.random_constants(rng)
+    pop = genome.random_population(spec, population, rng)
+    images, ops = [], []
+    for g in pop:
+        img, sizes = gait_build.build_gait_image(spec, g, consts, man)
+        images.append(img.to_bytes())
+        ops.append(sum(s.ops for s in sizes))
+    return images, float(np.mean(ops))
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process, all threads (robust to other jobs on shared cores)."""
+    return time.process_time()
+
+
+def _closed_loop_thesis(body_name, population, steps, threads, height, seed, no_fall, kernel):
+    """(run() -> (steps taken, profile), model, simulations, physics steps each)."""
+    from nervo.sim.evaluator.batch_eval import PopulationEvaluator
+
+    images, ops = random_images(body_name, population, height, seed)
+    ev = PopulationEvaluator(body_name, steps=steps, nthread=threads, stop_on_fall=not no_fall,
+                             kernel=kernel)
+    ev.run_images(images[:1], steps=1)  # build the model and warm up
+
+    def run():
+        prof: dict = {}
+        ep = ev.run_images(images, profile=prof)
+        return int(ep.steps.sum()), int(ep.fell.sum()), prof
+    return run, ev.body, population, steps, ops
+
+
+def _closed_loop_servo(body_name, population, steps, threads, height, seed, trials, kernel):
+    from nervo.host.gait import gait_build
+    from nervo.host.cognitive import genome
+    from nervo.sim.evaluator.servo_eval import ServoPopulationEvaluator
+
+    probe = ServoPopulationEvaluator(body_name)
+    nstep = int(probe._setup()["nstep"])
+    period_s = probe.control_period_us * 1e-6
+    ticks = max(1, steps // nstep)
+    ev = ServoPopulationEvaluator(body_name, duration_s=ticks * period_s, nthread=threads,
+                                  time_scale=0.1, kernel=kernel)
+    spec = genome.spec_for_body(ev.manifest, height)
+    rng = np.random.Generator(np.random.PCG64(seed))
+    consts = genome.random_constants(rng)
+    images, ops = [], []
+    for g in genome.random_population(spec, population, rng):
+        img, sizes = gait_build.build_gait_image(spec, g, consts, ev.manifest,
+                                                 step_us=ev.control_period_us)
+        images.append(gait_build.scale_time_constants(img, ev.time_scale).to_bytes())
+        ops.append(sum(s.ops for s in sizes))
+    ops = float(np.mean(ops))
+    params = ev.draw_trials(seed, trials)
+    sims = [img for _ in range(trials) for img in images]
+    trial_of = np.repeat(np.arange(trials), population)
+    ev.run_images(sims[:1], params, trial_of[:1])   # build the model and warm up
+
+    def run():
+        prof: dict = {}
+        ep = ev.run_images(sims, params, trial_of, profile=prof)
+        return int(ep.ticks.sum()) * nstep, int(ep.fell.sum()), prof
+    return run, ev.body, len(sims), ticks * nstep, ops
+
+
+def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int = 2,
+          height: int = 10, seed: int = 1, no_fall: bool = False, repeat: int = 1,
+          trials: int = 3, kernel: bool = True) -> dict:
+    import mujoco
+    import mujoco.rollout
+
+    from nervo.sim.evaluator.servo_eval import is_servo_body
+
+    servo = is_servo_body(body_name)
+    if servo:
+        run, body, nsim, nsteps, ops = _closed_loop_servo(body_name, population, steps, threads,
+                                                          height, seed, trials, kernel)
+    else:
+        run, body, nsim, nsteps, ops = _closed_loop_thesis(body_name, population, steps,
+                                                           threads, height, seed, no_fall,
+                                                           kernel)
+
+    def closed_loop():
+        t, c = time.perf_counter(), _cpu_s()
+        taken, fell, prof = run()
+        return time.perf_counter() - t, _cpu_s() - c, taken, fell, prof
+
+    m = body.model
+    d0 = body.make_data()
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.empty(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d0, state0, spec)
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    ctrl = np.tile(m.key_ctrl[0], (nsim, 1, 1))
+    chunk = max(1, min(nsteps, 4_000_000 // max(nsim * state0.size, 1)))
+
+    def open_loop():
+        init = np.tile(state0, (nsim, 1))
+        done = 0
+        t, c = time.perf_counter(), _cpu_s()
+        with mujoco.rollout.Rollout(nthread=threads) as ro:
+            while done < nsteps:
+                n = min(chunk, nsteps - done)
+                st, _ = ro.rollout(m, datas, init, ctrl, nstep=n)
+                init = st[:, -1, :].copy()
+                done += n
+        return time.perf_counter() - t, _cpu_s() - c
+
+    best_eval = best_roll = None
+    for _ in range(max(1, int(repeat))):
+        res = closed_loop()
+        if best_eval is None or res[0] < best_eval[0]:
+            best_eval = res
+        res = open_loop()
+        if best_roll is None or res[0] < best_roll[0]:
+            best_roll = res
+    eval_s, eval_cpu, eval_steps, fell, prof = best_eval
+    roll_s, roll_cpu = best_roll
+    roll_steps = nsim * nsteps
+
+    eval_rate = eval_steps / eval_s
+    roll_rate = roll_steps / roll_s
+    per = 1e6 / eval_steps
+    return {
+        "eval_steps_per_s": round(eval_rate, 1),
+        "rollout_steps_per_s": round(roll_rate, 1),
+        "ratio": round(eval_rate / roll_rate, 4),
+        "body": body.name, "population": population, "steps": nsteps, "threads": threads,
+        "height": height, "eval_steps": eval_steps, "fell": fell,
+        "simulations": nsim, "trials": trials if servo else 1,
+        "loop": "python" if not kernel else "kernel",
+        "timestep_s": float(m.opt.timestep),
+        "mean_ops_per_controller": round(ops, 1), "no_fall": no_fall, "repeat": int(repeat),
+        "cpu_us_per_step": {"eval": round(eval_cpu * per, 3),
+                            "rollout": round(roll_cpu * 1e6 / roll_steps, 3)},
+        "cpu_ratio": round((roll_cpu / roll_steps) / max(eval_cpu / eval_steps, 1e-12), 4),
+        "us_per_step": {"tick": round(prof.get("tick", 0.0) * per, 3),
+                        "physics": round(prof.get("physics", 0.0) * per, 3),
+                        "sense": round(prof.get("sense", 0.0) * per, 3),
+                        "total": round(eval_s * per, 3),
+                        "rollout": round(1e6 / roll_rate, 3)},
+    }
+
+
+def cmd_bench_eval(args) -> int:
+    from nervo.host.bodies.manifest import ManifestError
+
+    if args.population < 1 or args.steps < 1 or args.threads < 1 or args.repeat < 1 or \
+            args.trials < 1:
+        raise InputError("--population, --steps, --threads, --repeat and --trials must be >= 1")
+    if not 2 <= args.height <= 12:
+        raise InputError(f"--height must be in 2..12, got {args.height}")
+    try:
+        res = bench(args.body, args.population, args.steps, args.threads, args.height, args.seed,
+                    args.no_fall, args.repeat, args.trials, not args.python)
+    except (ManifestError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    if args.json:
+        print(json.dumps(res))
+    else:
+        u = res["us_per_step"]
+        print(f"{res['body']}: closed loop {res['eval_steps_per_s']:,.0f} steps/s, open-loop "
+              f"rollout {res['rollout_steps_per_s']:,.0f} steps/s, ratio {res['ratio']:.3f}")
+        print(f"  per simulated step: tick {u['tick']} us, physics {u['physics']} us, "
+              f"terminals+fall {u['sense']} us, total {u['total']} us; rollout {u['rollout']} us")
+        print(f"  CPU time per step (all threads): closed loop "
+              f"{res['cpu_us_per_step']['eval']} us, rollout {res['cpu_us_per_step']['rollout']}"
+              f" us, ratio {res['cpu_ratio']:.3f}")
+        print(f"  {res['eval_steps']} closed-loop steps ({res['fell']} of {res['simulations']} "
+              f"simulations fell), {res['mean_ops_per_controller']} VM ops per controller, "
+              f"{res['threads']} threads, {res['loop']} loop")
+    return 0

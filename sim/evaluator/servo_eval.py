@@ -1,0 +1,612 @@
+"""Evaluate a population of gaits on a servo body (docs/servo_evolution.md).
+
+One compiled model (sim/world/servo_body.py), one mujoco.batch.Batch of (trials x individuals)
+simulations, one nervo._nvcore.CtrlBatch of the gait images. The controller runs at the board's
+rate, the physics faster: every control tick (the manifest's board.control_period_us, 10 ms on
+the OpenRB-150) the physics advances period / timestep steps (2 ms by default: 5 steps), and
+
+    sensordata -> servo registers (OnboardTerminals.registers: ticks, 0.229 rpm units, with the
+                  trial's sensor noise added before quantizing, as an encoder would)
+    -> BusDelay (the trial's latency, 1 or 2 ticks) -> the firmware's Q16 conversion
+    -> CtrlBatch.tick -> targets (Q16 rad)
+    -> the firmware's safety rules (firmware/app/nv_app_loop.c control_tick): clamp to the
+       joint range, move the goal at most max_speed_rad_s * period per tick, to Goal Position
+       ticks clamped to the tick limits
+    -> backlash: the goal the motor side sees trails the written goal by up to half the
+       trial's dead band (a play operator, see Randomization.backlash_deg)
+    -> ctrl of the servo actuators (sim/world/servo_model.py) -> Batch.step(nstep=period / dt).
+
+The gait image's CPG step is the control period (build_gait_image(..., step_us=period)).
+
+The start, as the firmware makes it (nv_app_loop.c nv_app_start, control_tick; docs/firmware.md
+"Soft start"): the body stands at its start pose and the servos arm there on the first tick
+(goal = the pose read). Then the goal moves toward the gait's initial pose (what the reset
+network commands, clamped to the joint range) at soft_start_speed_rad_s, and the controller is
+not ticked; on the tick after the goal reaches that pose the oscillators start. The trial's
+duration counts from the first tick, soft start included, as `nervo virtual-robot` counts it
+from the moment the firmware armed the servos (sim/robot/mujoco_plant.py "Held start").
+
+An individual stops at `duration_s` (10 s) or at the first tick it is seen fallen: the
+manifest's fall rule with the torso tilt (ServoFallRule) or a non-finite state; the distance is
+taken at that tick. A diverged simulation (MuJoCo raised for it, or reset it silently to the
+default pose and counted a bad qpos / qvel / qacc warning: docs/field_notes.md) ends as a fall at its
+last good state, before the control period that broke it (sim/evaluator/episode.py, shared with the
+thesis evaluator).
+
+Fitness: the forward distance of the centre of mass (x at the end minus x at the start, m),
+minus energy_weight x the energy sum |torque x velocity| x dt (J) when asked, aggregated over
+the K randomized trials by "mean" or "worst" (the minimum).
+
+Domain randomization (Randomization): per trial k, drawn from (batch.trial_seed, k) only, so the
+same trials are shared by every individual of a batch and an individual evaluated alone gets
+bit-for-bit its fitness in any batch. Everything physical goes through mujoco.batch per-
+simulation fields (Batch.expand: body_mass, body_inertia, geom_friction, actuator_gainprm,
+actuator_biasprm; then set_const), never through copies of a model file.
+
+The terminal set: by default angles and velocities only (2 x joints terminals); loads=True
+adds the manifest's loads (3 x joints), imu=True the IMU's 4 (a manifest with an imu). The
+firmware builds all of them (nv_app_loop.c control_tick), the IMU where the board has one.
+
+The evaluator is picklable (names and options only); the model and Batch are built lazily.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from nervo.host.gait import gait_build
+from nervo.host.fixed import ONE
+from nervo.host.servo.servo_map import DEFAULT_MAX_SPEED_RAD_S as MAX_SPEED_RAD_S
+from nervo.host.servo.servo_map import DEFAULT_SOFT_START_RAD_S as SOFT_START_RAD_S
+from nervo.sim.world.counter_rng import VELOCITY_LANE, trial_noise
+from nervo.sim.evaluator.episode import (EpisodeStops, LoopTimes, aggregate_trials, check_aggregate,
+                                row_sum)
+
+DURATION_S = 10.0
+TIMESTEP_S = 0.002                 # physics step; implicitfast is stable here (docs/field_notes.md)
+# MAX_SPEED_RAD_S, SOFT_START_RAD_S: the servo map's defaults (docs/servo_map.md)
+_SEED_TAG = 0x5E7A0
+
+
+def step_per_tick_q16(speed_rad_s: float, period_us: int) -> int:
+    """nv_app_loop.c step_per_tick: the servo map's speed (Q16, as SERVO_MAP_SET packs it)
+    times the period, in Q16 rad per tick, at least one LSB."""
+    return max(1, int(round(speed_rad_s * 65536)) * int(period_us) // 1_000_000)
+
+
+def initial_pose_q16(ctrl_batch, images: list[bytes]) -> np.ndarray:
+    """(n, J) Q16: each image's initial pose, the joint targets of its network at reset (the
+    firmware's init_rad before the range clamp; nv_app_start). ctrl_batch must be fresh."""
+    from nervo import _nvcore
+
+    outs = np.asarray(ctrl_batch.unit_outputs(), dtype=np.int64)
+    pose = np.empty_like(outs)
+    maps: dict = {}
+    for k, img in enumerate(images):
+        key = bytes(img)
+        if key not in maps:
+            d = _nvcore.gait_decode(key)
+            maps[key] = list(zip(d["joint_lo_rad"], d["joint_hi_rad"], d["joint_gain"]))
+        for j, (lo, hi, gain) in enumerate(maps[key]):
+            pose[k, j] = _nvcore.joint_target_rad(lo, hi, gain, int(outs[k, j]))
+    return pose
+
+
+@dataclass(frozen=True)
+class Randomization:
+    """Ranges of the domain randomization, each drawn per trial (item 5).
+
+    mass_scale: every body's mass (and inertia, the same shape) x U(lo, hi), per body.
+    friction: sliding friction of every geom U(lo, hi). MuJoCo takes the larger of the two
+        geoms' frictions for a contact, so the feet get the floor's value too: randomizing
+        only the floor would be masked by the feet's 1.0.
+    kp_scale: every servo's P gain x U(lo, hi), per servo (actuator gainprm / biasprm).
+    latency_ticks: the bus latency, an integer in lo..hi control ticks (BusDelay).
+    angle_noise_ticks: std of the noise on the encoder before quantizing (ticks).
+    velocity_noise_rad_s: std of the noise on the reported velocity (rad/s). Both noises are
+        near-Gaussian (a sum of four uniforms, sim/world/counter_rng.py), drawn from (trial seed,
+        trial, tick, joint) alone.
+    backlash_deg: each servo's gear play U(lo, hi) degrees. The XL330 reads its position on
+        the output horn, so the play sits between the motor and the horn where the loop cannot
+        see it: after a reversal the horn lags the motor by up to the play. It is modelled as a
+        play operator on the goal the actuator tracks (the goal moves only once the written
+        goal leaves a band of +- half the play around it), which gives that lag and the dead
+        band, at the control rate. A dead band on the reported position instead would make
+        the servo hunt, which the real loop, closed on the horn, does not.
+    """
+
+    mass_scale: tuple[float, float] = (0.9, 1.1)
+    friction: tuple[float, float] = (0.5, 1.0)
+    kp_scale: tuple[float, float] = (0.8, 1.2)
+    latency_ticks: tuple[int, int] = (1, 2)
+    angle_noise_ticks: float = 1.0
+    velocity_noise_rad_s: float = 0.05
+    backlash_deg: tuple[float, float] = (0.0, 2.0)
+
+    @classmethod
+    def off(cls, latency_ticks: int = 1) -> "Randomization":
+        """No randomization: nominal model, the manifest's latency, no noise or play."""
+        return cls((1.0, 1.0), (1.0, 1.0), (1.0, 1.0), (latency_ticks, latency_ticks), 0.0,
+                   0.0, (0.0, 0.0))
+
+    def __post_init__(self):
+        for name in ("mass_scale", "friction", "kp_scale", "backlash_deg", "latency_ticks"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
+                raise ValueError(f"randomization {name} must be a range 0 <= lo <= hi, got "
+                                 f"({lo}, {hi})")
+        if self.mass_scale[0] <= 0 or self.kp_scale[0] <= 0:
+            raise ValueError("mass_scale and kp_scale must be > 0")
+        if not 0 <= self.latency_ticks[0] <= self.latency_ticks[1] <= 3 or \
+                any(int(v) != v for v in self.latency_ticks):
+            raise ValueError(f"latency_ticks must be whole ticks in 0..3, got {self.latency_ticks}")
+        if self.angle_noise_ticks < 0 or self.velocity_noise_rad_s < 0:
+            raise ValueError("sensor noise must be >= 0")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def with_(self, **changes) -> "Randomization":
+        return replace(self, **changes)
+
+    @classmethod
+    def from_manifest(cls, name_or_path) -> "Randomization":
+        """The defaults, overridden by the manifest's optional "randomization" object (keys
+        as the fields: {"friction": [0.4, 1.0], "backlash_deg": [0, 3]}); ValueError names a
+        bad key or value."""
+        from nervo.host.bodies.manifest import parse_body_spec
+        from nervo.host.bodies.servo_manifest import _read_json, resolve_manifest_path
+
+        text, _ = parse_body_spec(name_or_path)
+        path = resolve_manifest_path(text)
+        raw = _read_json(path).get("randomization") or {}
+        if not isinstance(raw, dict):
+            raise ValueError(f"{path}: randomization must be an object")
+        known = set(cls.__dataclass_fields__)
+        bad = sorted(set(raw) - known)
+        if bad:
+            raise ValueError(f"{path}: randomization.{bad[0]}: unknown; known: "
+                             f"{', '.join(sorted(known))}")
+        vals = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()}
+        try:
+            return cls(**vals)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: randomization: {exc}") from None
+
+
+@dataclass
+class TrialParams:
+    """The randomized parameters of K trials, as drawn (arrays with K rows)."""
+
+    mass_scale: np.ndarray        # (K, nbody): world body (0) always 1
+    friction: np.ndarray          # (K,)
+    kp_scale: np.ndarray          # (K, J)
+    latency_ticks: np.ndarray     # (K,) int
+    backlash_rad: np.ndarray      # (K, J)
+    angle_noise_ticks: np.ndarray   # (K, ticks, J)
+    velocity_noise_rad_s: np.ndarray  # (K, ticks, J)
+    # the noise's source (sim/world/counter_rng.py): the arrays above are
+    # std x unit_noise(trial_seed, k, tick, lane), which the C kernel computes as it goes
+    trial_seed: int = 0
+    angle_noise_std: float = 0.0
+    velocity_noise_std: float = 0.0
+
+
+@dataclass
+class ServoEpisode:
+    """Per-simulation results (arrays of length n_sims)."""
+
+    distance_m: np.ndarray
+    fell: np.ndarray
+    ticks: np.ndarray
+    energy_j: np.ndarray
+    diverged: np.ndarray
+
+
+class ServoPopulationEvaluator:
+    """`evaluate(batch) -> fitness` for nervo.host.cognitive.evolution, on a servo body.
+
+    Args:
+      body: a servo body name (bodies/<name>, "name:variant") or manifest path.
+      terrain: "flat", "ramp" or "rough".
+      duration_s: simulated time per trial (10 s).
+      timestep_s: the physics step; the control period must be a whole number of them.
+      nthread: threads of the Batch and of CtrlBatch.tick.
+      trials: K; None takes batch.trials (the preset's).
+      aggregate: "mean" or "worst" over the trials.
+      energy_weight: fitness -= weight x energy (J).
+      fall_penalty: body lengths charged to a trial that falls (0: a fall only ends it).
+      randomization: a Randomization, or None for none (nominal).
+      loads, imu: add the manifest's load / IMU terminals (off: angles and velocities).
+      max_speed_rad_s: the servo map's max joint speed (firmware goal rate limit).
+      soft_start_speed_rad_s: the servo map's soft start speed (the start, module doc).
+      time_scale: multiplies the genome's CPG time constants in the image (1: as decoded).
+        The genome's T, tau come from real genes in [0.01, 15] s (thesis table 5.1): median
+        tau about 5 s, an oscillator far too slow for a 10 s trial; 0.1 puts it near 0.5 s.
+      kernel: run the episodes in the C kernel (sim/evaluator/episode_kernel.py) when it is built;
+        False, or a record / trace callback, runs the Python loop (the reference).
+    """
+
+    def __init__(self, body: str, terrain: str = "flat", *, duration_s: float = DURATION_S,
+                 timestep_s: float = TIMESTEP_S, nthread: int = 2, trials: int | None = None,
+                 aggregate: str = "mean", energy_weight: float = 0.0, fall_penalty: float = 0.0,
+                 randomization: Randomization | None = Randomization(), loads: bool = False,
+                 imu: bool = False, max_speed_rad_s: float = MAX_SPEED_RAD_S,
+                 soft_start_speed_rad_s: float = SOFT_START_RAD_S, time_scale: float = 1.0,
+                 kernel: bool = True):
+        check_aggregate(aggregate)
+        if not duration_s > 0 or not timestep_s > 0:
+            raise ValueError("duration_s and timestep_s must be > 0")
+        if nthread < 1:
+            raise ValueError(f"nthread must be >= 1, got {nthread}")
+        if not 0 < soft_start_speed_rad_s <= max_speed_rad_s:
+            raise ValueError(f"need 0 < soft_start_speed_rad_s ({soft_start_speed_rad_s}) <= "
+                             f"max_speed_rad_s ({max_speed_rad_s}), as the servo map does")
+        if not 0 < time_scale <= 1e3:
+            raise ValueError(f"time_scale must be in (0, 1000], got {time_scale}")
+        self.time_scale = float(time_scale)
+        self.kernel = bool(kernel)
+        self.body_name = str(body)
+        self.terrain = terrain
+        self.duration_s = float(duration_s)
+        self.timestep_s = float(timestep_s)
+        self.nthread = int(nthread)
+        self.trials = trials
+        self.aggregate = aggregate
+        self.energy_weight = float(energy_weight)
+        self.fall_penalty = float(fall_penalty)
+        self.randomization = randomization
+        self.loads = bool(loads)
+        self.imu = bool(imu)
+        self.max_speed_rad_s = float(max_speed_rad_s)
+        self.soft_start_speed_rad_s = float(soft_start_speed_rad_s)
+        self._lazy = None
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["_lazy"] = None
+        return state
+
+    # --- setup ---------------------------------------------------------------------------
+    def _setup(self):
+        if self._lazy is not None:
+            return self._lazy
+        from nervo.host.bodies.servo_manifest import evolved_manifest
+        from nervo.sim.world.onboard_terminals import OnboardTerminals
+        from nervo.sim.world.servo_body import ServoFallRule, load_servo_body
+
+        full = load_servo_body(self.body_name, self.terrain, timestep_s=self.timestep_s)
+        man = full.manifest
+        # the evolved set: the genome and the gait image read exactly these terminals
+        eman = evolved_manifest(man, loads=self.loads, imu=self.imu)
+        body = replace(full, manifest=eman)
+        terms = OnboardTerminals(body)
+        fall = ServoFallRule(full)        # the full body: the tilt sensor is named from it
+        period_us = man.board.control_period_us
+        nstep = int(round(period_us * 1e-6 / self.timestep_s))
+        m = body.model
+        # the firmware's joint range: the gait's range inside the servo's tick limits (Q16)
+        from nervo.host import fixed
+        from nervo.sim.world.onboard_terminals import mul_q32_to_q16
+
+        d = terms.direction
+        t0 = mul_q32_to_q16(d * (terms.min_ticks - terms.zero_ticks), terms.rad_per_tick_q32)
+        t1 = mul_q32_to_q16(d * (terms.max_ticks - terms.zero_ticks), terms.rad_per_tick_q32)
+        glo = np.asarray(fixed.to_q16(np.asarray(eman.joint_lo_rad)), dtype=np.int64)
+        ghi = np.asarray(fixed.to_q16(np.asarray(eman.joint_hi_rad)), dtype=np.int64)
+        lo_q16 = np.maximum(glo, np.minimum(t0, t1).astype(np.int64))
+        hi_q16 = np.minimum(ghi, np.maximum(t0, t1).astype(np.int64))
+        self._lazy = {
+            "body": body, "terminals": terms, "fall": fall, "nstep": nstep,
+            "period_us": period_us, "batches": {},
+            "lo_q16": lo_q16, "hi_q16": hi_q16,
+            "step_q16": step_per_tick_q16(self.max_speed_rad_s, period_us),
+            "soft_step_q16": step_per_tick_q16(self.soft_start_speed_rad_s, period_us),
+            "nominal": {"body_mass": m.body_mass.copy(), "body_inertia": m.body_inertia.copy(),
+                        "geom_friction": m.geom_friction.copy()},
+        }
+        return self._lazy
+
+    @property
+    def body(self):
+        """The servo body, its manifest declaring only the evolved terminals."""
+        return self._setup()["body"]
+
+    @property
+    def manifest(self):
+        return self.body.manifest
+
+    @property
+    def control_period_us(self) -> int:
+        return int(self._setup()["period_us"])
+
+    @property
+    def ticks(self) -> int:
+        return int(round(self.duration_s * 1e6 / self.control_period_us))
+
+    def _batch(self, nsim: int):
+        import mujoco.batch
+
+        lazy = self._setup()
+        cache = lazy["batches"]
+        if nsim not in cache:
+            if len(cache) >= 4:
+                cache.clear()
+            cache[nsim] = mujoco.batch.Batch(lazy["body"].model, nsim, nthread=self.nthread,
+                                             persistent=True)
+        return cache[nsim]
+
+    # --- randomization -------------------------------------------------------------------
+    def draw_trials(self, trial_seed: int, trials: int) -> TrialParams:
+        """K trials' parameters from (trial_seed, k) alone."""
+        lazy = self._setup()
+        body = lazy["body"]
+        nb, nj, nt = body.model.nbody, body.manifest.n_joints, self.ticks
+        r = self.randomization or Randomization.off(body.manifest.board.bus_latency_ticks)
+        out = {k: [] for k in ("m", "f", "kp", "lat", "bl")}
+        seed = int(trial_seed) & 0xFFFFFFFFFFFFFFFF
+        for k in range(trials):
+            rng = np.random.default_rng([seed, _SEED_TAG, k])
+            m = rng.uniform(*r.mass_scale, size=nb)
+            m[0] = 1.0
+            out["m"].append(m)
+            out["f"].append(rng.uniform(*r.friction))
+            out["kp"].append(rng.uniform(*r.kp_scale, size=nj))
+            out["lat"].append(rng.integers(int(r.latency_ticks[0]), int(r.latency_ticks[1]) + 1))
+            out["bl"].append(np.radians(rng.uniform(*r.backlash_deg, size=nj)))
+        # sensor noise: counter-based (sim/world/counter_rng.py), so that the C kernel draws the same
+        # value for (trial, tick, joint) without these arrays
+        an = trial_noise(seed, trials, nt, nj, 0) * r.angle_noise_ticks
+        vn = trial_noise(seed, trials, nt, nj, VELOCITY_LANE) * r.velocity_noise_rad_s
+        return TrialParams(np.array(out["m"]), np.array(out["f"]), np.array(out["kp"]),
+                           np.array(out["lat"], dtype=np.int64), np.array(out["bl"]), an, vn,
+                           seed, float(r.angle_noise_ticks), float(r.velocity_noise_rad_s))
+
+    def apply_params(self, b, params: TrialParams, trial_of: np.ndarray) -> None:
+        """Write each simulation's trial parameters into the Batch's per-simulation fields."""
+        lazy = self._setup()
+        nom = lazy["nominal"]
+        act = lazy["body"].actuators
+        mass = b.expand("body_mass")
+        inertia = b.expand("body_inertia")
+        fr = b.expand("geom_friction")
+        gain = b.expand("actuator_gainprm")
+        bias = b.expand("actuator_biasprm")
+        ms = params.mass_scale[trial_of]
+        mass[:] = nom["body_mass"][None] * ms
+        inertia[:] = nom["body_inertia"][None] * ms[:, :, None]
+        fr[:] = nom["geom_friction"][None]
+        fr[:, :, 0] = params.friction[trial_of][:, None]
+        kp, bkp, bkd = act.actuator_arrays(params.kp_scale[trial_of])
+        gain[:, :, 0] = kp
+        bias[:, :, 1] = bkp
+        bias[:, :, 2] = bkd
+        b.set_const()
+
+    # --- the loop ------------------------------------------------------------------------
+    def run_images(self, images: list[bytes], params: TrialParams, trial_of,
+                   record=None, profile: dict | None = None,
+                   trace: dict | None = None) -> ServoEpisode:
+        """Simulate images[s] under trial trial_of[s] of params, all together.
+
+        record: optional callable(tick, qpos view, active) after each control tick (replay).
+        profile: optional dict; seconds in "sense", "tick" and "physics" are added to it.
+        trace: optional dict; per tick, lists "fresh_q16" (the terminals of this tick's
+          readings), "terminals_q16" (what the controller got: delayed), "running" (the
+          controller ticked: the soft start is over), "goal_q16" (after the firmware's clamps)
+          and "ctrl" (the actuators' goal, after the play) are appended.
+
+        Without record and trace, and with self.kernel, the C kernel runs the same loop
+        (sim/evaluator/episode_kernel.py): the same ServoEpisode, bit for bit.
+        """
+        import mujoco
+        import mujoco.batch
+
+        from nervo import _nvcore
+        from nervo.sim.evaluator import episode_kernel
+        from nervo.sim.world.onboard_terminals import BusDelay
+
+        lazy = self._setup()
+        body, terms, fall = lazy["body"], lazy["terminals"], lazy["fall"]
+        n = len(images)
+        trial_of = np.asarray(trial_of, dtype=np.int64)
+        if n == 0:
+            z = np.zeros(0)
+            return ServoEpisode(z, z.astype(bool), z.astype(np.int64), z, z.astype(bool))
+        man = body.manifest
+        # an image the firmware would refuse (nv_gait_load) is not run: NaN fitness, so one
+        # bad child cannot stop a generation
+        refused = np.array([_nvcore.gait_verify(bytes(img), man)[0] != 0 for img in images])
+        if refused.all():
+            nan = np.full(n, np.nan)
+            return ServoEpisode(nan, np.ones(n, dtype=bool), np.zeros(n, dtype=np.int64),
+                                np.zeros(n), np.zeros(n, dtype=bool))
+        ok_img = images[int(np.flatnonzero(~refused)[0])]
+        images = [ok_img if r else img for r, img in zip(refused, images)]
+        ctrl_batch = _nvcore.CtrlBatch(list(images), expect_body=man)
+        nstep, lo, hi, step = lazy["nstep"], lazy["lo_q16"], lazy["hi_q16"], lazy["step_q16"]
+        init_q16 = np.clip(initial_pose_q16(ctrl_batch, images), lo, hi)
+        if record is None and trace is None and self.kernel and episode_kernel.available():
+            return ServoEpisode(*episode_kernel.run_servo(self, images, params, trial_of,
+                                                          init_q16, refused, profile))
+        b = self._batch(n)
+        self.apply_params(b, params, trial_of)
+        b.reset(keyframe=np.zeros(n, dtype=np.int32), stage=mujoco.mjtStage.mjSTAGE_VEL)
+        qpos, qvel, ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        sd = b.bind("sensordata")
+        cog_x = body.sensor_adr["cog.pos"][0]
+        qd_cols = np.array([body.sensor_adr[f"{j}.qdot"][0] for j in man.joint_names])
+        f_cols = np.array([body.sensor_adr[f"{j}.force"][0] for j in man.joint_names])
+        delay = BusDelay(terms, params.latency_ticks[trial_of])
+        half_play = 0.5 * params.backlash_rad[trial_of]
+        an = params.angle_noise_ticks[trial_of]          # (n, ticks, J)
+        vn = params.velocity_noise_rad_s[trial_of]
+        dt_tick = lazy["period_us"] * 1e-6
+        nj = man.n_joints
+
+        # the start (module doc): armed at the pose read on the first tick, then the soft
+        # start to the initial pose; `running` once it is there
+        goal_q16 = None
+        soft = lazy["soft_step_q16"]
+        running = np.zeros(n, dtype=bool)
+        motor_goal = ctrl.copy()
+        # falls and divergence, as the thesis evaluator stops them (sim/evaluator/episode.py); a refused
+        # image counts as fallen from the start
+        stops = EpisodeStops(b, sd[:, cog_x], running=~refused)
+        active = stops.active
+        done = np.zeros(n, dtype=np.int64)
+        energy = np.zeros(n)
+        clock = time.perf_counter
+        times = LoopTimes()
+        for k in range(self.ticks):
+            t0 = clock()
+            bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
+            stops.fall(fall.fell(sd, qpos) | bad, sd[:, cog_x], diverged=bad)
+            active = stops.active
+            if not active.any():
+                break
+            sdn = sd.copy()
+            sdn[:, qd_cols] += vn[:, k]
+            regs = terms.registers(sdn, angle_noise_ticks=an[:, k])
+            tq = terms.q16(delay.push(regs))
+            if trace is not None:
+                trace.setdefault("fresh_q16", []).append(terms.q16(regs))
+                trace.setdefault("terminals_q16", []).append(tq.copy())
+            if goal_q16 is None:
+                goal_q16 = tq[:, :nj].astype(np.int64)        # armed where it stands
+            t1 = clock()
+            run = active & running
+            if run.any():
+                target = ctrl_batch.tick(tq, active=run, nthread=self.nthread).astype(np.int64)
+            t2 = clock()
+            # nv_app_loop.c control_tick: soft start toward the initial pose; then clamp the
+            # target and step_toward it by at most max_step_rad
+            if run.any():
+                t = np.clip(target, lo, hi)
+                g = np.clip(t, goal_q16 - step, goal_q16 + step)
+                goal_q16 = np.where(run[:, None], g, goal_q16)
+            starting = active & ~running
+            if starting.any():
+                g = np.clip(init_q16, goal_q16 - soft, goal_q16 + soft)
+                goal_q16 = np.where(starting[:, None], g, goal_q16)
+                running |= starting & (goal_q16 == init_q16).all(axis=1)
+            goal = terms.goal_ctrl(terms.goal_ticks(goal_q16))
+            # backlash: a play operator between the written goal and the motor's
+            motor_goal = np.clip(motor_goal, goal - half_play, goal + half_play)
+            ctrl[active] = motor_goal[active]
+            if trace is not None:
+                trace.setdefault("running", []).append(run.copy())
+                trace.setdefault("goal_q16", []).append(goal_q16.copy())
+                trace.setdefault("ctrl", []).append(ctrl.copy())
+            if self.energy_weight:
+                p = row_sum(np.abs(sd[:, f_cols] * sd[:, qd_cols]))
+                energy[active] += p[active] * dt_tick
+            t3 = clock()
+            stops.step(sd[:, cog_x], nstep=nstep, stage=mujoco.mjtStage.mjSTAGE_VEL)
+            active = stops.active
+            t4 = clock()
+            times.add(t0, t1, t2, t3, t4)
+            done[active] += 1
+            if record is not None:
+                record(k, qpos, active)
+        times.into(profile)
+        stops.finish(fall.fell(sd, qpos), sd[:, cog_x])
+        dist = np.where(refused, np.nan, stops.distance_m)
+        return ServoEpisode(dist, stops.fell, done, energy, stops.diverged)
+
+    # --- the evaluator protocol ------------------------------------------------------------
+    def gait_image(self, spec, genes, consts):
+        """The GaitImage of a chromosome: the CPG step = the control period; with time_scale
+        != 1 the decoded T and tau are multiplied by it, T kept >= 4 h and tau in
+        [max(0.1 T, 2 h), 0.5 T] (h/tau <= 0.5: the RK4 step stays accurate). The image is
+        what the board runs, so its numbers, not the genome's, are the gait."""
+        image = gait_build.build_gait_image(spec, genes, consts, self.manifest,
+                                            step_us=self.control_period_us)[0]
+        return gait_build.scale_time_constants(image, self.time_scale)
+
+    def image_for(self, spec, genes, consts) -> bytes:
+        return self.gait_image(spec, genes, consts).to_bytes()
+
+    def images_for(self, batch) -> list[bytes]:
+        return [self.image_for(batch.spec, batch.genes[k], batch.consts)
+                for k in range(len(batch))]
+
+    def fitness_of(self, ep: ServoEpisode) -> np.ndarray:
+        f = ep.distance_m - self.energy_weight * ep.energy_j
+        if self.fall_penalty:
+            f = f - self.fall_penalty * self.body.size_m * ep.fell
+        return np.where(np.isfinite(f), f, np.nan)
+
+    def evaluate_images(self, images: list[bytes], trial_seed: int, trials: int):
+        """Per-trial results of images: (fitness, distance_m, fell), each (trials, len)."""
+        k = len(images)
+        params = self.draw_trials(trial_seed, trials)
+        sims = [img for _ in range(trials) for img in images]   # sim = trial * k + individual
+        trial_of = np.repeat(np.arange(trials), k)
+        ep = self.run_images(sims, params, trial_of)
+        return (self.fitness_of(ep).reshape(trials, k), ep.distance_m.reshape(trials, k),
+                ep.fell.reshape(trials, k))
+
+    def evaluate_info(self, batch):
+        """(fitness, fell, distance_m), each (len(batch),), as PopulationEvaluator's: fell if
+        any trial fell, distance the trials' mean (worst with aggregate="worst")."""
+        trials = int(self.trials or batch.trials or 1)
+        f, dist, fell = self.evaluate_images(self.images_for(batch), batch.trial_seed, trials)
+        return aggregate_trials(f, dist, fell, self.aggregate)
+
+    def evaluate(self, batch) -> np.ndarray:
+        return self.evaluate_info(batch)[0]
+
+    __call__ = evaluate
+
+
+def terminal_set_of(n_terminals: int, body) -> tuple[bool, bool]:
+    """(loads, imu): the onboard terminal set a gait image reading n_terminals was evolved on,
+    for a servo body (name, "name:variant" or manifest path): 2J angles and velocities, + J
+    loads, + 4 IMU terminals (host/bodies/servo_manifest.py onboard_terminal_names). ValueError when
+    no set of the body has that many, or two have (4 joints: 3J = 2J + 4), naming the
+    choices."""
+    from nervo.host.bodies.servo_manifest import load_servo_manifest
+
+    man = load_servo_manifest(body)
+    nj = man.n_joints
+    sets = [(False, False)]
+    if man.onboard_load:
+        sets.append((True, False))
+    if man.imu is not None:
+        sets.append((False, True))
+        if man.onboard_load:
+            sets.append((True, True))
+    size = {k: 2 * nj + nj * k[0] + 4 * k[1] for k in sets}
+    match = [k for k in sets if size[k] == n_terminals]
+
+    def say(k):
+        return " ".join(["angles, velocities"] + ["+ loads"] * k[0] + ["+ IMU"] * k[1]) + \
+            f" ({size[k]})"
+    if len(match) == 1:
+        return match[0]
+    known = "; ".join(say(k) for k in sets)
+    if not match:
+        raise ValueError(f"a gait reading {n_terminals} terminals was not evolved for "
+                         f"{man.name}, whose onboard sets are: {known}")
+    raise ValueError(f"{n_terminals} terminals fit two onboard sets of {man.name} ({known}): "
+                     f"say which with --loads or --imu")
+
+
+def is_servo_body(name_or_path) -> bool:
+    """True if the body's manifest is a servo manifest: `nervo evolve` routes it here."""
+    from nervo.host.bodies.manifest import ManifestError, parse_body_spec
+    from nervo.host.bodies.servo_manifest import _read_json, is_servo_manifest, resolve_manifest_path
+
+    text, _ = parse_body_spec(name_or_path)     # a malformed spec says so here
+    try:
+        return is_servo_manifest(_read_json(resolve_manifest_path(text)))
+    except (ManifestError, OSError, ValueError):
+        return False
+
+
+__all__ = ["DURATION_S", "is_servo_body", "terminal_set_of", "Randomization", "ServoEpisode", "ServoPopulationEvaluator",
+           "TIMESTEP_S", "TrialParams"]

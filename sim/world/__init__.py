@@ -1,0 +1,1 @@
+"""nervo.sim.world: bodies in MuJoCo: bodies, servo bodies, terrains, terminals, falls."""
