@@ -1,6 +1,6 @@
-"""The firmware under the evaluator's randomized trials, trial for trial (sim/robot/matched_trial.py):
-trial k's masses, friction, servo gains, bus latency, sensor noise and gear play on both sides,
-compared as distributions, never as one chaotic trajectory."""
+"""The firmware under the evaluator's randomized trials, trial for trial
+(sim/robot/matched_trial.py): trial k's masses, friction, servo gains, bus latency, sensor noise
+and gear play on both sides, compared as distributions, never as one chaotic trajectory."""
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,6 +1,6 @@
-"""The posix firmware on the virtual robot (sim/robot/virtual_robot.py): simulated DYNAMIXEL servos whose
-joints live in MuJoCo, the firmware's clock in lockstep with the simulation, its host link on a
-pty that the host tools open as a board's port.
+"""The posix firmware on the virtual robot (sim/robot/virtual_robot.py): simulated DYNAMIXEL servos
+whose joints live in MuJoCo, the firmware's clock in lockstep with the simulation, its host link on
+a pty that the host tools open as a board's port.
 
 Every assertion is about simulated time or about what the firmware reports; wall-clock bounds
 only guard against a hang (a failure says what it was waiting for).
@@ -374,8 +374,8 @@ def test_an_evolved_gait_walks_through_the_firmware_as_far_as_replay_says(firmwa
     virtual robot, runs 10 s of simulated time, and --compare puts `nervo replay` of the same
     image and the randomized spread beside it. Both count from the first tick (the firmware
     arms the servos where the held body stands, then soft-starts; replay models that:
-    sim/evaluator/servo_eval.py) and measure the centre of mass. How close the two walk is a statistic
-    over matched randomized trials (hil_tests/test_matched_trials.py), never this one
+    sim/evaluator/servo_eval.py) and measure the centre of mass. How close the two walk is a
+    statistic over matched randomized trials (hil_tests/test_matched_trials.py), never this one
     trajectory; what this test holds is the run, the figures --compare reports, and that two
     runs walk the same to the micrometre."""
     rep = replay_json(capsys)

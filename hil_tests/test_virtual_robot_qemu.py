@@ -1,5 +1,5 @@
-"""The Cortex-M4 image under QEMU on the virtual robot (sim/robot/virtual_robot_qemu.py): its clock in
-lockstep with the simulation over UART3, its servo bus on UART2 to the simulated servos, its
+"""The Cortex-M4 image under QEMU on the virtual robot (sim/robot/virtual_robot_qemu.py): its clock
+in lockstep with the simulation over UART3, its servo bus on UART2 to the simulated servos, its
 host link on QEMU's pty. INFO, a servo map and a gait over the link, START, then 1.5 s of
 simulated time; every assertion is about simulated time or what the firmware and the bus log
 report. Wall-clock bounds only guard against a hang."""

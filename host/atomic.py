@@ -6,8 +6,8 @@
 
 Both create the directory if needed, write a temporary file in it (NAME.tmp-PID.SUFFIX, so
 writers that pick a format by suffix still do), fsync it, rename it over `path` and fsync the
-directory. On an error the temporary file is removed and `path` keeps its old content. A run directory's stray
-`*.tmp-*` files are what a kill left behind, and may be deleted.
+directory. On an error the temporary file is removed and `path` keeps its old content. A run
+directory's stray `*.tmp-*` files are what a kill left behind, and may be deleted.
 
 An OSError (read-only directory, full disk) is raised as InputError naming the path.
 """
@@ -16,6 +16,8 @@ from __future__ import annotations
 import contextlib
 import os
 from pathlib import Path
+
+from nervo.host.errors import InputError
 
 # tests widen the window between the two halves of a write (to kill a process inside it)
 WRITE_PAUSE_S = 0.0
@@ -49,8 +51,6 @@ def _remove(tmp: Path) -> None:
 
 
 def _error(path: Path, exc: OSError):
-    from nervo.host.errors import InputError
-
     why = exc.strerror or str(exc)
     return InputError(f"cannot write {path}: {why}; choose a writable path with free space")
 

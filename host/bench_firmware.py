@@ -22,6 +22,10 @@ from typing import NamedTuple
 
 from nervo.host.atomic import write_atomic
 from nervo.host.errors import InputError, NervoError
+from nervo.host.cli_args import float_range, int_range, output_dir, seed_int
+from nervo.host.gait.bench_gait import bench_gait
+from nervo.host.gait.gait_header import header_text
+from nervo.host.gait.gait_image import read_checked_image
 
 ROOT = Path(__file__).resolve().parents[1]
 BM_DIR = ROOT / "firmware" / "hal" / "baremetal"
@@ -152,14 +156,10 @@ def budget(instructions_per_tick: float | None, clock_hz: float, rate_hz: float)
 
 def bench_gait_bytes(gait_path, height: int, seed: int, step_us: int) -> tuple[bytes, dict]:
     """Image bytes (from the file, checked, or the default generated gait) and a description."""
-    from nervo.host.gait.gait_image import read_checked_image
-
     if gait_path is not None:
         data, image = read_checked_image(gait_path)
         source = str(gait_path)
     else:
-        from nervo.host.gait.bench_gait import bench_gait
-
         image, _ = bench_gait(height=height, seed=seed, step_us=step_us)
         data = image.to_bytes()
         source = f"generated: random height-{height} programs, seed {seed}"
@@ -172,8 +172,6 @@ def bench_gait_bytes(gait_path, height: int, seed: int, step_us: int) -> tuple[b
 def run_bench(*, target: str = "cortex-m4", gait=None, height: int = 10, seed: int = 0,
               ticks: int = 200, rate_hz: float = DEFAULT_RATE_HZ, board: str = DEFAULT_BOARD,
               clock_hz: float | None = None, opt: str = "O2", build_dir=None) -> dict:
-    from nervo.host.gait.gait_header import header_text
-
     if not BENCH_SRC.is_file():
         raise BenchError(f"{BENCH_SRC} not found: nervo bench firmware runs from a source checkout")
     if target not in TARGETS:
@@ -268,8 +266,6 @@ def cmd_bench_firmware(args) -> int:
 
 
 def add_parser(bench_sub) -> None:
-    from nervo.host.cli_args import float_range, int_range, output_dir, seed_int
-
     """Register `nervo bench firmware` under the bench group (nervo/cli.py BENCHMARKS)."""
     p = bench_sub.add_parser(
         "firmware", help="instructions of one control tick under qemu-system-arm, beside a "

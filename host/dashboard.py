@@ -36,6 +36,9 @@ from urllib.parse import parse_qs, urlparse
 from nervo.host.cognitive import evolution
 from nervo.host.errors import DeviceError, InputError, UsageError
 from nervo.host.robot.telemetry import parse_telemetry, state_name
+from nervo.host.bodies.manifest import load_manifest
+from nervo.host.cli_args import int_range, positive_int
+from nervo.host.robot import link, robot_port
 
 STATIC = Path(__file__).resolve().parent / "dashboard_static"
 HOST = "127.0.0.1"
@@ -162,8 +165,6 @@ class RobotSession:
     connect: a callable returning a robot_port.Robot (robot_port.connect by default)."""
 
     def __init__(self, port: str, baud: int, *, connect=None, period_ms: int = TELEMETRY_PERIOD_MS):
-        from nervo.host.robot import robot_port
-
         self.port = port
         self.baud = baud
         self._connect = connect or (lambda: robot_port.connect(port, baud, timeout_s=1.0))
@@ -186,8 +187,6 @@ class RobotSession:
 
     # -- connection
     def open(self) -> None:
-        from nervo.host.robot import robot_port
-
         self.robot = self._connect()
         self.info = robot_port.info_dict(self.robot.info)
         self.joint_names = joint_names_for(self.info.get("body"), self.info.get("joints", 0))
@@ -198,8 +197,6 @@ class RobotSession:
         self._thread.start()
 
     def close(self) -> None:
-        from nervo.host.robot import link
-
         self._stop.set()
         if self._thread is not None:
             self._thread.join(5.0)
@@ -231,7 +228,6 @@ class RobotSession:
                     self.stops.append(rec)
 
     def _poll_status(self) -> None:
-        from nervo.host.robot import robot_port
         st = self.robot.client.status()
         self.status = {
             "run_state": state_name(st.run_state),
@@ -241,8 +237,6 @@ class RobotSession:
             "wall_s": time.time()}
 
     def _loop(self) -> None:
-        from nervo.host.robot import link
-
         next_status = 0.0
         while not self._stop.is_set():
             if self._pending:
@@ -267,8 +261,6 @@ class RobotSession:
     # -- commands
     def command(self, name: str) -> dict:
         """START, STOP or ESTOP; the state after it (INFO), or the firmware's refusal."""
-        from nervo.host.robot import link, robot_port
-
         methods = {"start": "start", "stop": "stop", "estop": "estop"}
         if name not in methods:
             raise ValueError(f"unknown command {name!r}: start, stop or estop")
@@ -304,8 +296,6 @@ def joint_names_for(body: str | None, n_joints: int) -> list[str]:
     """The manifest's joint names of the robot's body, else "joint 0", "joint 1", ..."""
     if body:
         try:
-            from nervo.host.bodies.manifest import load_manifest
-
             names = list(load_manifest(body).joint_names)
             if len(names) == n_joints:
                 return names
@@ -451,8 +441,6 @@ def cmd_dashboard(args) -> int:
                        f"to, e.g. nervo evolve ... --out runs/NAME, then nervo dashboard runs)")
     robot = None
     if args.robot_port is not None:
-        from nervo.host.robot import link, robot_port
-
         robot = RobotSession(args.robot_port, args.baud)
         try:
             robot.open()        # robot_port.connect's DeviceError says what is wrong
@@ -486,9 +474,6 @@ def cmd_dashboard(args) -> int:
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.robot import robot_port
-    from nervo.host.cli_args import int_range, positive_int
-
     p = subparsers.add_parser(
         "dashboard", help="a live page for runs and a robot, on localhost",
         description="Serve a live page on 127.0.0.1: fitness curves, rate and ETA, the best "

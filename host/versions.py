@@ -17,6 +17,8 @@ import subprocess
 from importlib import metadata
 from pathlib import Path
 
+from nervo import __version__
+
 # best.json and run.json are looked for beside a gait file, in this order
 RECORD_FILES = ("best.json", "run.json")
 
@@ -46,8 +48,6 @@ def git_revision(source_dir: Path | None = None) -> str | None:
 
 def versions() -> dict:
     """{"nervo", "git", "python", "mujoco", "numpy"}: what this process runs with."""
-    from nervo import __version__
-
     return {"nervo": __version__, "git": git_revision(), "python": platform.python_version(),
             "mujoco": _package_version("mujoco"), "numpy": _package_version("numpy")}
 

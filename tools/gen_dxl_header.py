@@ -9,8 +9,8 @@ The header is committed, so the firmware builds without Python (PlatformIO, ardu
   gen_dxl_header.py --out firmware/app/nv_dxl_models.h
   gen_dxl_header.py --out build/dxl/nv_dxl_models.h --check firmware/app/nv_dxl_models.h
 
-The constants come from nervo.host.servo.dxl_data, the derivation the host and the simulator use, so
-the firmware's conversions equal theirs bit for bit.
+The constants come from nervo.host.servo.dxl_data, the derivation the host and the simulator use,
+so the firmware's conversions equal theirs bit for bit.
 """
 from __future__ import annotations
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 from nervo.host.errors import InputError
+from nervo.host.bodies.manifest import ManifestError, available_bodies, load_manifest
 
 
 def add_parser(subparsers) -> None:
@@ -17,8 +18,6 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from nervo.host.bodies.manifest import ManifestError, available_bodies, load_manifest
-
     names = available_bodies()
     if not names:
         raise InputError("no bodies found: bodies/<name>/manifest.json is missing from the "

@@ -18,8 +18,8 @@ from nervo.host.bodies.servo_manifest import parse_servo_manifest
 def load_manifest(name_or_path: str | Path) -> Manifest:
     """Read and validate a manifest, by body name or path; raises ManifestError.
 
-    A servo body's manifest (terminal_set "onboard") is read by nervo.host.bodies.servo_manifest and
-    its common part returned, with the onboard terminal names.
+    A servo body's manifest (terminal_set "onboard") is read by nervo.host.bodies.servo_manifest
+    and its common part returned, with the onboard terminal names.
     """
     path = resolve_manifest_path(name_or_path)
     try:

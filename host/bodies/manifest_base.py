@@ -1,13 +1,15 @@
-"""Body manifests' common part: the fields every manifest has, parsed and checked (host/bodies/manifest.py
-reads a manifest file; host/bodies/servo_manifest.py adds a servo body's fields).
+"""Body manifests' common part: the fields every manifest has, parsed and checked
+(host/bodies/manifest.py reads a manifest file; host/bodies/servo_manifest.py adds a servo body's
+fields).
 
 What the controller needs to know about a body, without the simulator.
 
 A manifest (bodies/<name>/manifest.json, docs/bodies.md) names the body's MJCF file, its joints in
 oscillator order (joint j owns neurons 2j and 2j+1, firmware/core/nv_ctrl.h) with their limits,
-servo ids and joint-map gains, the bodies and feet that the thesis terminal set reads (docs/thesis.md
-section 2), the fall rule (thesis 5.1) and the start pose. This module never imports mujoco:
-`nervo genome-info` and the firmware tools read manifests on machines without the simulator.
+servo ids and joint-map gains, the bodies and feet that the thesis terminal set reads
+(docs/thesis.md section 2), the fall rule (thesis 5.1) and the start pose. This module never
+imports mujoco: `nervo genome-info` and the firmware tools read manifests on machines without the
+simulator.
 
 Every problem in a manifest is a ManifestError whose text names the file, the field and what is
 wrong, e.g. "bodies/frog/manifest.json: joints[2].lo_rad: must be below hi_rad (1.3), got 1.5".

@@ -20,8 +20,8 @@ The field names of a joint's servo entry are those of host/servo/servo_map.py's 
 (servo_id, direction, protocol, model, baud_bps, zero_ticks, min_ticks, max_ticks), so one map
 feeds the simulator, the gait image (servo_ids) and `nervo servo-map set --from-manifest`.
 
-The common fields are checked by nervo.host.bodies.manifest.parse_manifest (called, not copied). This
-module never imports mujoco.
+The common fields are checked by nervo.host.bodies.manifest.parse_manifest (called, not copied).
+This module never imports mujoco.
 """
 from __future__ import annotations
 
@@ -82,8 +82,8 @@ def _registers(m: dxl_data.ModelSpec) -> ServoRegisters:
                           m.load_unit_q32)
 
 
-# The load units (host/servo/data/dxl_models.json): XL330-M288 Present Current, 1 mA, 0.52 N m at the
-# 1.47 A stall (5 V); XL430-W250 Present Load, 0.1 % of 1.4 N m; AX-12A Present Load, 1023 =
+# The load units (host/servo/data/dxl_models.json): XL330-M288 Present Current, 1 mA, 0.52 N m at
+# the 1.47 A stall (5 V); XL430-W250 Present Load, 0.1 % of 1.4 N m; AX-12A Present Load, 1023 =
 # 100 % of 1.5 N m (e-manual). The sim and the firmware share them.
 SERVO_REGISTERS = {m.name: _registers(m) for m in dxl_data.simulated_models()}
 
@@ -328,7 +328,8 @@ def _read_json(path: Path) -> dict:
 
 
 def _calibration(raw: dict, path: Path, names) -> dict:
-    """servo_calibration.joints (host/servo/servo_tools.py calibrate): name -> zero_ticks, direction."""
+    """servo_calibration.joints (host/servo/servo_tools.py calibrate): name -> zero_ticks,
+    direction."""
     cal = raw.get("servo_calibration")
     if cal is None:
         return {}

@@ -14,6 +14,7 @@ import numpy as np
 
 from nervo.host.cognitive import evolution, genome, gp_compiler, presets
 from nervo.host.fixed import to_q16
+from nervo.host.cli_args import int_range
 
 
 def compiler_reduction(n_programs: int, n_terminals: int = 36, height: int = 10,
@@ -75,8 +76,6 @@ def _run(args) -> int:
 
 
 def _add_arguments(ap) -> None:
-    from nervo.host.cli_args import int_range
-
     ap.add_argument("--programs", type=int_range(1, 1_000_000), default=200,
                     help="random programs to compile")
     ap.add_argument("--generations", type=int_range(1, 100_000), default=10,

@@ -16,13 +16,12 @@ checkpoint and redoes at most one generation, reaching exactly the uninterrupted
 The JSON-lines log DIR/log.jsonl is rewritten from the checkpoint's history on resume, so it
 never holds a generation twice. Its first line is a header, {"header": true, "versions": ...}:
 the versions the run started with (nervo.host.versions), and those of any resume that ran with
-others; `read_log` splits the two. Each other line: generation, best, mean, worst (NaN counted as the
-worst finite value), best_ever, evaluations, wall_s; the checkpoint's meta also keeps the
+others; `read_log` splits the two. Each other line: generation, best, mean, worst (NaN counted as
+the worst finite value), best_ever, evaluations, wall_s; the checkpoint's meta also keeps the
 generations the run was asked for (target_generations), which `nervo dashboard` reads for its
 ETA.
 
 API for `nervo evolve` (sim side):
-
     result = run_evolution(evaluator, spec, preset, generations=..., seed=...,
                            out_dir="runs/x", resume=False, executor=None,
                            on_generation=lambda stats: ...)
@@ -47,6 +46,7 @@ from nervo.host.cognitive.genome import GenomeSpec
 from nervo.host.cognitive.presets import Preset
 from nervo.host.versions import versions as run_versions
 from nervo.host.errors import InputError, ResultError
+from nervo.host.atomic import write_atomic
 
 CHECKPOINT = "checkpoint.npz"
 LOG = "log.jsonl"
@@ -163,8 +163,6 @@ def next_generation(spec: GenomeSpec, preset: Preset, population: np.ndarray,
 
 # --- checkpoint ---------------------------------------------------------------------------
 def _atomic_write(path: Path, data: bytes) -> None:
-    from nervo.host.atomic import write_atomic
-
     write_atomic(path, data)
 
 

@@ -1,6 +1,5 @@
 """The options every evolution command shares, so `nervo evolve` (sim side) and any other front
 end spell them the same way:
-
     --preset thesis|default  --generations N  --seed S  --out DIR  --resume DIR
     --executor local|serial|ray  --workers K  --address ADDR  --population P
 
@@ -11,6 +10,11 @@ from __future__ import annotations
 
 import argparse
 
+from nervo.host.cli_args import int_range, output_dir, seed_int
+from nervo.host.cognitive import evolution, executors, genome
+from nervo.host.cognitive.presets import get_preset
+from nervo.host.errors import DeviceError, UsageError
+
 # bounds of the options: a population or worker count beyond them is a typo, not a plan
 MAX_POPULATION = 100_000
 MAX_WORKERS = 1024
@@ -18,8 +22,6 @@ MAX_GENERATIONS = 1_000_000
 
 
 def add_evolution_arguments(parser: argparse.ArgumentParser) -> None:
-    from nervo.host.cli_args import int_range, output_dir, seed_int
-
     g = parser.add_argument_group("evolution")
     g.add_argument("--preset", default="default", choices=("thesis", "default"),
                    help="thesis: exactly table 5.1; default: adds elitism, tournaments, "
@@ -41,9 +43,6 @@ def add_evolution_arguments(parser: argparse.ArgumentParser) -> None:
 
 def preset_from_args(args):
     """The preset --preset names, with --population; UsageError when they do not go together."""
-    from nervo.host.errors import UsageError
-    from nervo.host.cognitive.presets import get_preset
-
     preset = get_preset(args.preset)
     population = getattr(args, "population", None)
     if population is not None:
@@ -58,9 +57,6 @@ def preset_from_args(args):
 def executor_from_args(args, executor: str | None = None):
     """The executor --executor names (or `executor`): Ray at --address, else serial or local
     processes with --workers; DeviceError when Ray cannot start."""
-    from nervo.host.cognitive import executors
-    from nervo.host.errors import DeviceError
-
     kind = executor or args.executor
     if kind == "ray":
         try:
@@ -72,9 +68,6 @@ def executor_from_args(args, executor: str | None = None):
 
 def run_from_args(args, evaluator, manifest, on_generation=None):
     """run_evolution with the options above; UsageError for inconsistent options."""
-    from nervo.host.cognitive import evolution, genome
-    from nervo.host.errors import UsageError
-
     if args.resume and args.out and args.resume != args.out:
         raise UsageError("--resume DIR continues DIR: drop --out, or give the same directory")
     preset = preset_from_args(args)

@@ -6,8 +6,8 @@ the run's 4 random constants) and tree height h, one chromosome holds, in order:
     block   genes         meaning
     w       n*n - n + 1   integer multiplier in [0, 3] per ordered pair i != j (row-major), then a
                           real scale gene: w_ij = m_ij * s_w
-    T       n + 1         integer multiplier in [1, 3] per neuron, then a real scale: T_i = m_i * s_T
-    tau     n + 1         likewise, tau_i = m_i * s_tau, then clamped into [0.1 T_i, 0.5 T_i]
+    T       n + 1         integer multiplier in [1, 3] per neuron, then a real scale: T_i = m_i *
+    s_T tau     n + 1         likewise, tau_i = m_i * s_tau, then clamped into [0.1 T_i, 0.5 T_i]
     u0      1             real
     b       1             real
     feed_i  p = 2^h - 1   one program per neuron: 2^(h-1) terminal indices (the leaves, left to
@@ -49,7 +49,8 @@ KIND_REAL = 3          # scale genes, u0, b: uniform [REAL_GENE_MIN, REAL_GENE_M
 KIND_TERMINAL = 4      # program leaf: terminal index 0..t-1
 KIND_FUNCTION = 5      # program inner node: function index 0..len(functions)-1
 
-# (neurons, GP terminals t) of the thesis's five bodies, docs/thesis.md section 4 (t = 7q + 2b + 10).
+# (neurons, GP terminals t) of the thesis's five bodies, docs/thesis.md section 4 (t = 7q + 2b +
+# 10).
 THESIS_BODIES: dict[str, tuple[int, int]] = {
     "humanoid": (10, 36),
     "cheetah": (12, 40),
@@ -281,7 +282,8 @@ class Decoded:
         T_s: (n,) adaptation time constants, seconds.
         tau_s: (n,) membrane time constants, seconds, inside [0.1 T_i, 0.5 T_i].
         u0: tonic input; b: adaptation gain.
-        programs: n int arrays of p genes each (decode with nervo.host.cognitive.gp_tree.decode_tree).
+        programs: n int arrays of p genes each (decode with
+        nervo.host.cognitive.gp_tree.decode_tree).
     """
 
     w: np.ndarray

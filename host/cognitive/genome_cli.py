@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 from nervo.host.errors import InputError
+from nervo.host.cli_args import int_range
+from nervo.host.cognitive import genome
 
 
 def body_figures(body: str, height: int) -> dict:
     """genome_figures for a body: from its manifest when one exists, else from the thesis's own
     table of (neurons, terminals) for its five bodies."""
-    from nervo.host.cognitive import genome
-
     source = None
     try:
         from nervo.host.bodies.manifest import ManifestError, load_manifest
@@ -50,8 +50,6 @@ def cmd_genome_info(args) -> int:
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import int_range
-
     p = subparsers.add_parser("genome-info", help="chromosome size of a body (GA + GP genome)")
     p.add_argument("body", metavar="BODY", help="body name (bodies/NAME) or manifest path")
     p.add_argument("--height", type=int_range(1, 12), default=10,

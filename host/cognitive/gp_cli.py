@@ -9,14 +9,15 @@ import json
 
 import numpy as np
 from nervo.host.errors import InputError
+from nervo.host import fixed
+from nervo.host.cli_args import float_list, int_list, nonneg_int
+from nervo.host.cognitive import gp_compiler, gp_tree
+from nervo.host.gait import gait_build
 
 MAX_PRINT_NODES = 100_000
 
 
 def cmd_eval(args) -> int:
-    from nervo.host import fixed
-    from nervo.host.cognitive import gp_tree
-
     genes, terms = args.genes, args.terminals
     try:
         functions = gp_tree.parse_functions(args.functions)
@@ -40,9 +41,6 @@ def cmd_eval(args) -> int:
 
 
 def cmd_show(args) -> int:
-    from nervo.host.gait import gait_build
-    from nervo.host.cognitive import gp_compiler, gp_tree
-
     image = gait_build.load_gait(args.gait)
     n = len(image.programs)
     if not 0 <= args.neuron < n:
@@ -77,8 +75,6 @@ def cmd_show(args) -> int:
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import float_list, int_list, nonneg_int
-
     p = subparsers.add_parser("gp", help="read GP reflex programs (feed_i) as formulas")
     sub = p.add_subparsers(dest="gp_command", metavar="GP_COMMAND", required=True)
     e = sub.add_parser("eval", help="decode and evaluate one program's genes (thesis 3.3.4)")

@@ -4,7 +4,8 @@ Passes, each exact in saturating Q16.16 (so the compiled program gives the full 
 for bit on any terminals; tests/host/test_gp_compiler.py checks it through the C VM):
 
 1. dead code: the right subtree under H and Max is never built (they take the LEFT argument);
-2. simplification (nervo.host.cognitive.gp_tree.simplify): the run's constants are known at compile time,
+2. simplification (nervo.host.cognitive.gp_tree.simplify): the run's constants are known at compile
+time,
    so subtrees of constants fold in nervo.host.fixed's arithmetic (the VM's), plus identities
    that hold under saturation (x+0, x*1, x*0, x-x, H and Max of values known >= 0), and + and *
    operands in a canonical order;

@@ -225,8 +225,8 @@ def simplify(expr: Expr, known_q16: dict[int, int] | None = None) -> Expr:
     literals. Rules: fold any node whose operands are literals; x+0 = 0+x = x - 0 = x; x - x = 0;
     x*0 = 0*x = 0; x*1 = 1*x = x ((x*2^16 + 2^15) >> 16 = x); H(x) = 1 and Max(x) = x when x is
     known to be >= 0 (literals >= 0, H, Max, x*x, sums and products of such); operands of + and *
-    in a canonical order so that a+b and b+a share (both saturating ops commute). Reassociation is NOT done: under
-    saturation (a + b) + c differs from a + (b + c).
+    in a canonical order so that a+b and b+a share (both saturating ops commute). Reassociation is
+    NOT done: under saturation (a + b) + c differs from a + (b + c).
     """
     known = known_q16 or {}
     src, dag = expr.dag, Dag()

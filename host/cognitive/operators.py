@@ -9,7 +9,8 @@ operators (docs/thesis.md section 3, thesis 3.3.4 and algorithm 1) are:
 - 60 % multipoint crossover, cutting only at block boundaries, or anywhere inside the weights;
 - mutation: a gene gets a fresh random value from its domain with probability 0.1 %.
 
-The default preset adds tournament selection, elitism and parsimony pressure (nervo.host.cognitive.presets).
+The default preset adds tournament selection, elitism and parsimony pressure
+(nervo.host.cognitive.presets).
 """
 from __future__ import annotations
 

@@ -3,14 +3,18 @@
 8 joints (16 neurons, like a 4-legged robot with 2 servos a leg) and the thesis's terminal rule
 t = 7q + 2b + 10 with q = 8 joints and b = 4 feet: 74 GP terminals, 70 sensor terminals and the
 run's 4 constants (docs/thesis.md section 2). The programs are random height-h trees through the
-real GP compiler (host/cognitive/gp_compiler.py via host/gait/gait_build.py), so their size after dead-code
-removal, folding and sharing is what evolution produces, not a hand-made worst case.
+real GP compiler (host/cognitive/gp_compiler.py via host/gait/gait_build.py), so their size after
+dead-code removal, folding and sharing is what evolution produces, not a hand-made worst case.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+
+from nervo.host.cognitive import genome as gn
+from nervo.host.gait import gait_build
+from nervo.host.gait.gait_image import GaitImageError
 
 N_JOINTS = 8
 N_FEET = 4
@@ -46,10 +50,6 @@ def bench_gait(*, height: int = 10, seed: int = 0, step_us: int = 5000, tries: i
     h/tau >= 2); the next draw of the same generator is taken then, up to `tries` times, so the
     result depends only on (height, seed, step_us).
     """
-    from nervo.host.gait import gait_build
-    from nervo.host.cognitive import genome as gn
-    from nervo.host.gait.gait_image import GaitImageError
-
     body = bench_body()
     spec = gn.GenomeSpec(body.n_neurons, body.n_terminals_gp, height)
     rng = np.random.default_rng(seed)

@@ -13,6 +13,9 @@ import time
 
 import numpy as np
 
+from nervo.host.cli_args import int_range
+from nervo.host.gait.cpg import make_controller
+
 N_NEURONS = 10
 N_TERMINALS = 36   # the humanoid's terminal count (docs/thesis.md section 2)
 
@@ -47,8 +50,6 @@ def tree_program(height: int, rng: np.random.Generator) -> bytes:
 
 
 def build(programs):
-    from nervo.host.gait.cpg import make_controller
-
     rng = np.random.default_rng(1)
     tau = rng.uniform(0.05, 0.2, N_NEURONS)
     T = tau * rng.uniform(2.0, 10.0, N_NEURONS)          # 0.1 T <= tau <= 0.5 T (thesis 3.3.4)
@@ -118,8 +119,6 @@ def _run(args) -> int:
 
 
 def add_parser(bench_sub) -> None:
-    from nervo.host.cli_args import int_range
-
     """Register `nervo bench tick` under the bench group (nervo/cli.py BENCHMARKS)."""
     p = bench_sub.add_parser("tick", help="time of one control tick in the Python extension",
                              description=__doc__)

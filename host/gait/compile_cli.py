@@ -8,6 +8,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 from nervo.host.errors import InputError
+from nervo import _nvcore
+from nervo.host.bodies.manifest import ManifestError, load_manifest
+from nervo.host.cli_args import int_range, output_file
+from nervo.host.gait import gait_build
+from nervo.host.gait.gait_image import check_image_bytes
 
 # The bytecode is the same on every target: the target only names where it will run, and is
 # checked so a typo is caught. The image's limits are nv_vm.h's, the same everywhere.
@@ -17,8 +22,6 @@ MAX_STEP_US = 1_000_000   # NV_MAX_STEP_US of firmware/core: the CPG refuses a l
 
 def compile_report(image, target: str) -> dict:
     """image bytes, per-program ops and bytes (from the C verifier), worst-case ops per tick."""
-    from nervo import _nvcore
-
     progs = []
     for k, code in enumerate(image.programs):
         code = bytes(code)
@@ -43,15 +46,11 @@ def compile_report(image, target: str) -> dict:
 
 def _save_checked(image, path) -> None:
     """Write `image` to `path` only if the firmware's loader accepts it."""
-    from nervo.host.gait.gait_image import check_image_bytes
-
     check_image_bytes(image.to_bytes(), str(path))
     image.save(path)
 
 
 def cmd_compile(args) -> int:
-    from nervo.host.gait import gait_build
-
     if args.target not in TARGETS:
         raise InputError(f"unknown --target {args.target!r}: choose one of {', '.join(TARGETS)}")
     src = Path(args.gait)
@@ -59,7 +58,6 @@ def cmd_compile(args) -> int:
     if src.is_dir() and (src / gait_build.RUN_FILE).is_file():
         # a servo run (evolve-servo): built as its evaluator builds it; --body, --step-us
         # would only contradict the run
-        from nervo.host.bodies.manifest import ManifestError
 
         try:
             image = gait_build.servo_gait_from_run(src)
@@ -70,7 +68,6 @@ def cmd_compile(args) -> int:
     elif src.is_dir():
         if not args.body:
             raise InputError(f"{src} is a run directory: give --body BODY to build its gait image")
-        from nervo.host.bodies.manifest import ManifestError, load_manifest
 
         try:
             manifest = load_manifest(args.body)
@@ -106,8 +103,6 @@ def cmd_compile(args) -> int:
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import int_range, output_file
-
     p = subparsers.add_parser("compile", help="program sizes and ops per tick of a gait image")
     p.add_argument("gait", metavar="GAIT", help="gait image file, or an evolution run directory")
     p.add_argument("--target", default="cortex-m0plus", choices=TARGETS)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nervo.host.fixed import from_q16, to_q16
+from nervo import _nvcore
 
 
 def make_controller(
@@ -44,8 +45,6 @@ def make_controller(
     Raises:
         ValueError: the C core refused a parameter (the message says which rule).
     """
-    from nervo import _nvcore
-
     tau = np.atleast_1d(np.asarray(tau_s, dtype=np.float64))
     n = tau.size
     step_us = int(round(step_s * 1e6))

@@ -12,12 +12,13 @@ import sys
 
 import numpy as np
 from nervo.host.errors import InputError
+from nervo.host.atomic import atomic_path
+from nervo.host.cli_args import finite_float, nonneg_float, output_file, plot_file, positive_float
+from nervo.host.gait.cpg import (matsuoka_condition, matsuoka_period_estimate, measure_oscillation,
+                                 run_unit)
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import (finite_float, nonneg_float, output_file, plot_file,
-                                     positive_float)
-
     p = subparsers.add_parser(
         "cpg",
         help="run one Matsuoka oscillator unit through the fixed-point C core",
@@ -65,8 +66,6 @@ def _check(args) -> None:
 
 
 def _describe(args, osc) -> list[str]:
-    from nervo.host.gait.cpg import matsuoka_condition, matsuoka_period_estimate
-
     lo, hi = matsuoka_condition(tau=args.tau, T=args.T, b=args.b, w=args.w)
     inside = lo < args.w < hi
     lines = [
@@ -105,7 +104,6 @@ def _write_csv(path: str, t, y, out) -> None:
     if path == "-":
         np.savetxt(sys.stdout, data, delimiter=",", header=header, comments="", fmt="%.6f")
         return
-    from nervo.host.atomic import atomic_path
 
     with atomic_path(path) as tmp:
         np.savetxt(tmp, data, delimiter=",", header=header, comments="", fmt="%.6f")
@@ -136,7 +134,6 @@ def _plot(path: str, args, t, y, out, osc) -> None:
             osc.kind, "too short to measure")
     fig.suptitle(f"Matsuoka unit, tau={args.tau:g} T={args.T:g} b={args.b:g} u0={args.u0:g} "
                  f"w={args.w:g}, h={args.h:g} s (fixed-point C core): {status}")
-    from nervo.host.atomic import atomic_path
 
     try:
         with atomic_path(path) as tmp:
@@ -146,8 +143,6 @@ def _plot(path: str, args, t, y, out, osc) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from nervo.host.gait.cpg import measure_oscillation, run_unit
-
     _check(args)
     try:
         t, y, out = run_unit(tau=args.tau, T=args.T, b=args.b, u0=args.u0, w=args.w, h=args.h,
@@ -174,8 +169,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _summary(args, osc) -> dict:
     """The --json object: the unit's parameters, Matsuoka's bounds and what `out` does."""
-    from nervo.host.gait.cpg import matsuoka_condition
-
     lo, hi = matsuoka_condition(tau=args.tau, T=args.T, b=args.b, w=args.w)
     return {"tau_s": args.tau, "T_s": args.T, "b": args.b, "u0": args.u0, "w": args.w,
             "h_s": args.h, "seconds": args.seconds, "condition": [lo, hi],

@@ -14,11 +14,14 @@ import numpy as np
 from nervo.host import fixed
 from nervo.host.cognitive import genome as gn
 from nervo.host.cognitive.gp_compiler import ProgramSize, compile_program
+from nervo.host.bodies.manifest import load_manifest
+from nervo.host.bodies.servo_manifest import evolved_manifest, load_servo_manifest
+from nervo.host.cognitive.evolution import load_checkpoint
+from nervo.host.errors import InputError
+from nervo.host.gait.gait_image import GaitImage
 
 
 def _gait_image_cls():
-    from nervo.host.gait.gait_image import GaitImage
-
     return GaitImage
 
 
@@ -69,8 +72,6 @@ def build_gait_image(spec: gn.GenomeSpec, genes, consts, manifest, *, step_us: i
 
 def gait_from_run(run_dir, manifest, *, step_us: int = 1000):
     """The gait image of the best individual in an evolution run's checkpoint."""
-    from nervo.host.cognitive.evolution import load_checkpoint
-
     meta, arrays = load_checkpoint(run_dir)
     spec = gn.GenomeSpec.from_dict(meta["spec"])
     return build_gait_image(spec, arrays["best_genes"], arrays["consts"], manifest,
@@ -78,8 +79,8 @@ def gait_from_run(run_dir, manifest, *, step_us: int = 1000):
 
 
 def scale_time_constants(image, time_scale: float):
-    """A servo gait's CPG time constants x time_scale (sim/evaluator/servo_eval.py, --time-scale), in
-    place, T kept >= 4 h and tau in [max(0.1 T, 2 h), 0.5 T] with h the image's step (h/tau <=
+    """A servo gait's CPG time constants x time_scale (sim/evaluator/servo_eval.py, --time-scale),
+    in place, T kept >= 4 h and tau in [max(0.1 T, 2 h), 0.5 T] with h the image's step (h/tau <=
     0.5: the RK4 step stays accurate). Returns the image."""
     if time_scale == 1.0:
         return image
@@ -100,9 +101,6 @@ def servo_gait_from_run(run_dir):
     builds it (its terminal set, control period and time scale, from RUN_FILE). ValueError
     names what is missing."""
     import json
-
-    from nervo.host.cognitive.evolution import load_checkpoint
-    from nervo.host.bodies.servo_manifest import evolved_manifest, load_servo_manifest
 
     p = Path(run_dir)
     try:
@@ -127,8 +125,6 @@ def servo_gait_from_run(run_dir):
 
 def load_gait(path):
     """Read a gait image file; InputError (message and fix) when it is missing or invalid."""
-    from nervo.host.errors import InputError
-
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{p}: no such gait image file (build one with nervo evolve or "
@@ -155,8 +151,6 @@ def terminal_names_for(image) -> list[str]:
     (t0, t1, ... when the body has no manifest here), then c0..c3 for the constants."""
     names = [f"t{k}" for k in range(image.n_terminals)]
     try:
-        from nervo.host.bodies.manifest import load_manifest
-
         m = load_manifest(image.body_name)
         if len(m.terminal_names) == image.n_terminals:
             names = list(m.terminal_names)

@@ -21,6 +21,8 @@ from pathlib import Path
 
 from nervo.host import fixed
 from nervo.host.errors import InputError
+from nervo import _nvcore
+from nervo.host.atomic import write_atomic
 
 MAGIC = b"NVGI"
 MAGIC_U32 = 0x4947564E     # NV_GAIT_MAGIC: "NVGI" as a little-endian u32
@@ -257,8 +259,6 @@ class GaitImage:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the image atomically (a reader never sees half a file)."""
-        from nervo.host.atomic import write_atomic
-
         write_atomic(path, self.to_bytes())
 
     @classmethod
@@ -268,8 +268,6 @@ class GaitImage:
     def verify(self) -> None:
         """All checks of nv_gait_load in the C core (body-independent): raises GaitImageError
         for bad parameters or a program the VM verifier refuses, naming the neuron."""
-        from nervo import _nvcore
-
         code, text = _nvcore.gait_verify(self.to_bytes())
         if code != GaitError.OK:
             raise GaitImageError(code, text)

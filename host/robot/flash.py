@@ -2,7 +2,6 @@
 
 Builds the board's image with `make board-<board>` (boards.mk: the vendors' own cores) unless
 --image or --no-build says otherwise, then hands it to the board's own loader:
-
 - OpenRB-150 (SAMD21, ROBOTIS' SAM-BA bootloader): the "1200-baud touch" (open the board's USB
   serial port at 1200 baud and close it: the core's CDC code resets into the bootloader), wait
   for the bootloader's port, then `bossac --port=P -U -i -e -w -v --offset=0x2000 nervo.bin -R`
@@ -26,6 +25,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from nervo.host.errors import DeviceError
+from nervo.host.cli_args import float_range
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -195,8 +195,6 @@ def cmd_flash(args) -> int:
 
 
 def add_parser(sub) -> None:
-    from nervo.host.cli_args import float_range
-
     p = sub.add_parser(
         "flash", help="build the firmware for a board and flash it with the board's own loader",
         description="Build the firmware image for a board (make board-BOARD, against the "

@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 
 from nervo.host.robot import link, robot_port
-from nervo.host.cli_args import add_link_arguments
+from nervo.host.cli_args import add_link_arguments, float_range, int_range, plot_file
 from nervo.host.robot.telemetry import plot_telemetry, stream_telemetry
 from nervo.host.errors import DeviceError, InputError
 
@@ -155,8 +155,6 @@ ACTION_HELP = {"info": "the firmware, its gait slots and its state",
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import float_range, int_range, plot_file
-
     p = subparsers.add_parser(
         "robot", help="talk to the robot's firmware: info, start, stop, estop, telemetry",
         description="Commands to a robot running Nervo firmware, over its USB serial port.")

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 from nervo.host.robot import link
 from nervo.host.errors import DependencyError, DeviceError
+from nervo.host.bodies.manifest import available_bodies, load_manifest
+from nervo.host.gait.gait_image import body_hash
 
 DEFAULT_BAUD = 115200
 _VERSION_FIX = ("Install the nervo release that matches the firmware, or flash the firmware "
@@ -193,11 +195,7 @@ def _close(ser) -> None:
 
 def body_name_for_hash(h: int) -> str | None:
     """The body under bodies/ whose name hashes to h (the body signature's hash), if any."""
-    from nervo.host.gait.gait_image import body_hash
-
     try:
-        from nervo.host.bodies.manifest import available_bodies
-
         names = available_bodies()
     except Exception:
         return None
@@ -205,8 +203,6 @@ def body_name_for_hash(h: int) -> str | None:
         if body_hash(name) == h:
             return name
         try:
-            from nervo.host.bodies.manifest import load_manifest
-
             full = load_manifest(name).name   # the manifest's name, which the gait carries
         except Exception:
             continue

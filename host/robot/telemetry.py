@@ -16,6 +16,7 @@ from pathlib import Path
 
 from nervo.host.robot import link, robot_port
 from nervo.host.fixed import from_q16
+from nervo.host.atomic import atomic_path
 
 TELEM_SAMPLE = 1
 TELEM_STOP = 2
@@ -117,7 +118,6 @@ def plot_telemetry(records: list[dict], path: str) -> None:
         if r["kind"] == "stop":
             ax1.set_title(f"stopped at tick {r['tick']}: {r['text'] or r['stop_reason']}")
     fig.tight_layout()
-    from nervo.host.atomic import atomic_path
 
     try:
         with atomic_path(path) as tmp:

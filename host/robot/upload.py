@@ -23,6 +23,8 @@ import zlib
 
 from nervo.host.robot import link, robot_port
 from nervo.host.errors import DeviceError, InputError
+from nervo.host.cli_args import add_link_arguments, int_range
+from nervo.host.gait.gait_image import read_checked_image
 
 
 def _boot_text(info: link.Info) -> str:
@@ -73,7 +75,8 @@ LINE_ERRORS = (link.Err.CRC, link.Err.TRUNCATED, link.Err.LENGTH, link.Err.OVERS
 
 
 def upload(robot: robot_port.Robot, data: bytes, *, progress=None, restarts: int = 2) -> dict:
-    """Steps 3-4 on an open robot; a DeviceError saying what failed and that the old gait stays (DeviceError).
+    """Steps 3-4 on an open robot; a DeviceError saying what failed and that the old gait stays
+    (DeviceError).
 
     A frame the firmware refuses as damaged on the line (LINE_ERRORS) restarts the upload from
     UPLOAD_BEGIN, at most `restarts` times; lost frames are retried inside LinkClient."""
@@ -148,8 +151,6 @@ def upload(robot: robot_port.Robot, data: bytes, *, progress=None, restarts: int
 
 
 def cmd_upload(args) -> int:
-    from nervo.host.gait.gait_image import read_checked_image
-
     try:
         data, image = read_checked_image(args.gait)
     except InputError as exc:
@@ -192,9 +193,6 @@ def cmd_upload(args) -> int:
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import int_range
-    from nervo.host.cli_args import add_link_arguments
-
     p = subparsers.add_parser(
         "upload", help="check a gait image, send it to the robot, verify and activate it",
         description="Check GAIT locally, ask the robot its body (INFO), upload the image into "

@@ -1,9 +1,9 @@
 """The DYNAMIXEL control tables nervo knows, as Item/Model objects built from the one data
-table host/servo/data/dxl_models.json (nervo.host.servo.dxl_data): what the host tools (`nervo servo`,
-`nervo servo-map`) and the simulated servos (sim/bus/dxl_control_table.py, sim/bus/dxl_servo.py) both
-read. Full tables for XL330-M288-T, XL430-W250-T (Protocol 2.0) and AX-12A (Protocol 1.0); the
-other models the firmware drives (XM430-W350, XM430-W210, XL330-M077) with their position
-geometry only (KNOWN_MODELS).
+table host/servo/data/dxl_models.json (nervo.host.servo.dxl_data): what the host tools (`nervo
+servo`, `nervo servo-map`) and the simulated servos (sim/bus/dxl_control_table.py,
+sim/bus/dxl_servo.py) both read. Full tables for XL330-M288-T, XL430-W250-T (Protocol 2.0) and
+AX-12A (Protocol 1.0); the other models the firmware drives (XM430-W350, XM430-W210, XL330-M077)
+with their position geometry only (KNOWN_MODELS).
 
 Addresses, sizes, access, area, initial values, ranges and units follow the ROBOTIS e-manual
 pages of each model ("Control Table of EEPROM Area" / "Control Table of RAM Area"). Only the

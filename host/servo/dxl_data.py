@@ -10,10 +10,11 @@ the simulator's servo model uses. Everything else is derived here, in one place:
 - the register layout the firmware reads each tick (the present block and its offsets);
 - bit rates of baud codes.
 
-Readers: host/servo/control_table.py (the control tables as Item/Model objects), host/servo/servo_map_cli.py,
-host/bodies/servo_manifest.py, host/servo/servo_tools.py, sim/world/servo_model.py, and tools/gen_dxl_header.py,
-which writes firmware/app/nv_dxl_models.h from the same derivations (docs/servo_map.md "The
-DYNAMIXEL table"). This module is data and never imports the simulator.
+Readers: host/servo/control_table.py (the control tables as Item/Model objects),
+host/servo/servo_map_cli.py, host/bodies/servo_manifest.py, host/servo/servo_tools.py,
+sim/world/servo_model.py, and tools/gen_dxl_header.py, which writes firmware/app/nv_dxl_models.h
+from the same derivations (docs/servo_map.md "The DYNAMIXEL table"). This module is data and never
+imports the simulator.
 """
 from __future__ import annotations
 

@@ -4,8 +4,9 @@ What DYNAMIXEL Wizard 2 does with one servo, from the command line and through d
 read the whole control table (names, raw values, units, ranges), read and write items by name,
 switch torque and LED, jog the horn, reboot, factory-reset, and watch chosen items live with a
 plot of them over time. Every fact about an item (address, size, access, area, range, unit)
-comes from host/servo/control_table.py, the table the simulated servos (`nervo sim-bus`) read too, so
-every command runs the same against a real servo and against the simulator (docs/servo_tools.md).
+comes from host/servo/control_table.py, the table the simulated servos (`nervo sim-bus`) read too,
+so every command runs the same against a real servo and against the simulator
+(docs/servo_tools.md).
 
 Writes are checked here before they reach the servo, with the servo's own rules (a read-only
 item, a value outside its range or outside a limit another item sets, EEPROM locked while the
@@ -23,6 +24,7 @@ import time
 from nervo.host.servo import control_table as ct
 from nervo.host.servo.servo_tools import ServoPort, _open, add_common, parse_ids, warn
 from nervo.host.errors import DeviceError, InputError
+from nervo.host.cli_args import float_range, int_range
 
 # X series Operating Mode (address 11), e-manual "Operating Mode"
 OPERATING_MODES = {0: "current", 1: "velocity", 3: "position", 4: "extended position",
@@ -204,7 +206,8 @@ def cmd_led(args) -> int:
 
 
 def position_limits(sp: ServoPort, sid: int, model: ct.Model) -> tuple[int, int]:
-    """The goal range the servo's own limits allow; DeviceError when it is not in a position mode."""
+    """The goal range the servo's own limits allow; DeviceError when it is not in a position
+    mode."""
     if model.protocol == 2:
         mode = sp.read_item(sid, model.item("operating_mode"))
         if mode not in POSITION_MODES:
@@ -517,8 +520,6 @@ def cmd_monitor(args) -> int:
 
 # ---- the parsers --------------------------------------------------------------------------------
 def add_parsers(sub) -> None:
-    from nervo.host.cli_args import float_range, int_range
-
     q = sub.add_parser("table", help="read a servo's whole control table",
                        description="Every item of the servo's control table: address, name, "
                                    "size, access, area, raw value, value in its unit, range.")

@@ -1,6 +1,6 @@
-"""`nervo servo ...`: the servo tools on a servo bus adapter (host/servo/servo_tools.py: scan, table,
-set-id, set-baud, set-return-delay, calibrate; host/servo/servo_bench.py: read, write, jog, monitor,
-reboot, factory reset).
+"""`nervo servo ...`: the servo tools on a servo bus adapter (host/servo/servo_tools.py: scan,
+table, set-id, set-baud, set-return-delay, calibrate; host/servo/servo_bench.py: read, write, jog,
+monitor, reboot, factory reset).
 """
 from __future__ import annotations
 

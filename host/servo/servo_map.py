@@ -22,6 +22,8 @@ from pathlib import Path
 from nervo.host.servo import dxl_data
 from nervo.host.servo.control_table import KNOWN_MODELS
 from nervo.host.errors import InputError
+from nervo.host.bodies import servo_manifest as sm
+from nervo.host.bodies.manifest import load_manifest, parse_body_spec, resolve_manifest_path
 
 FORMAT = 1
 HEADER = struct.Struct("<BBBBiiHHHH")     # 20 bytes
@@ -30,7 +32,8 @@ MAX_JOINTS = 16
 MAX_SERVO_ID = 252
 
 STOP_MODES = {"hold": 0, "torque-off": 1}
-# The X series Baud Rate register (address 8) codes, as nv_servo_baud_bps (host/servo/data/dxl_models.json).
+# The X series Baud Rate register (address 8) codes, as nv_servo_baud_bps
+# (host/servo/data/dxl_models.json).
 BAUDS_BPS = dxl_data.servo_map_bauds_bps()
 
 
@@ -374,9 +377,6 @@ def load_body(name: str):
     (nervo.host.bodies.servo_manifest: per-joint direction, zero and tick limits, the bus's model,
     protocol and baud) gives its servo fields in this module's JSON; a thesis body's manifest
     has none, and the map is derived with the defaults."""
-    from nervo.host.bodies import servo_manifest as sm
-    from nervo.host.bodies.manifest import load_manifest, parse_body_spec, resolve_manifest_path
-
     base_name, _ = parse_body_spec(name)
     try:
         raw = json.loads(resolve_manifest_path(base_name).read_text())

@@ -1,12 +1,12 @@
 """`nervo servo-map get|set --port PORT [--from-manifest BODY | --file map.json] [--json]`.
 
-Reads or writes the servo map stored on a board (the codec: host/servo/servo_map.py, docs/servo_map.md).
-`set --from-manifest BODY` derives a map from bodies/BODY/manifest.json; `--file map.json` gives
-a map in the JSON that `get --json` prints, or, with --from-manifest, overrides any of the
-derived fields.
+Reads or writes the servo map stored on a board (the codec: host/servo/servo_map.py,
+docs/servo_map.md). `set --from-manifest BODY` derives a map from bodies/BODY/manifest.json;
+`--file map.json` gives a map in the JSON that `get --json` prints, or, with --from-manifest,
+overrides any of the derived fields.
 
-This is a top-level command, not `nervo robot servo-map`: host/robot/robot_cli.py takes a fixed list
-of actions and has no hook for sub-commands.
+This is a top-level command, not `nervo robot servo-map`: host/robot/robot_cli.py takes a fixed
+list of actions and has no hook for sub-commands.
 """
 from __future__ import annotations
 

@@ -33,6 +33,10 @@ from nervo.host.servo import control_table as ct
 from nervo.host.servo import dxl_data
 from nervo.host.atomic import write_atomic
 from nervo.host.errors import DependencyError, DeviceError, InputError, UsageError
+from nervo.host.bodies.manifest import ManifestError, load_manifest
+from nervo.host.cli_args import (ArgumentTypeError, add_hidden_alias, float_range, int_range,
+                                 positive_int)
+from nervo.host.robot.robot_port import port_open_error
 
 # Bauds a PC serial port (and dynamixel_sdk's PortHandler) can be set to.
 # 2.0 (X series Baud Rate values 0..6) and 1.0 (AX-12A: 2 Mbit/s / (value + 1), the rates a PC
@@ -123,8 +127,6 @@ class ServoPort:
         try:
             ok = self.port.openPort()
         except Exception as exc:  # pyserial raises SerialException / OSError
-            from nervo.host.robot.robot_port import port_open_error
-
             raise DeviceError(port_open_error(path, exc)) from exc
         if not ok:
             raise DeviceError(f"cannot open {path}")
@@ -216,7 +218,7 @@ class ServoPort:
     def write1(self, sid: int, addr: int, value: int, what: str) -> None:
         self.write(sid, addr, bytes([value]), what)
 
-    # ---- by item (host/servo/control_table.py) ------------------------------------------------------
+    # ---- by item (host/servo/control_table.py) --------------------------------------------------
     def model_of(self, sid: int) -> ct.Model:
         """The control table of servo sid (from its Model Number); DeviceError if nervo has none."""
         number, _ = self.ping(sid)
@@ -380,8 +382,6 @@ def parse_ids(text: str, what: str = "--ids") -> tuple[int, ...]:
 
 def _ids(text: str) -> range | tuple[int, ...]:
     """argparse type of scan's --ids: parse_ids's text, as a range when it is one."""
-    from nervo.host.cli_args import ArgumentTypeError
-
     try:
         got = parse_ids(text)
     except InputError as exc:
@@ -522,8 +522,6 @@ def cmd_calibrate(args) -> int:
     """Two poses: `--pose zero` (every joint at its manifest zero) records the counts;
     `--pose positive` (every joint moved a little toward its positive angle) records each
     direction. Without --pose it asks for both poses in turn."""
-    from nervo.host.bodies.manifest import ManifestError, load_manifest
-
     try:
         man = load_manifest(args.body)
     except ManifestError as exc:
@@ -578,8 +576,6 @@ def _report(args, doc: dict, text: str) -> None:
 
 def add_baud(q, help_text: str = "the servo's present baud in bit/s (default 1000000)") -> None:
     """--baud (and its old name --baud-rate, hidden)."""
-    from nervo.host.cli_args import add_hidden_alias, positive_int
-
     q.add_argument("--baud", type=positive_int, default=1_000_000, help=help_text)
     add_hidden_alias(q, "--baud-rate", dest="baud", type=positive_int)
 
@@ -587,8 +583,6 @@ def add_baud(q, help_text: str = "the servo's present baud in bit/s (default 100
 def add_common(q, *, with_id=True, torque_off=True, many_ids=False) -> None:
     """The options every `nervo servo` action shares: the port, protocol, latency, --json, and
     (with_id) the servo's ID (many_ids: a list, parse_ids's text) and present baud."""
-    from nervo.host.cli_args import float_range, int_range
-
     q.add_argument("--port", required=True,
                    help="serial port, e.g. /dev/ttyUSB0 or a sim-bus pty")
     q.add_argument("--protocol", type=int, choices=(1, 2), default=None,

@@ -5,14 +5,13 @@ the wire limit ("Done means"; docs/bench_bus.md).
     {"baud": 1000000, "cases": [{"servos": 8, "loop_hz": ..., "wire_limit_hz": ..., "ratio": ...},
                                 {"servos": 12, ...}]}
 
-Each case runs the posix firmware on the virtual robot (sim/robot/virtual_robot.py), in lockstep, so
-the rate is ticks per *simulated* second and does not depend on this machine. The gait's control
+Each case runs the posix firmware on the virtual robot (sim/robot/virtual_robot.py), in lockstep,
+so the rate is ticks per *simulated* second and does not depend on this machine. The gait's control
 period (step_us, the integration step h) is set to the wire cycle, floor-rounded to a
 microsecond, so a tick is due as soon as the previous one ends: the loop runs as fast as the bus
 lets it (every tick then counts as an overrun in the firmware's STATUS, which is expected here).
 
 One control cycle on the wire (Protocol 2.0, DYNAMIXEL e-manual; 10 bits a byte):
-
 - Sync Write of the goals: 14 + n (1 + goal_bytes) bytes (header 4, ID, LEN 2, INST, address 2,
   length 2, then ID + data per servo, CRC 2);
 - Fast Sync Read request: 14 + n bytes (the same header, then one ID per servo, CRC 2);
@@ -21,9 +20,9 @@ One control cycle on the wire (Protocol 2.0, DYNAMIXEL e-manual; 10 bits a byte)
   answer as one chained packet.
 
 With 12 servos, 4-byte goals and 4-byte present position, that is 74 + 26 + 104 B = 204 B, about
-2.0 ms, about 490 Hz at 1 Mbps with return delay 0 (docs/field_notes.md). The firmware reads the 10-byte
-present block (load, velocity, position: address 126) for its onboard terminals, so its cycle
-is longer, and that is what its wire limit is computed from. Byte stuffing (FF FF FD in the
+2.0 ms, about 490 Hz at 1 Mbps with return delay 0 (docs/field_notes.md). The firmware reads the
+10-byte present block (load, velocity, position: address 126) for its onboard terminals, so its
+cycle is longer, and that is what its wire limit is computed from. Byte stuffing (FF FF FD in the
 data) would add a byte now and then; the measured bytes per cycle show it when it happens.
 
 Servo counts: a body with that many joints runs as it is. A count above the body's adds servos
@@ -40,6 +39,13 @@ import subprocess
 import time
 from dataclasses import replace
 from nervo.host.errors import DeviceError, InputError
+from nervo.host.cli_args import ArgumentTypeError, float_range, int_list
+from nervo.host.gait.gait_image import GaitImage
+from nervo.host.robot import link
+from nervo.host.servo.servo_map import load_body as load_map_body
+from nervo.sim.bus.dxl_bus import DxlBus
+from nervo.sim.bus.dxl_servo import DxlServo, FirstOrderPlant
+from nervo.sim.robot.virtual_robot import VirtualRobot
 
 BITS_PER_BYTE = 10
 INST_SYNC_WRITE = 0x83
@@ -114,9 +120,6 @@ def widen(vr, n_servos: int) -> None:
     """Give a VirtualRobot (not started) a bus of n_servos: the body's first n joints, or all of
     them plus copies on new IDs with first-order plants (module docstring). Must run before
     vr.start()."""
-    from nervo.sim.bus.dxl_bus import DxlBus
-    from nervo.sim.bus.dxl_servo import DxlServo, FirstOrderPlant
-
     smap = vr.servo_map
     nj = len(smap.joints)
     if n_servos == nj:
@@ -146,8 +149,6 @@ def widen(vr, n_servos: int) -> None:
 
 def set_baud(vr, baud: int) -> None:
     """Every servo and the map at `baud` (before start)."""
-    from nervo.sim.bus.dxl_bus import DxlBus
-
     smap = vr.servo_map
     if all(j.baud_bps == baud for j in smap.joints):
         return
@@ -162,9 +163,6 @@ def set_baud(vr, baud: int) -> None:
 def bench_gait(body: str, smap, step_us: int) -> bytes:
     """demo_gait's oscillator network (sim/robot/virtual_robot.py) for every joint of `smap`, at
     control period step_us; joints past the body's copy its joint k mod J's range."""
-    from nervo.host.gait.gait_image import GaitImage
-    from nervo.host.servo.servo_map import load_body as load_map_body
-
     man, _ = load_map_body(body)
     nb, nj = man.n_joints, len(smap.joints)
     n = 2 * nj
@@ -184,8 +182,8 @@ class _TickRecorder:
     """Wraps a DxlBus's host side: counts the bytes the firmware puts on the bus and the bytes
     it gets back, and notes when each Fast Sync Read (or Sync Read) request starts on the wire
     (one per tick, the first thing a tick does: nv_app_loop.c read_servos) with the byte counts
-    at that instant. Measuring between tick starts, not between arbitrary instants, keeps a window's
-    edges from cutting a cycle in two."""
+    at that instant. Measuring between tick starts, not between arbitrary instants, keeps a
+    window's edges from cutting a cycle in two."""
 
     FSR_HEAD = bytes([0xFF, 0xFF, 0xFD, 0x00, 0xFE])
 
@@ -223,9 +221,6 @@ def run_case(body: str, n_servos: int, *, baud: int, seconds: float, settle_s: f
              firmware: str | None = None) -> dict:
     """Run the firmware with n_servos on the bus at `baud` and measure its loop in simulated
     time over `seconds` after `settle_s` from START."""
-    from nervo.host.robot import link
-    from nervo.sim.robot.virtual_robot import VirtualRobot
-
     vr = VirtualRobot(body, firmware=firmware, speed=0.0, firmware_stderr=subprocess.DEVNULL)
     n_body = len(vr.servo_map.joints)
     set_baud(vr, baud)
@@ -330,8 +325,6 @@ MAX_SERVOS = 16                 # the firmware's NV_MAX_JOINTS
 
 def servo_counts(text: str) -> list[int]:
     """argparse type of --servos: comma-separated counts, each 1..MAX_SERVOS."""
-    from nervo.host.cli_args import ArgumentTypeError, int_list
-
     counts = int_list(text)
     if any(not 1 <= n <= MAX_SERVOS for n in counts):
         raise ArgumentTypeError(f"{text}: each count must be 1..{MAX_SERVOS} (the firmware's "
@@ -340,8 +333,6 @@ def servo_counts(text: str) -> list[int]:
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import float_range
-
     p = subparsers.add_parser(
         "bus", help="firmware control-loop rate on the simulated bus vs the wire limit",
         description="Runs the posix firmware on the virtual robot in lockstep with N servos "

@@ -10,8 +10,8 @@ baud; a servo starts its reply Return Delay Time (2 us a unit) after the instruc
 in a Sync Read, Bulk Read or broadcast Ping the servos answer one after the other, each its own
 return delay after the previous reply ended; a Fast Sync/Bulk Read reply is one packet that starts
 after the first servo's return delay. A partial packet is dropped after an inter-byte gap longer
-than 1.5 ms (docs/field_notes.md). Time is a SimClock the caller advances (lockstep); the standalone
-`nervo sim-bus` drives it from the wall clock (sim/bus/sim_bus_cli.py).
+than 1.5 ms (docs/field_notes.md). Time is a SimClock the caller advances (lockstep); the
+standalone `nervo sim-bus` drives it from the wall clock (sim/bus/sim_bus_cli.py).
 
 Packets are handled whole: the framer searches a buffer with bytes.find and checks a CRC with
 the C core (nervo._nvcore.crc16_dxl); status packets are built by the C core too (dxl_status,

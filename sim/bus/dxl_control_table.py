@@ -1,8 +1,8 @@
 """The control tables of the simulated DYNAMIXEL servos: XL330-M288-T, XL430-W250-T (Protocol
 2.0) and AX-12A (Protocol 1.0).
 
-The tables themselves are nervo.host.servo.control_table (host/servo/control_table.py), the one table the
-host tools and the simulator share; this module gives the simulator its names for them.
+The tables themselves are nervo.host.servo.control_table (host/servo/control_table.py), the one
+table the host tools and the simulator share; this module gives the simulator its names for them.
 """
 from __future__ import annotations
 

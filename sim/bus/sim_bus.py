@@ -10,6 +10,9 @@ import termios
 from pathlib import Path
 
 from nervo.host.errors import InputError
+from nervo.host.bodies.manifest import ManifestError, load_manifest
+from nervo.sim.bus.dxl_control_table import find_model
+from nervo.sim.bus.dxl_servo import DxlServo
 
 CONTROL_VERSION = 1
 
@@ -37,10 +40,6 @@ def servos_for_body(body: str, *, protocol: int | None = None, model: str | None
     The model comes from --model, else the manifest's optional "servo_model" (top level, or
     per joint), else XL330-M288-T (AX-12A with --protocol 1).
     """
-    from nervo.host.bodies.manifest import ManifestError, load_manifest
-    from nervo.sim.bus.dxl_control_table import find_model
-    from nervo.sim.bus.dxl_servo import DxlServo
-
     try:
         man = load_manifest(body)
         raw = json.loads(Path(man.path).read_text())

@@ -2,8 +2,8 @@
 
 Any program that opens a serial port (dynamixel_sdk, Dynamixel Wizard through a pty bridge, the
 posix firmware) can open the pty's slave path, which is written to --port-file. The bus runs the
-simulated clock from the wall clock (sim/bus/dxl_bus.py models the line in simulated time; here that
-time is "monotonic time since start"), so a client's wall-clock timeouts see replies as a real
+simulated clock from the wall clock (sim/bus/dxl_bus.py models the line in simulated time; here
+that time is "monotonic time since start"), so a client's wall-clock timeouts see replies as a real
 bus would give them, to within this process's scheduling (docs/sim_bus.md).
 
 The host's baud is read from the pty itself: Linux keeps one termios for both ends of a pty, so
@@ -30,11 +30,12 @@ import tty
 from pathlib import Path
 from nervo.sim.bus.sim_bus import ControlChannel, line_baud, servos_for_body
 from nervo.host.errors import DeviceError, InputError
+from nervo.host.atomic import write_atomic
+from nervo.host.cli_args import float_range, output_file, positive_int
+from nervo.sim.bus.dxl_bus import DxlBus, SimClock
 
 
 def run(args) -> int:
-    from nervo.sim.bus.dxl_bus import DxlBus, SimClock
-
     man, servos = servos_for_body(args.body, protocol=args.protocol, model=args.model,
                                   baud=args.baud, overload_after_s=args.overload_after_s)
     protocol = servos[0].protocol if servos else (args.protocol or 2)
@@ -58,8 +59,6 @@ def run(args) -> int:
     path = os.ttyname(slave)
     ctrl = ControlChannel(args.control_socket, bus) if args.control_socket else None
     if args.port_file:
-        from nervo.host.atomic import write_atomic
-
         write_atomic(args.port_file, path + "\n")
     if args.json:
         print(json.dumps({"event": "ready", "body": man.name, "port": path,
@@ -128,8 +127,6 @@ def run(args) -> int:
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import float_range, output_file, positive_int
-
     p = subparsers.add_parser(
         "sim-bus", help="run a body's simulated DYNAMIXEL servos on a pty (no hardware)",
         description="Run the servos of a body's manifest as simulated DYNAMIXEL servos on a "

@@ -3,7 +3,6 @@
 One compiled model, one mujoco.batch.Batch of (individuals x trials) simulations, one
 nervo._nvcore.CtrlBatch of the individuals' gait images. Every control step of h = 1 ms
 (docs/thesis.md section 1: controller and physics share the step):
-
     sensordata (all sims) -> ThesisTerminals.q16 (numpy, no loop over individuals)
     -> FallRule: newly fallen sims stop (their controller and physics are no longer stepped)
     -> CtrlBatch.tick(terminals, active, nthread) -> joint targets, Q16 rad
@@ -48,6 +47,11 @@ from nervo.host.gait import gait_build
 from nervo.host.fixed import ONE
 from nervo.sim.evaluator.episode import (Episode, EpisodeStops, LoopTimes, aggregate_trials,
                                 check_aggregate, row_sum)
+from nervo import _nvcore
+from nervo.sim.evaluator import episode_kernel
+from nervo.sim.world.body import load_body
+from nervo.sim.world.fall import FallRule
+from nervo.sim.world.terminals import ThesisTerminals
 
 THESIS_STEPS = 10_000          # thesis table 5.1: 10,000 steps of h = 1 ms
 _TRIAL_TAG = 0x7E1A            # mixed into the trial seed: thesis-body trials
@@ -146,10 +150,6 @@ class PopulationEvaluator:
 
     def _setup(self):
         if self._lazy is None:
-            from nervo.sim.world.body import load_body
-            from nervo.sim.world.fall import FallRule
-            from nervo.sim.world.terminals import ThesisTerminals
-
             body = load_body(self.body_name, self.terrain)
             m = body.model
             self._lazy = {"body": body, "terminals": ThesisTerminals(body),
@@ -221,9 +221,6 @@ class PopulationEvaluator:
         import mujoco
         import mujoco.batch
 
-        from nervo import _nvcore
-        from nervo.sim.evaluator import episode_kernel
-
         lazy = self._setup()
         body, terms, fall = lazy["body"], lazy["terminals"], lazy["fall"]
         n = len(images)
@@ -254,7 +251,8 @@ class PopulationEvaluator:
         sd = b.bind("sensordata")
         cog_x = body.sensor_adr["cog.pos"][0]
 
-        # falls and divergence (a simulation MuJoCo reset silently counts too): sim/evaluator/episode.py
+        # falls and divergence (a simulation MuJoCo reset silently counts too):
+        # sim/evaluator/episode.py
         stops = EpisodeStops(b, sd[:, cog_x])
         active = stops.active
         done_steps = np.zeros(n, dtype=np.int64)

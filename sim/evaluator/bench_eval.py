@@ -5,24 +5,24 @@
     {"eval_steps_per_s": ..., "rollout_steps_per_s": ..., "ratio": ...}
 
 In one process, on the same threads (--threads, default 2):
-
 1. closed loop: P random individuals (generation-0 genes of the preset's tree height) through
    sim/evaluator/batch_eval.py, N steps each or until they fall, the C core ticking every step;
 2. open loop: mujoco.rollout of the same model from the same start state, P simulations x N
    steps, the controls held at the start pose (rollout computes no controller at all).
 
-A step here is one simulation advanced by one physics step (1 ms; servo bodies 2 ms); steps per second count all simulations. The
-closed loop counts the steps its simulations really took (fallen ones stop), so both rates are
-per simulated step. ratio = eval / rollout: 1.0 would mean the controller, the terminals and the
-Python step loop cost nothing beside the physics. The breakdown (seconds in the controller
-tick, in physics, in terminals and fall checks) says what limits it. On shared cores wall
-time depends on the other jobs, so the CPU time of this process per step is reported too
-(cpu_ratio), and --no-fall keeps every simulation running, which separates the per-step cost
-from the smaller batches left after falls. --repeat R runs both R times, alternating, and keeps
-the fastest of each (and the profile of the fastest closed loop): a burst of another job then
-spoils one round, not the figure.
+A step here is one simulation advanced by one physics step (1 ms; servo bodies 2 ms); steps per
+second count all simulations. The closed loop counts the steps its simulations really took (fallen
+ones stop), so both rates are per simulated step. ratio = eval / rollout: 1.0 would mean the
+controller, the terminals and the Python step loop cost nothing beside the physics. The breakdown
+(seconds in the controller tick, in physics, in terminals and fall checks) says what limits it. On
+shared cores wall time depends on the other jobs, so the CPU time of this process per step is
+reported too (cpu_ratio), and --no-fall keeps every simulation running, which separates the
+per-step cost from the smaller batches left after falls. --repeat R runs both R times, alternating,
+and keeps the fastest of each (and the profile of the fastest closed loop): a burst of another job
+then spoils one round, not the figure.
 
-Servo bodies (sim/evaluator/servo_eval.py) are served too, with their randomized trials: P individuals x
+Servo bodies (sim/evaluator/servo_eval.py) are served too, with their randomized trials: P
+individuals x
 --trials K randomized trials, a control tick every board period (10 ms) over 2 ms physics
 steps; --steps counts physics steps, and the rollout runs the same model, P x K simulations,
 the same steps. By default the evaluators' C episode kernel runs the closed loop
@@ -35,12 +35,15 @@ import time
 
 import numpy as np
 from nervo.host.errors import InputError
+from nervo.host.bodies.manifest import ManifestError, load_manifest
+from nervo.host.cli_args import int_range, seed_int
+from nervo.host.cognitive import genome
+from nervo.host.cognitive.evolve_options import MAX_POPULATION
+from nervo.host.gait import gait_build
+from nervo.sim.evaluator.servo_eval import ServoPopulationEvaluator, is_servo_body
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import int_range, seed_int
-    from nervo.host.cognitive.evolve_options import MAX_POPULATION
-
     p = subparsers.add_parser(
         "eval", help="closed-loop population evaluation vs open-loop mujoco.rollout",
         description="Steps per second of the closed-loop evaluation of random individuals "
@@ -71,10 +74,6 @@ def add_parser(subparsers) -> None:
 
 
 def random_images(body_name: str, population: int, height: int, seed: int):
-    from nervo.host.gait import gait_build
-    from nervo.host.cognitive import genome
-    from nervo.host.bodies.manifest import load_manifest
-
     man = load_manifest(body_name)
     spec = genome.spec_for_body(man, height)
     rng = np.random.Generator(np.random.PCG64(seed))
@@ -110,10 +109,6 @@ def _closed_loop_thesis(body_name, population, steps, threads, height, seed, no_
 
 
 def _closed_loop_servo(body_name, population, steps, threads, height, seed, trials, kernel):
-    from nervo.host.gait import gait_build
-    from nervo.host.cognitive import genome
-    from nervo.sim.evaluator.servo_eval import ServoPopulationEvaluator
-
     probe = ServoPopulationEvaluator(body_name)
     nstep = int(probe._setup()["nstep"])
     period_s = probe.control_period_us * 1e-6
@@ -147,8 +142,6 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
           trials: int = 3, kernel: bool = True) -> dict:
     import mujoco
     import mujoco.rollout
-
-    from nervo.sim.evaluator.servo_eval import is_servo_body
 
     servo = is_servo_body(body_name)
     if servo:
@@ -222,8 +215,6 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
 
 
 def cmd_bench_eval(args) -> int:
-    from nervo.host.bodies.manifest import ManifestError
-
     if args.population < 1 or args.steps < 1 or args.threads < 1 or args.repeat < 1 or \
             args.trials < 1:
         raise InputError("--population, --steps, --threads, --repeat and --trials must be >= 1")

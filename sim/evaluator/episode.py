@@ -1,17 +1,18 @@
 """Which simulations of a mujoco.batch.Batch are still running, and where each one ended.
 
-Both population evaluators (sim/evaluator/batch_eval.py for the thesis bodies, sim/evaluator/servo_eval.py for the
-servo bodies) run many simulations in one Batch and stop each at its own moment: at the end of
-the evaluation, at the first step it is seen fallen, or when its physics diverged. EpisodeStops
-keeps that bookkeeping in one place, so both stop a simulation by the same rules:
+Both population evaluators (sim/evaluator/batch_eval.py for the thesis bodies,
+sim/evaluator/servo_eval.py for the servo bodies) run many simulations in one Batch and stop each
+at its own moment: at the end of the evaluation, at the first step it is seen fallen, or when its
+physics diverged. EpisodeStops keeps that bookkeeping in one place, so both stop a simulation by
+the same rules:
 
 - a fall (the body's fall rule, or a non-finite state) ends a simulation at the state where it
   was seen, and its distance is measured there;
 - a diverged simulation ends at its last good state, before the step that broke it. MuJoCo
   either raises for it (mujoco.batch.SimulationError: it kept its state) or, worse, resets it
   silently to the model's default pose and only counts a warning (bad qpos, qvel or qacc:
-  docs/field_notes.md). A rise of those warnings is therefore a divergence too: without it a diverged
-  luxo2, which never falls, would score the reset pose.
+  docs/field_notes.md). A rise of those warnings is therefore a divergence too: without it a
+  diverged luxo2, which never falls, would score the reset pose.
 
 Stopped simulations are neither stepped nor ticked again (`ids`), which is what keeps an
 individual's fitness the same alone and in any batch.

@@ -1,13 +1,13 @@
 """The evaluators' episode loop in C: nervo._nvepisode (sim/kernel/nv_episode.c).
 
-PopulationEvaluator.run_images (sim/evaluator/batch_eval.py) and ServoPopulationEvaluator.run_images
-(sim/evaluator/servo_eval.py) hand their simulations here unless they are asked for a per-step callback
-(record, trace), which only their Python loops serve. Python sets a run up once: the
-controllers from the gait images, the sensor indices, the firmware's constants, the trials'
-parameters; then the kernel runs the episodes in chunks of CHUNK_TICKS control ticks (one
-mjb_apply each: every thread of the batch runs whole stretches of its simulations' episodes,
-sensors -> terminals -> nv_ctrl_tick -> actuators -> mj_step -> stops and fitness terms, without
-coming back to Python) and writes the results into numpy arrays.
+PopulationEvaluator.run_images (sim/evaluator/batch_eval.py) and
+ServoPopulationEvaluator.run_images (sim/evaluator/servo_eval.py) hand their simulations here
+unless they are asked for a per-step callback (record, trace), which only their Python loops serve.
+Python sets a run up once: the controllers from the gait images, the sensor indices, the firmware's
+constants, the trials' parameters; then the kernel runs the episodes in chunks of CHUNK_TICKS
+control ticks (one mjb_apply each: every thread of the batch runs whole stretches of its
+simulations' episodes, sensors -> terminals -> nv_ctrl_tick -> actuators -> mj_step -> stops and
+fitness terms, without coming back to Python) and writes the results into numpy arrays.
 
 The Python loops stay as the reference: the kernel does their operations in their order, and
 tests/sim/test_episode_kernel.py checks every distance, fall, step count and energy bit for bit
@@ -27,6 +27,9 @@ import time
 import numpy as np
 
 from nervo.sim.evaluator.episode import Episode
+from nervo.host.bodies.servo_manifest import SERVO_REGISTERS
+from nervo.sim.world.onboard_terminals import DEG16_RAD
+from nervo.sim.world.terminals import ThesisTerminals
 
 CHUNK_TICKS = 1000   # ticks per kernel call: a progress point, a chance to stop
 
@@ -97,12 +100,10 @@ def _run(kb: KernelBatch, images, cfg: dict, nticks: int, profile: dict | None,
             profile[key] = profile.get(key, 0.0) + (wall * float(v) / busy if busy else 0.0)
 
 
-# --- thesis bodies (sim/evaluator/batch_eval.py) ------------------------------------------------------
+# --- thesis bodies (sim/evaluator/batch_eval.py) -------------------------------------------------
 def thesis_cfg(lazy, n: int, steps: int, offsets, stop_on_fall: bool, energy: bool,
                start_qvel=None) -> dict:
     """The kernel's description of a PopulationEvaluator run (its lazy setup)."""
-    from nervo.sim.world.terminals import ThesisTerminals
-
     body, terms, fall = lazy["body"], lazy["terminals"], lazy["fall"]
     assert isinstance(terms, ThesisTerminals)
     man = body.manifest
@@ -147,12 +148,9 @@ def run_thesis(ev, images, trials, trial_of, steps: int, profile: dict | None = 
     return Episode(x1 - x0, cfg["fell"].astype(bool), cfg["steps"], cfg["energy"], x0, x1)
 
 
-# --- servo bodies (sim/evaluator/servo_eval.py) -------------------------------------------------------
+# --- servo bodies (sim/evaluator/servo_eval.py) --------------------------------------------------
 def servo_cfg(ev, lazy, n: int, params, trial_of, init_q16, refused) -> dict:
     """The kernel's description of a ServoPopulationEvaluator run."""
-    from nervo.host.bodies.servo_manifest import SERVO_REGISTERS
-    from nervo.sim.world.onboard_terminals import DEG16_RAD
-
     body, t, fall = lazy["body"], lazy["terminals"], lazy["fall"]
     man = body.manifest
     nj = man.n_joints

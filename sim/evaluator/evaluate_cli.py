@@ -6,10 +6,10 @@
     nervo evaluate runs/quad --trials 20              # a run directory: its best gait
 
 The body is the one the image names (or --body). A thesis body runs PopulationEvaluator with
-its Perturbation (start pose, start velocities, masses, friction: sim/evaluator/batch_eval.py); a servo
-body runs ServoPopulationEvaluator with its domain randomization (sim/evaluator/servo_eval.py). Either
-way the trials come from --seed alone, a seed no evolution trains on, so the figures are held
-out, and the same seed gives the same figures bit for bit.
+its Perturbation (start pose, start velocities, masses, friction: sim/evaluator/batch_eval.py); a
+servo body runs ServoPopulationEvaluator with its domain randomization
+(sim/evaluator/servo_eval.py). Either way the trials come from --seed alone, a seed no evolution
+trains on, so the figures are held out, and the same seed gives the same figures bit for bit.
 
 `evaluate-servo GAIT --body B` is the same command under its older name.
 
@@ -26,11 +26,15 @@ from pathlib import Path
 from nervo.sim.evaluator import servo_options as sec
 from nervo.sim.evaluator.held_out import HELD_OUT_SEED, TRIALS, summary
 from nervo.host.errors import InputError, UsageError
+from nervo.host.bodies.manifest import ManifestError
+from nervo.host.cli_args import float_range, int_range, seed_int
+from nervo.host.gait import gait_build
+from nervo.host.versions import mujoco_mismatch
+from nervo.sim.evaluator.replay import body_of_image
+from nervo.sim.evaluator.servo_eval import is_servo_body
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import float_range, int_range, seed_int
-
     for name, helptext in (("evaluate", "held-out perturbed trials of a gait, on any body"),
                            ("evaluate-servo", "the older name of `nervo evaluate`")):
         p = subparsers.add_parser(
@@ -79,8 +83,6 @@ def thesis_perturbation(args):
 
 
 def _thesis_image(path: Path):
-    from nervo.host.gait import gait_build
-
     return gait_build.load_gait(path / "best.gait" if path.is_dir() else path)
 
 
@@ -133,9 +135,6 @@ def evaluate_servo(args, body: str, trials: int):
 
 def body_of_gait(path: Path) -> str:
     """The body a gait file (or a run directory's) was evolved for."""
-    from nervo.host.gait import gait_build
-    from nervo.sim.evaluator.replay import body_of_image
-
     if path.is_dir():
         run = path / gait_build.RUN_FILE
         if run.is_file():
@@ -147,10 +146,6 @@ def body_of_gait(path: Path) -> str:
 def evaluate_gait(args) -> dict:
     """The result of `nervo evaluate` with these parsed arguments (the JSON line's object);
     InputError for what the user must fix."""
-    from nervo.host.bodies.manifest import ManifestError
-    from nervo.host.versions import mujoco_mismatch
-    from nervo.sim.evaluator.servo_eval import is_servo_body
-
     trials = args.trials or TRIALS
     if trials < 1:
         raise InputError("--trials must be >= 1")

@@ -29,14 +29,18 @@ from nervo.sim.evaluator.evolve_run import (FITNESS_PNG_EVERY, QUICK, GaitWatch,
                                    choose_best, held_out_brief, plot_fitness, write_best)
 from nervo.host.errors import InputError, UsageError
 from nervo.sim.evaluator.episode import AGGREGATES
+from nervo.host.bodies.manifest import ManifestError
+from nervo.host.cli_args import int_range, nonneg_float
+from nervo.host.cognitive import evolution, genome
+from nervo.host.cognitive.evolve_options import (add_evolution_arguments, executor_from_args,
+                                                 preset_from_args)
+from nervo.sim.evaluator.servo_eval import is_servo_body
+from nervo.sim.evaluator.servo_eval_cli import evolve_from_evolve_args
 
 MAX_STEPS = 10_000_000       # 10^4 s of simulated time per evaluation
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import int_range, nonneg_float
-    from nervo.host.cognitive.evolve_options import add_evolution_arguments
-
     p = subparsers.add_parser(
         "evolve", help="evolve a gait for a body in MuJoCo",
         description="Evolve a gait (GA + GP, docs/thesis.md section 3) for a body, evaluated in "
@@ -86,8 +90,6 @@ def add_parser(subparsers) -> None:
 
 def _resolve(args):
     """Fill --quick's defaults and check the options; returns (preset, steps)."""
-    from nervo.host.cognitive.evolve_options import preset_from_args
-
     quick = args.quick
     if args.generations is None:
         args.generations = QUICK["generations"] if quick else 100
@@ -118,15 +120,10 @@ def _resolve(args):
 
 
 def cmd_evolve(args) -> int:
-    from nervo.host.cognitive import evolution, genome
-    from nervo.host.cognitive.evolve_options import executor_from_args
-    from nervo.host.bodies.manifest import ManifestError
     from nervo.sim.evaluator.batch_eval import PopulationEvaluator
-    from nervo.sim.evaluator.servo_eval import is_servo_body
 
     if is_servo_body(args.body):
         # servo robots: onboard terminals at the board's rate, servo model, randomization
-        from nervo.sim.evaluator.servo_eval_cli import evolve_from_evolve_args
 
         return evolve_from_evolve_args(args)
     if args.fall_penalty is None:

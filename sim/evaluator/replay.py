@@ -7,15 +7,15 @@
     nervo replay docs/results/quadruped_xl330/best.gait --json          # a servo body
     nervo replay runs/quad/best.gait --body quadruped_xl330:xl430 --render quad.gif
 
-Thesis bodies: the run is the evaluation evolution made (sim/evaluator/batch_eval.py, a batch of one):
-same start pose, same controller ticks, same fall rule, same stop. So on the terrain it evolved
-on, for the thesis's 10 s, `distance_m` equals the gait's fitness bit for bit. With --seconds
-beyond 10 the gait simply runs longer.
+Thesis bodies: the run is the evaluation evolution made (sim/evaluator/batch_eval.py, a batch of
+one): same start pose, same controller ticks, same fall rule, same stop. So on the terrain it
+evolved on, for the thesis's 10 s, `distance_m` equals the gait's fitness bit for bit. With
+--seconds beyond 10 the gait simply runs longer.
 
 Servo bodies (sim.servo_eval.is_servo_body; docs/servo_evolution.md): the run is one nominal
-trial of sim/evaluator/servo_eval.py's ServoPopulationEvaluator (randomization off: the nominal model,
-the manifest's bus latency, no noise, no play), i.e. the controller at the board's rate on the
-onboard terminals through the firmware's goal clamps, with evolve-servo's --timestep-ms,
+trial of sim/evaluator/servo_eval.py's ServoPopulationEvaluator (randomization off: the nominal
+model, the manifest's bus latency, no noise, no play), i.e. the controller at the board's rate on
+the onboard terminals through the firmware's goal clamps, with evolve-servo's --timestep-ms,
 --max-speed, --loads and --imu (shared from sim/evaluator/servo_options.py). `distance_m` is that
 evaluator's distance bit for bit, the same figure as `nervo evaluate-servo --no-randomize
 --trials 1`. The count is in control ticks ("ticks"; "steps" = ticks x physics steps per tick).
@@ -40,6 +40,13 @@ import numpy as np
 
 from nervo.sim.evaluator import servo_options as sec   # the servo options' defaults
 from nervo.host.errors import DependencyError, InputError
+from nervo import _nvcore
+from nervo.host.atomic import atomic_path
+from nervo.host.bodies.manifest import BODIES_DIR, MANIFEST_FILE, available_bodies
+from nervo.host.fixed import ONE
+from nervo.sim.evaluator.servo_eval import ServoPopulationEvaluator
+from nervo.sim.world.fall import FallRule
+from nervo.sim.world.terminals import ThesisTerminals
 
 FPS = 25
 MAX_SECONDS = 3600.0     # simulated seconds of one replay
@@ -78,8 +85,6 @@ def replay(gait_bytes: bytes, body: str, terrain: str = "flat", seconds: float =
     ev = PopulationEvaluator(body, terrain, steps=steps, nthread=1)
     if terrain_options:
         from nervo.sim.world.body import load_body
-        from nervo.sim.world.fall import FallRule
-        from nervo.sim.world.terminals import ThesisTerminals
 
         b = load_body(body, terrain, **terrain_options)
         ev._lazy = {"body": b, "terminals": ThesisTerminals(b), "fall": FallRule(b),
@@ -119,8 +124,6 @@ def servo_evaluator(body: str, terrain: str = "flat", seconds: float = 10.0, *,
     quarter body length ahead of the body's front), with that slope; the evaluator gets the
     Terrain itself, since it takes no terrain options. Raises ManifestError, BodyError or
     ValueError for a bad body or option."""
-    from nervo.sim.evaluator.servo_eval import ServoPopulationEvaluator
-
     timestep_s = timestep_ms * 1e-3
     terr = terrain
     if slope_deg is not None:
@@ -142,8 +145,6 @@ def replay_servo(gait_bytes: bytes, ev, frame_every: int = 0, keep_all: bool = F
     none); keep_all: also return every tick's pose (the viewer's playback).
     Returns (result dict, frames, all poses). Raises GaitRefused with nv_gait's reason when the
     evaluator does not run the image (its NaN distance: the firmware would refuse it)."""
-    from nervo import _nvcore
-
     frames: list[np.ndarray] = []
     poses: list[np.ndarray] = []
     start = ev.body.qpos_start.copy()
@@ -338,7 +339,6 @@ def render_frames(body, frames, path: Path, size=(320, 240), fps: int = FPS, *,
             images.append(img)
     finally:
         renderer.close()
-    from nervo.host.atomic import atomic_path
 
     suffix = path.suffix.lower()
     if suffix == ".gif":
@@ -348,7 +348,6 @@ def render_frames(body, frames, path: Path, size=(320, 240), fps: int = FPS, *,
         try:
             import imageio_ffmpeg  # noqa: F401
         except ImportError:
-
             raise DependencyError("MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg); or render "
                            "a .gif") from None
         with atomic_path(path) as tmp:
@@ -361,9 +360,6 @@ def viewer(ev, gait_bytes: bytes, seconds: float) -> None:
 
     import mujoco
     import mujoco.viewer
-
-    from nervo import _nvcore
-    from nervo.host.fixed import ONE
 
     body = ev.body
     m = body.model
@@ -427,8 +423,6 @@ def body_of_image(name: str) -> str:
     """The body to replay an image on when --body is not given: the image's body name, or
     BASE:VARIANT when that name is a shipped servo body's variant (a gait evolved on
     "quadruped_xl330:ax12a" names the variant's manifest, "quadruped_ax12a")."""
-    from nervo.host.bodies.manifest import BODIES_DIR, MANIFEST_FILE, available_bodies
-
     if name in available_bodies() or not name or "/" in name:
         return name
     for base in available_bodies():

@@ -18,11 +18,16 @@ from nervo.sim.evaluator.replay import (CAMERAS, FIXED_MAX_LENGTHS, FPS, MAX_SEC
                               body_of_image, choose_gl, frame_every_ticks, gl_ready,
                               render_frames, replay, replay_servo, servo_evaluator, servo_viewer,
                               viewer)
+from nervo import _nvcore
+from nervo.host.bodies.manifest import ManifestError
+from nervo.host.cli_args import float_range, int_range, output_file_ending, size_wxh
+from nervo.host.gait import gait_build
+from nervo.host.versions import mujoco_mismatch
+from nervo.sim.evaluator.servo_eval import is_servo_body, terminal_set_of
+from nervo.sim.evaluator.servo_options import add_servo_model_arguments
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import float_range, int_range, output_file_ending, size_wxh
-
     p = subparsers.add_parser(
         "replay", help="re-run a gait image in MuJoCo (numbers, GIF/MP4, viewer)",
         description="Re-run a gait image (from nervo evolve) on a body and terrain. See "
@@ -52,7 +57,6 @@ def add_parser(subparsers) -> None:
     p.add_argument("--viewer", action="store_true",
                    help="open MuJoCo's interactive viewer (a servo body: the run played back "
                         "in real time)")
-    from nervo.sim.evaluator.servo_options import add_servo_model_arguments
 
     add_servo_model_arguments(p.add_argument_group(
         "servo bodies (as nervo evolve-servo evaluates them; docs/servo_evolution.md)"))
@@ -98,8 +102,6 @@ def _refuse_servo_options(args, body: str) -> None:
 
 def _refused_text(exc: GaitRefused, image, ev) -> str:
     """Why the firmware refuses the image, and what to do about it."""
-    from nervo import _nvcore
-
     why = exc.text
     if exc.code:
         short = _nvcore.gait_strerror(exc.code)
@@ -121,14 +123,11 @@ def _refused_text(exc: GaitRefused, image, ev) -> str:
 
 def _run_servo(args, image, body: str, every_frames: bool):
     """A servo body's replay: (result, frames, poses, evaluator); InputError for what is wrong."""
-    from nervo.host.bodies.manifest import ManifestError
-
     if not args.timestep_ms > 0:
         raise InputError("--timestep-ms must be > 0")
     loads, imu = args.loads, args.imu
     if not (loads or imu):
         # the terminal set the gait was evolved on, from how many terminals it reads
-        from nervo.sim.evaluator.servo_eval import terminal_set_of
 
         try:
             loads, imu = terminal_set_of(int(image.n_terminals), body)
@@ -165,12 +164,6 @@ def _servo_camera(body) -> dict:
 
 
 def cmd_replay(args) -> int:
-    from nervo.host.gait import gait_build
-    from nervo.host.bodies.manifest import ManifestError
-    from nervo.sim.evaluator.servo_eval import is_servo_body
-
-    from nervo.host.versions import mujoco_mismatch
-
     image = gait_build.load_gait(args.gait)
     body = args.body or body_of_image(image.body_name)
     warning = mujoco_mismatch(args.gait)

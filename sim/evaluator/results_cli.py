@@ -23,6 +23,11 @@ import json
 import sys
 from pathlib import Path
 from nervo.host.errors import InputError
+from nervo.host.atomic import write_atomic
+from nervo.host.cli_args import int_range, seed_int
+from nervo.sim.evaluator import evaluate_cli
+from nervo.sim.evaluator.held_out import HELD_OUT_SEED, TRIALS
+from nervo.sim.evaluator.servo_eval import is_servo_body
 
 RESULTS_DIR = Path(__file__).resolve().parents[2] / "docs" / "results"
 RESULTS_MD = RESULTS_DIR.parent / "results.md"
@@ -50,8 +55,6 @@ def passes(servo: bool, flat: dict, ramp: dict) -> bool:
 
 def render_table(results_dir: Path = RESULTS_DIR) -> str:
     """The markdown table of every shipped gait's held-out records."""
-    from nervo.sim.evaluator.servo_eval import is_servo_body
-
     rows = ["| body | body length (m) | trials, seed | flat: falls, worst / median (m) | "
             "ramp 5°: falls, worst / median (m) | bar | passes |",
             "|---|---|---|---|---|---|---|"]
@@ -95,9 +98,6 @@ def evaluate_all(trials: int, seed: int, bodies=None, results_dir: Path = RESULT
     """Re-run the held-out trials of every shipped gait and write its records."""
     import argparse
 
-    from nervo.host.atomic import write_atomic
-    from nervo.sim.evaluator import evaluate_cli
-
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers()
     evaluate_cli.add_parser(sub)
@@ -114,9 +114,6 @@ def evaluate_all(trials: int, seed: int, bodies=None, results_dir: Path = RESULT
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import int_range, seed_int
-    from nervo.sim.evaluator.held_out import HELD_OUT_SEED, TRIALS
-
     p = subparsers.add_parser(
         "results", help="write docs/results.md's held-out table from the shipped gaits' records",
         description="Rewrite the held-out table of docs/results.md from "
@@ -157,7 +154,6 @@ def cmd_results(args) -> int:
             print(f"{RESULTS_MD} differs from the records: run make results", file=sys.stderr)
             return 1
         return 0
-    from nervo.host.atomic import write_atomic
 
     write_atomic(RESULTS_MD, new)
     print(json.dumps({"wrote": str(RESULTS_MD)}) if args.json else f"wrote {RESULTS_MD}")

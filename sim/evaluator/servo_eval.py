@@ -29,9 +29,9 @@ from the moment the firmware armed the servos (sim/robot/mujoco_plant.py "Held s
 An individual stops at `duration_s` (10 s) or at the first tick it is seen fallen: the
 manifest's fall rule with the torso tilt (ServoFallRule) or a non-finite state; the distance is
 taken at that tick. A diverged simulation (MuJoCo raised for it, or reset it silently to the
-default pose and counted a bad qpos / qvel / qacc warning: docs/field_notes.md) ends as a fall at its
-last good state, before the control period that broke it (sim/evaluator/episode.py, shared with the
-thesis evaluator).
+default pose and counted a bad qpos / qvel / qacc warning: docs/field_notes.md) ends as a fall at
+its last good state, before the control period that broke it (sim/evaluator/episode.py, shared with
+the thesis evaluator).
 
 Fitness: the forward distance of the centre of mass (x at the end minus x at the start, m),
 minus energy_weight x the energy sum |torque x velocity| x dt (J) when asked, aggregated over
@@ -64,6 +64,13 @@ from nervo.host.servo.servo_map import DEFAULT_SOFT_START_RAD_S as SOFT_START_RA
 from nervo.sim.world.counter_rng import VELOCITY_LANE, trial_noise
 from nervo.sim.evaluator.episode import (EpisodeStops, LoopTimes, aggregate_trials, check_aggregate,
                                 row_sum)
+from nervo import _nvcore
+from nervo.host import fixed
+from nervo.host.bodies.manifest import ManifestError, parse_body_spec
+from nervo.host.bodies.servo_manifest import (_read_json, evolved_manifest, is_servo_manifest,
+                                              load_servo_manifest, resolve_manifest_path)
+from nervo.sim.evaluator import episode_kernel
+from nervo.sim.world.onboard_terminals import BusDelay, OnboardTerminals, mul_q32_to_q16
 
 DURATION_S = 10.0
 TIMESTEP_S = 0.002                 # physics step; implicitfast is stable here (docs/field_notes.md)
@@ -80,8 +87,6 @@ def step_per_tick_q16(speed_rad_s: float, period_us: int) -> int:
 def initial_pose_q16(ctrl_batch, images: list[bytes]) -> np.ndarray:
     """(n, J) Q16: each image's initial pose, the joint targets of its network at reset (the
     firmware's init_rad before the range clamp; nv_app_start). ctrl_batch must be fresh."""
-    from nervo import _nvcore
-
     outs = np.asarray(ctrl_batch.unit_outputs(), dtype=np.int64)
     pose = np.empty_like(outs)
     maps: dict = {}
@@ -157,9 +162,6 @@ class Randomization:
         """The defaults, overridden by the manifest's optional "randomization" object (keys
         as the fields: {"friction": [0.4, 1.0], "backlash_deg": [0, 3]}); ValueError names a
         bad key or value."""
-        from nervo.host.bodies.manifest import parse_body_spec
-        from nervo.host.bodies.servo_manifest import _read_json, resolve_manifest_path
-
         text, _ = parse_body_spec(name_or_path)
         path = resolve_manifest_path(text)
         raw = _read_json(path).get("randomization") or {}
@@ -274,8 +276,6 @@ class ServoPopulationEvaluator:
     def _setup(self):
         if self._lazy is not None:
             return self._lazy
-        from nervo.host.bodies.servo_manifest import evolved_manifest
-        from nervo.sim.world.onboard_terminals import OnboardTerminals
         from nervo.sim.world.servo_body import ServoFallRule, load_servo_body
 
         full = load_servo_body(self.body_name, self.terrain, timestep_s=self.timestep_s)
@@ -289,8 +289,6 @@ class ServoPopulationEvaluator:
         nstep = int(round(period_us * 1e-6 / self.timestep_s))
         m = body.model
         # the firmware's joint range: the gait's range inside the servo's tick limits (Q16)
-        from nervo.host import fixed
-        from nervo.sim.world.onboard_terminals import mul_q32_to_q16
 
         d = terms.direction
         t0 = mul_q32_to_q16(d * (terms.min_ticks - terms.zero_ticks), terms.rad_per_tick_q32)
@@ -357,8 +355,8 @@ class ServoPopulationEvaluator:
             out["kp"].append(rng.uniform(*r.kp_scale, size=nj))
             out["lat"].append(rng.integers(int(r.latency_ticks[0]), int(r.latency_ticks[1]) + 1))
             out["bl"].append(np.radians(rng.uniform(*r.backlash_deg, size=nj)))
-        # sensor noise: counter-based (sim/world/counter_rng.py), so that the C kernel draws the same
-        # value for (trial, tick, joint) without these arrays
+        # sensor noise: counter-based (sim/world/counter_rng.py), so that the C kernel draws the
+        # same value for (trial, tick, joint) without these arrays
         an = trial_noise(seed, trials, nt, nj, 0) * r.angle_noise_ticks
         vn = trial_noise(seed, trials, nt, nj, VELOCITY_LANE) * r.velocity_noise_rad_s
         return TrialParams(np.array(out["m"]), np.array(out["f"]), np.array(out["kp"]),
@@ -405,10 +403,6 @@ class ServoPopulationEvaluator:
         import mujoco
         import mujoco.batch
 
-        from nervo import _nvcore
-        from nervo.sim.evaluator import episode_kernel
-        from nervo.sim.world.onboard_terminals import BusDelay
-
         lazy = self._setup()
         body, terms, fall = lazy["body"], lazy["terminals"], lazy["fall"]
         n = len(images)
@@ -453,8 +447,8 @@ class ServoPopulationEvaluator:
         soft = lazy["soft_step_q16"]
         running = np.zeros(n, dtype=bool)
         motor_goal = ctrl.copy()
-        # falls and divergence, as the thesis evaluator stops them (sim/evaluator/episode.py); a refused
-        # image counts as fallen from the start
+        # falls and divergence, as the thesis evaluator stops them (sim/evaluator/episode.py); a
+        # refused image counts as fallen from the start
         stops = EpisodeStops(b, sd[:, cog_x], running=~refused)
         active = stops.active
         done = np.zeros(n, dtype=np.int64)
@@ -566,11 +560,9 @@ class ServoPopulationEvaluator:
 def terminal_set_of(n_terminals: int, body) -> tuple[bool, bool]:
     """(loads, imu): the onboard terminal set a gait image reading n_terminals was evolved on,
     for a servo body (name, "name:variant" or manifest path): 2J angles and velocities, + J
-    loads, + 4 IMU terminals (host/bodies/servo_manifest.py onboard_terminal_names). ValueError when
-    no set of the body has that many, or two have (4 joints: 3J = 2J + 4), naming the
+    loads, + 4 IMU terminals (host/bodies/servo_manifest.py onboard_terminal_names). ValueError
+    when no set of the body has that many, or two have (4 joints: 3J = 2J + 4), naming the
     choices."""
-    from nervo.host.bodies.servo_manifest import load_servo_manifest
-
     man = load_servo_manifest(body)
     nj = man.n_joints
     sets = [(False, False)]
@@ -598,9 +590,6 @@ def terminal_set_of(n_terminals: int, body) -> tuple[bool, bool]:
 
 def is_servo_body(name_or_path) -> bool:
     """True if the body's manifest is a servo manifest: `nervo evolve` routes it here."""
-    from nervo.host.bodies.manifest import ManifestError, parse_body_spec
-    from nervo.host.bodies.servo_manifest import _read_json, is_servo_manifest, resolve_manifest_path
-
     text, _ = parse_body_spec(name_or_path)     # a malformed spec says so here
     try:
         return is_servo_manifest(_read_json(resolve_manifest_path(text)))

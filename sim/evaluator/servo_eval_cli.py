@@ -4,9 +4,9 @@ shared with `nervo evaluate` and `nervo replay`, are in sim/evaluator/servo_opti
     nervo evolve-servo quadruped_xl330 --out runs/quad --generations 60
     nervo evaluate runs/quad/best.gait --trials 20 --json        # sim/evaluator/evaluate_cli.py
 
-evolve-servo is `nervo evolve` (sim/evaluator/evolve_run.py: the same options, run directory and files)
-with the servo evaluator (sim/evaluator/servo_eval.py): the controller at the board's rate, the firmware's
-terminals, latency, goal clamps, and K randomized trials per individual.
+evolve-servo is `nervo evolve` (sim/evaluator/evolve_run.py: the same options, run directory and
+files) with the servo evaluator (sim/evaluator/servo_eval.py): the controller at the board's rate,
+the firmware's terminals, latency, goal clamps, and K randomized trials per individual.
 """
 from __future__ import annotations
 
@@ -17,14 +17,18 @@ from pathlib import Path
 
 from nervo.host.atomic import write_atomic
 from nervo.sim.evaluator.evolve_run import add_selection_arguments
-from nervo.sim.evaluator.servo_options import add_randomization_arguments, make_evaluator, write_best_servo
+from nervo.sim.evaluator.servo_options import (add_randomization_arguments, make_evaluator,
+                                               write_best_servo)
 from nervo.host.errors import InputError, UsageError
+from nervo.host.cli_args import int_range
+from nervo.host.cognitive import evolution, genome
+from nervo.host.cognitive.evolve_options import add_evolution_arguments, preset_from_args
+from nervo.host.gait.gait_build import RUN_FILE
+from nervo.host.versions import versions
+from nervo.sim.evaluator import evolve_run
 
 
 def add_parser(subparsers) -> None:
-    from nervo.host.cli_args import int_range
-    from nervo.host.cognitive.evolve_options import add_evolution_arguments
-
     q = subparsers.add_parser(
         "evolve-servo", help="evolve a gait for a servo body, randomized (as nervo evolve)",
         description="nervo evolve for a servo body: the board's control rate, the firmware's "
@@ -43,10 +47,6 @@ def add_parser(subparsers) -> None:
 
 
 def cmd_evolve_servo(args) -> int:
-    from nervo.host.cognitive import evolution, genome
-    from nervo.host.cognitive.evolve_options import preset_from_args
-    from nervo.sim.evaluator import evolve_run
-
     out_dir = args.resume or args.out
     if args.resume and args.out and args.resume != args.out:
         raise UsageError("--resume DIR continues DIR: drop --out, or give the same directory")
@@ -81,8 +81,6 @@ def cmd_evolve_servo(args) -> int:
                "terminals": list(man.terminal_names), "step_us": ev.control_period_us,
                "time_scale": ev.time_scale, "fall_penalty": args.fall_penalty}
     # the settings a gait of this run is built with, for nervo compile RUN_DIR while it runs
-    from nervo.host.gait.gait_build import RUN_FILE
-    from nervo.host.versions import versions
 
     run = {"kind": "evolve-servo", "manifest": args.body, "loads": ev.loads, "imu": ev.imu,
            "step_us": ev.control_period_us, "time_scale": ev.time_scale,
@@ -133,8 +131,6 @@ def evolve_from_evolve_args(args) -> int:
     evolve's --steps (ms of 1 ms) becomes the duration, --workers the Batch threads; --quick
     keeps evolve's small budget."""
     import argparse
-
-    from nervo.sim.evaluator import evolve_run
 
     p = argparse.ArgumentParser(add_help=False)
     add_randomization_arguments(p)

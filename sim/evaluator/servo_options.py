@@ -19,14 +19,15 @@ from nervo.host.bodies.manifest import ManifestError
 from nervo.host.servo.servo_map import DEFAULT_MAX_SPEED_RAD_S, DEFAULT_SOFT_START_RAD_S
 from nervo.sim.evaluator.episode import AGGREGATES
 from nervo.sim.evaluator.evolve_run import write_best
+from nervo.sim.evaluator.servo_eval import Randomization, ServoPopulationEvaluator, terminal_set_of
 
 # Defaults for servo bodies, from the quadruped runs of docs/servo_evolution.md: with the
 # thesis's time constants (median tau 4.8 s) a 10 s trial never sees a step, and without a
 # fall penalty the population lunges and falls.
 SERVO_TIME_SCALE = 0.1
 SERVO_FALL_PENALTY = 1.0
-# the physics step (sim/evaluator/servo_eval.py's TIMESTEP_S, a literal here so the parser does not import
-# the evaluator, which imports mujoco) and the firmware's goal rate limit (the servo map's);
+# the physics step (sim/evaluator/servo_eval.py's TIMESTEP_S, a literal here so the parser does not
+# import the evaluator, which imports mujoco) and the firmware's goal rate limit (the servo map's);
 # tests/sim/test_servo_eval.py checks they are the evaluator's
 SERVO_TIMESTEP_MS = 2.0
 SERVO_MAX_SPEED_RAD_S = DEFAULT_MAX_SPEED_RAD_S
@@ -95,8 +96,6 @@ def add_randomization_arguments(p) -> None:
 
 def randomization_from_args(args, body: str):
     """The manifest's "randomization" section (if any), then the command line's overrides."""
-    from nervo.sim.evaluator.servo_eval import Randomization
-
     if args.no_randomize:
         return None
     try:
@@ -118,8 +117,6 @@ def randomization_from_args(args, body: str):
 
 
 def make_evaluator(args, body: str, trials=None):
-    from nervo.sim.evaluator.servo_eval import ServoPopulationEvaluator
-
     try:
         ev = ServoPopulationEvaluator(
             body, args.terrain, duration_s=args.duration, timestep_s=args.timestep_ms * 1e-3,
@@ -137,8 +134,6 @@ def make_evaluator(args, body: str, trials=None):
 def terminal_set_from(args) -> None:
     """Neither --loads nor --imu: take the terminal set the gait was evolved on, from a run
     directory's run.json or from how many terminals the image reads (terminal_set_of)."""
-    from nervo.sim.evaluator.servo_eval import terminal_set_of
-
     p = Path(args.gait)
     try:
         if p.is_dir():

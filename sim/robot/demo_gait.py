@@ -1,6 +1,9 @@
 """A gait to try without evolving one: an oscillating (not evolved) gait image for a body."""
 from __future__ import annotations
 
+from nervo.host.gait.gait_image import GaitImage
+from nervo.host.servo.servo_map import load_body as load_map_body
+
 
 def demo_gait(body: str, *, tau_s: float = 0.1, T_s: float = 0.5, w: float = 2.0,
               gain: float = 1.5, step_us: int = 10_000) -> bytes:
@@ -8,9 +11,6 @@ def demo_gait(body: str, *, tau_s: float = 0.1, T_s: float = 0.5, w: float = 2.0
     1 + tau/T < w < 1 + b, so it oscillates (docs/thesis.md section 1), feed = 0, reading the
     onboard terminal count (2 J: angles then velocities, docs/firmware.md), stepped at the
     control period. Not evolved: a first thing to upload."""
-    from nervo.host.gait.gait_image import GaitImage
-    from nervo.host.servo.servo_map import load_body as load_map_body
-
     man, _ = load_map_body(body)
     nj = man.n_joints
     n = 2 * nj

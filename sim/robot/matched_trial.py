@@ -3,9 +3,8 @@ under the very conditions the evaluator's trial k drew (docs/try_without_hardwar
 to expect").
 
 ServoPopulationEvaluator.draw_trials(seed, K) draws each trial's masses, floor friction, servo
-gains, bus latency, encoder and velocity noise and gear play (sim/evaluator/servo_eval.py). MatchedTrial
-applies trial k to a virtual robot:
-
+gains, bus latency, encoder and velocity noise and gear play (sim/evaluator/servo_eval.py).
+MatchedTrial applies trial k to a virtual robot:
 - the world steps physics at the evaluator's timestep;
 - masses (and inertias), friction and the servos' P gains go into the world's MjModel before
   the servos are built (mj_setConst after), as the evaluator's Batch fields carry them;
@@ -27,6 +26,12 @@ import mujoco
 import numpy as np
 
 from nervo.sim.bus.dxl_servo import PlantState
+from nervo import _nvcore
+from nervo.sim.evaluator.held_out import HELD_OUT_SEED
+from nervo.sim.evaluator.servo_eval import Randomization, ServoPopulationEvaluator, terminal_set_of
+from nervo.sim.robot.robot_drive import drive
+from nervo.sim.robot.robot_world import load_world_body
+from nervo.sim.robot.virtual_robot import VirtualRobot
 
 
 class MatchedTrial:
@@ -173,14 +178,6 @@ def compare_matched_trials(body: str, gait: bytes, *, trials: int, seconds: floa
     trial: the firmware on the virtual robot runs each under MatchedTrial k. Returns per-trial
     distances of both ("evaluator_m", "firmware_m"), their medians, the evaluator's spread, the
     gap of the medians in per cent and whether every firmware trial lies inside that spread."""
-    from nervo.sim.evaluator.servo_eval import (Randomization, ServoPopulationEvaluator,
-                                      terminal_set_of)
-    from nervo.sim.evaluator.held_out import HELD_OUT_SEED
-    from nervo.sim.robot.virtual_robot import VirtualRobot
-    from nervo.sim.robot.robot_drive import drive
-    from nervo.sim.robot.robot_world import load_world_body
-    from nervo import _nvcore
-
     seed = HELD_OUT_SEED if seed is None else int(seed)
     if trials < 2:
         raise ValueError(f"trials must be >= 2 to compare spreads, got {trials}")

@@ -5,9 +5,9 @@ horn's position, velocity and load. Here the horn is a joint of a body in MuJoCo
 
 - The goal becomes the joint's actuator control. A servo body's actuators are the servo model
   (sim/world/servo_model.py: PD on the goal, torque clamped to the stall torque, back-EMF damping,
-  friction loss and reflected inertia on the joint, built by sim/world/servo_body.py); a thesis body's
-  are its PD <position> actuators (thesis eq. 1.1). Either way ctrl is the joint's goal angle
-  in radians, so this module never computes a torque itself.
+  friction loss and reflected inertia on the joint, built by sim/world/servo_body.py); a thesis
+  body's are its PD <position> actuators (thesis eq. 1.1). Either way ctrl is the joint's goal
+  angle in radians, so this module never computes a torque itself.
 - Torque Enable = 0 zeroes the actuator's gain and bias: the joint goes limp (only its passive
   damping and friction remain), as a real servo whose motor driver is off.
 - Angles: the servo counts its own horn angle (0 at the centre count); the joint angle is what
@@ -20,8 +20,8 @@ horn's position, velocity and load. Here the horn is a joint of a body in MuJoCo
   overload).
 
 Every servo of a body shares one ServoWorld (one MjModel, one MjData). The plants never step
-MuJoCo: the virtual robot (sim/robot/virtual_robot.py) steps the world once per physics step and the
-bus in between, so the servos of one body see one consistent simulation.
+MuJoCo: the virtual robot (sim/robot/virtual_robot.py) steps the world once per physics step and
+the bus in between, so the servos of one body see one consistent simulation.
 
 Held start (hold_until_armed=True, the virtual robot's default): the body stays at its start
 pose, physics not stepped, until every servo's torque is on, as a person holds a robot above

@@ -1,5 +1,6 @@
 """The virtual robot driven from here as `nervo upload` and `nervo robot` would drive a board,
-compared with `nervo replay` of the same gait, and the comparison plotted (docs/servo_evolution.md).
+compared with `nervo replay` of the same gait, and the comparison plotted
+(docs/servo_evolution.md).
 """
 from __future__ import annotations
 
@@ -10,6 +11,11 @@ from pathlib import Path
 from nervo.host.atomic import atomic_path
 from nervo.host.errors import DeviceError, InputError
 from nervo.sim.robot.virtual_robot import VirtualRobot
+from nervo import _nvcore
+from nervo.host.robot import link
+from nervo.sim.evaluator.held_out import HELD_OUT_SEED
+from nervo.sim.evaluator.replay import GaitRefused, replay_servo, servo_evaluator
+from nervo.sim.evaluator.servo_eval import Randomization, ServoPopulationEvaluator, terminal_set_of
 
 
 def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list,
@@ -25,8 +31,6 @@ def drive(vr: VirtualRobot, gait: bytes, *, seconds: float | None, stop: list,
     the root's x, `com_distance_m` the centre of mass's, as `nervo replay` measures it.
     sample_every_s: also record, on the loop at that simulated period from the start, the
     time, the root's x and the joint angles (the result's "samples", for --plot)."""
-    from nervo.host.robot import link
-
     marks: dict = {}
     ended = threading.Event()
 
@@ -145,10 +149,6 @@ def compare_with_replay(vr: VirtualRobot, gait: bytes, driven: dict, seconds: fl
     walks on), "replay": (t_s, root x, joints) per tick}."""
     import numpy as np
 
-    from nervo import _nvcore
-    from nervo.sim.evaluator.replay import GaitRefused, replay_servo, servo_evaluator
-    from nervo.sim.evaluator.servo_eval import terminal_set_of
-
     try:
         loads, imu = terminal_set_of(_nvcore.gait_decode(bytes(gait))["n_terminals"],
                                      vr.body_name)
@@ -170,9 +170,6 @@ def compare_with_replay(vr: VirtualRobot, gait: bytes, driven: dict, seconds: fl
     out = {"replay_m": round(sim, 6), "firmware_m": fw, "difference_pct": round(pct, 2),
            "replay_fell": res["fell"], "replay_s": res["sim_time_s"], "replay": trace}
     if trials:
-        from nervo.sim.evaluator.servo_eval import Randomization, ServoPopulationEvaluator
-        from nervo.sim.evaluator.held_out import HELD_OUT_SEED
-
         rev = ServoPopulationEvaluator(
             vr.body_name, vr.terrain, duration_s=seconds, nthread=2, loads=loads, imu=imu,
             randomization=Randomization.from_manifest(vr.body_name),
@@ -237,6 +234,4 @@ def plot_comparison(path: str, body, cmp: dict, samples: list, title: str) -> No
 
 def gait_step_s(gait: bytes) -> float:
     """The image's CPG step, which the firmware runs as its control period (s)."""
-    from nervo import _nvcore
-
     return _nvcore.gait_decode(bytes(gait))["step_us"] * 1e-6

@@ -6,14 +6,17 @@ from __future__ import annotations
 import json
 
 from nervo.host.errors import InputError
+from nervo.host.bodies.manifest import ManifestError, parse_body_spec, resolve_manifest_path
+from nervo.host.servo.servo_map import (MODELS as MAP_MODELS, ServoMapError, from_manifest,
+                                        load_body as load_map_body)
+from nervo.sim.bus.dxl_control_table import BY_MODEL_NUMBER
+from nervo.sim.bus.dxl_servo import DxlServo
+from nervo.sim.world.onboard_terminals import OnboardTerminals
 
 
 def load_world_body(body: str, terrain: str = "flat", timestep_s: float | None = None):
     """(compiled body, its servo map) for a thesis body (sim/world/body.py) or a servo body
     (sim/world/servo_body.py). The map is what `nervo servo-map set --from-manifest BODY` sends."""
-    from nervo.host.bodies.manifest import ManifestError, parse_body_spec, resolve_manifest_path
-    from nervo.host.servo.servo_map import ServoMapError, from_manifest
-    from nervo.host.servo.servo_map import load_body as load_map_body
     from nervo.sim.world.body import BodyError
 
     try:
@@ -52,9 +55,6 @@ def build_servos(b, smap, *, overload_after_s: float = 1.0, hold_until_armed: bo
     (sim/robot/mujoco_plant.py, "Held start")."""
     import numpy as np
 
-    from nervo.host.servo.servo_map import MODELS as MAP_MODELS
-    from nervo.sim.bus.dxl_control_table import BY_MODEL_NUMBER
-    from nervo.sim.bus.dxl_servo import DxlServo
     from nervo.sim.robot.mujoco_plant import ServoWorld
 
     data = b.make_data()
@@ -84,6 +84,5 @@ def body_imu(b):
     man = getattr(b, "manifest", None)
     if getattr(man, "imu", None) is None or not hasattr(man, "servos"):
         return None
-    from nervo.sim.world.onboard_terminals import OnboardTerminals
 
     return OnboardTerminals(b)

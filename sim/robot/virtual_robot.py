@@ -1,8 +1,8 @@
-"""`nervo virtual-robot BODY`: the real firmware drives simulated servos whose joints are in MuJoCo.
+"""`nervo virtual-robot BODY`: the real firmware drives simulated servos whose joints are in
+MuJoCo.
 
 The posix build of the firmware (build/posix/nervo-fw, firmware/hal/posix) runs as a child
 process with three file descriptors:
-
 - its servo bus on a socketpair to a DxlBus (sim/bus/dxl_bus.py) of the body's servos, each a
   DxlServo whose plant is a MuJoCo joint (sim/robot/mujoco_plant.py);
 - its clock on the lockstep side channel (docs/hil_clock.md, a second socketpair): the
@@ -15,8 +15,8 @@ onto the simulated line at the present time; MuJoCo steps (the body's 1 ms physi
 bus advances to the deadline, packets acting at their own end times; the replies that have fully
 arrived go back to the firmware; then `time <seq> <deadline_us>`. On each `imu <seq>` (clock
 protocol 2, a gait that reads the IMU: once per tick) the IMU's registers at the present time,
-computed as the evaluator computes them (sim/world/onboard_terminals.py OnboardTerminals.registers on
-this world's sensordata), or `none` for a body without an IMU. Nothing depends on the wall
+computed as the evaluator computes them (sim/world/onboard_terminals.py OnboardTerminals.registers
+on this world's sensordata), or `none` for a body without an IMU. Nothing depends on the wall
 clock except the optional pacing (--speed), which only sleeps.
 
 The servos are the servo map's (nervo servo-map set --from-manifest BODY derives the same one):
@@ -42,6 +42,9 @@ from typing import IO, Callable
 from nervo.host.errors import DeviceError
 from nervo.sim.robot.firmware_build import find_firmware
 from nervo.sim.robot.robot_world import body_imu, build_servos, load_world_body
+from nervo.host.robot import link
+from nervo.host.servo.servo_map import MODELS as MAP_MODELS
+from nervo.sim.bus.dxl_bus import DxlBus, SimClock
 
 CLOCK_VERSION = 2            # docs/hil_clock.md: 2 adds the `imu` lines to version 1's
 CLOCK_VERSIONS = (1, 2)      # hellos served: a version-1 firmware never asks for the IMU
@@ -91,8 +94,6 @@ class VirtualRobot:
                  speed: float = 0.0, overload_after_s: float = 1.0,
                  firmware_stderr: IO | int | None = None, limp_start: bool = False,
                  trial=None) -> None:
-        from nervo.sim.bus.dxl_bus import DxlBus, SimClock
-
         if not speed >= 0.0 or not math.isfinite(speed):
             raise ValueError(f"speed must be >= 0 (0: as fast as possible), got {speed}")
         self.body_name = body
@@ -107,8 +108,6 @@ class VirtualRobot:
                                                overload_after_s=overload_after_s,
                                                hold_until_armed=not limp_start)
         if trial is not None:
-            from nervo.host.servo.servo_map import MODELS as MAP_MODELS
-
             trial.wrap(self.world, self.servos,
                        [MAP_MODELS[j.model].ticks_per_rad for j in self.servo_map.joints])
         self.limp_start = bool(limp_start)
@@ -391,10 +390,8 @@ class VirtualRobot:
         self.close()
 
     def link_client(self, *, timeout_s: float = 2.0, retries: int = 3):
-        """A nervo.host.robot.link.LinkClient on the robot's host link (the pty); its serial port is
-        closed by close()."""
-        from nervo.host.robot import link
-
+        """A nervo.host.robot.link.LinkClient on the robot's host link (the pty); its serial port
+        is closed by close()."""
         if self.link_path is None:
             raise RuntimeError("start the virtual robot first (start(), or `with`)")
         ser = link.open_serial(self.link_path)

@@ -16,6 +16,10 @@ from nervo.host.errors import DeviceError, InputError, UsageError
 from nervo.sim.robot.demo_gait import demo_gait
 from nervo.sim.robot.robot_drive import compare_with_replay, drive, gait_step_s, plot_comparison
 from nervo.sim.robot.virtual_robot import FirmwareExited, RunSummary, VirtualRobot
+from nervo.host.gait.gait_image import read_checked_image
+from nervo.sim.bus.sim_bus import ControlChannel
+from nervo.sim.evaluator.servo_eval import is_servo_body
+from nervo.sim.robot.virtual_robot_qemu import QemuVirtualRobot
 
 
 def cmd_virtual_robot(args) -> int:
@@ -35,8 +39,6 @@ def cmd_virtual_robot(args) -> int:
         raise InputError(f"--bus-log {args.bus_log}: {exc.strerror}") from exc
     gait = None
     if args.gait:
-        from nervo.host.gait.gait_image import read_checked_image
-
         gait, _ = read_checked_image(args.gait)
     if args.matched_trials and (gait is None or args.seconds is None or
                                 args.matched_trials < 2 or args.firmware == "qemu"):
@@ -46,8 +48,6 @@ def cmd_virtual_robot(args) -> int:
         raise UsageError("--compare and --plot need --gait G and --seconds S: they replay G for "
                          "S seconds beside the firmware's run")
     if args.compare or args.plot:
-        from nervo.sim.evaluator.servo_eval import is_servo_body
-
         if not is_servo_body(args.body):
             raise UsageError(f"--compare: {args.body} is a thesis body, which nervo replay runs "
                              "at 1 ms without the firmware's loop; compare on a servo body "
@@ -55,7 +55,6 @@ def cmd_virtual_robot(args) -> int:
     driven = None
     if args.firmware == "qemu":
         # the Cortex-M4 image under qemu-system-arm, its clock on the lockstep UART3
-        from nervo.sim.robot.virtual_robot_qemu import QemuVirtualRobot
 
         cls, fw_kw = QemuVirtualRobot, {"elf": args.firmware_binary}
     else:
@@ -78,8 +77,6 @@ def cmd_virtual_robot(args) -> int:
         except FirmwareExited as exc:
             raise DeviceError(f"the firmware did not start: {exc}") from None
         if args.control_socket:
-            from nervo.sim.bus.sim_bus import ControlChannel
-
             vr.control = ControlChannel(args.control_socket, vr.bus)
         if args.link_file:
             write_atomic(args.link_file, path + "\n")

@@ -1,4 +1,5 @@
-"""The virtual robot with the Cortex-M4 image under QEMU: `nervo virtual-robot BODY --firmware qemu`.
+"""The virtual robot with the Cortex-M4 image under QEMU: `nervo virtual-robot BODY --firmware
+qemu`.
 
 The same loop as sim/robot/virtual_robot.py (VirtualRobot: MuJoCo, the simulated bus, the lockstep
 clock of docs/hil_clock.md), with the firmware being build/mps2/nervo-fw-lockstep.elf
@@ -48,8 +49,8 @@ DRAIN_GUARD_S = 60.0        # the board taking the bus bytes
 def find_qemu_firmware(path: str | os.PathLike | None = None, *, root: Path = ROOT) -> Path:
     """The lockstep Cortex-M image: `path`, else $NERVO_FW_QEMU, else build/mps2/
     nervo-fw-lockstep.elf, built (or rebuilt when a source is newer) with `make
-    firmware-qemu-lockstep`. Also checks that qemu-system-arm is installed. DependencyError or InputError with the
-    fix when either cannot be had."""
+    firmware-qemu-lockstep`. Also checks that qemu-system-arm is installed. DependencyError or
+    InputError with the fix when either cannot be had."""
 
     if shutil.which(QEMU) is None:
         raise DependencyError(f"--firmware qemu needs {QEMU}, which this machine lacks: install it "

@@ -4,8 +4,8 @@ The body's MJCF file holds only the body: its tree, geoms, masses, joints and PD
 loader adds what every body shares, so the five thesis bodies run under the same rules:
 
 - solver settings: the thesis step h = 1 ms (docs/thesis.md section 1) with the settings that were
-  fast and stable here (docs/field_notes.md: implicitfast, pyramidal cone, Newton with 4 iterations and
-  4 line-search steps);
+  fast and stable here (docs/field_notes.md: implicitfast, pyramidal cone, Newton with 4 iterations
+  and 4 line-search steps);
 - floor-only collisions: every body geom gets contype 0, conaffinity 1 and every terrain geom
   contype 1, conaffinity 0, so the body's own parts never collide (docs/thesis.md section 4);
 - the terrain (sim/world/terrain.py);

@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 
 from nervo.sim.world.body import load_body
+from nervo.host.atomic import atomic_path
 
 BODIES = ("humanoid", "cheetah", "frog", "luxo", "luxo2")
 
@@ -58,7 +59,6 @@ def main(argv: list[str]) -> int:
     panels = [render_start_pose(n) for n in BODIES]
     gap = np.full((panels[0].shape[0], 6, 3), 255, dtype=np.uint8)
     row = [p for panel in panels for p in (panel, gap)][:-1]
-    from nervo.host.atomic import atomic_path
 
     with atomic_path(out) as tmp:
         imageio.imwrite(tmp, np.concatenate(row, axis=1))

@@ -28,7 +28,8 @@ class FallRule:
                                dtype=np.int64)
 
     def fell(self, sensordata: np.ndarray, qpos: np.ndarray | None = None) -> np.ndarray:
-        """(N, nsensordata) -> (N,) bool; a single row gives a bool. qpos (N, nq) adds NaN checks."""
+        """(N, nsensordata) -> (N,) bool; a single row gives a bool. qpos (N, nq) adds NaN
+        checks."""
         sd = np.asarray(sensordata, dtype=np.float64)
         single = sd.ndim == 1
         sd = np.atleast_2d(sd)

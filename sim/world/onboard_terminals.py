@@ -20,8 +20,8 @@ Two stages, both vectorised over N simulations (numpy, no loop over simulations)
 
 Order: angles 0..J-1, velocities J..2J-1 (the firmware's), then loads 2J..3J-1 and IMU pitch,
 roll, pitch rate, roll rate when declared (the firmware's too: nv_app_loop.c reads them with
-hal_imu_read and converts them with nv_imu_deg16_to_q16; sim/robot/virtual_robot.py serves registers()
-to the posix firmware over the clock channel); the 4 random constants are the GP's last
+hal_imu_read and converts them with nv_imu_deg16_to_q16; sim/robot/virtual_robot.py serves
+registers() to the posix firmware over the clock channel); the 4 random constants are the GP's last
 terminals (the VM pushes them).
 
 Latency (BusDelay): the board acts on readings 1-2 control ticks old. BusDelay keeps a ring of

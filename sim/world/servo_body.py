@@ -12,7 +12,8 @@ named servo_<joint> per joint (the servo's housing). The loader, for the manifes
   torque-speed line) and frictionloss;
 - adds one general actuator per joint, in oscillator order: force = kp (ctrl - q) - kd qdot,
   clamped to +-stall torque; ctrl is the goal angle in radians (docs/servo_model.md);
-- adds what H5's loader adds to every body (sim/world/body.py, called: the solver options, floor-only
+- adds what H5's loader adds to every body (sim/world/body.py, called: the solver options,
+floor-only
   collisions, the terrain, the terminal and fall sensors), plus the onboard sensors (joint
   angle, velocity, actuator force; an IMU site with framequat and gyro when declared);
 - adds the keyframe "start": the manifest's start pose, lowered until the lowest geom is 1 mm
@@ -44,9 +45,9 @@ IMU_SITE = "imu"
 
 @dataclass(frozen=True)
 class ServoBody(thesis_body.Body):
-    """A compiled servo body on a terrain (sim/world/body.py's Body: name, size_m, make_data). Actuator
-    k drives manifest joint k. root_qpos_adr is the free joint's 7 qpos indices, x y z qw qx qy
-    qz ([0] is x, as in Body); manifest is a ServoManifest."""
+    """A compiled servo body on a terrain (sim/world/body.py's Body: name, size_m, make_data).
+    Actuator k drives manifest joint k. root_qpos_adr is the free joint's 7 qpos indices, x y z qw
+    qx qy qz ([0] is x, as in Body); manifest is a ServoManifest."""
 
     actuators: ServoActuators
     total_mass_kg: float
@@ -258,7 +259,8 @@ def load_servo_body(name_or_path, terrain: Terrain | str = "flat", *, variant: s
 
 class ServoFallRule(FallRule):
     """Sensordata rows -> fallen flags: the manifest's contact rule and non-finite check
-    (sim/world/fall.py), or the tilt body's up axis leaning more than tilt_max_rad from vertical."""
+    (sim/world/fall.py), or the tilt body's up axis leaning more than tilt_max_rad from
+    vertical."""
 
     def __init__(self, body: ServoBody):
         super().__init__(body)

@@ -14,6 +14,7 @@ import numpy as np
 
 from nervo.sim.world.body_figure import render_view
 from nervo.sim.world.servo_body import load_servo_body
+from nervo.host.atomic import atomic_path
 
 ROWS = ("quadruped_xl330", "biped_xl330")
 COLS = ("", "xl430", "ax12a")
@@ -38,7 +39,6 @@ def main(argv=None) -> int:
     out = argv[0] if argv else "docs/img/servo_bodies.png"
     rows = [np.concatenate([render(f"{b}:{v}" if v else b) for v in COLS], axis=1)
             for b in ROWS]
-    from nervo.host.atomic import atomic_path
 
     with atomic_path(out) as tmp:
         imageio.imwrite(tmp, np.concatenate(rows, axis=0))

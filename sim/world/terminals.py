@@ -1,7 +1,8 @@
 """The thesis terminal set, computed from MuJoCo sensors (docs/thesis.md section 2).
 
-The loader (sim/world/body.py) declares the sensors; this module turns rows of mjData.sensordata into
-terminal vectors in the order of nervo.host.bodies.manifest.thesis_terminal_names (docs/bodies.md):
+The loader (sim/world/body.py) declares the sensors; this module turns rows of mjData.sensordata
+into terminal vectors in the order of nervo.host.bodies.manifest.thesis_terminal_names
+(docs/bodies.md):
 
     foot positions x y z (3q), foot velocities x y z (3q), foot contacts 0/1 (q),
     body sagittal angles (b), body angular velocities (b), COG position x y z, COG velocity x y z

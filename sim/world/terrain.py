@@ -1,9 +1,9 @@
 """Terrains: the world geoms a body walks on (item 2).
 
-A terrain is added to a body's MJCF tree before it is compiled (sim/world/body.py). Every terrain has
-the flat floor, a plane at z = 0; ramp and rough add a feature that starts ahead of the body, so
-every run starts on flat ground (the thesis's ramp test: a gait evolved on flat ground then meets
-an incline, docs/thesis.md section 5).
+A terrain is added to a body's MJCF tree before it is compiled (sim/world/body.py). Every terrain
+has the flat floor, a plane at z = 0; ramp and rough add a feature that starts ahead of the body,
+so every run starts on flat ground (the thesis's ramp test: a gait evolved on flat ground then
+meets an incline, docs/thesis.md section 5).
 
 Terrain geoms collide with the body's geoms and with nothing else: contype 1, conaffinity 0
 here, contype 0, conaffinity 1 on the body (floor-only collisions, docs/field_notes.md).

@@ -1,5 +1,5 @@
-"""host/servo/control_table.py: the control tables built from host/servo/data/dxl_models.json, and the
-firmware's generated header (firmware/app/nv_dxl_models.h) held to them by an independent
+"""host/servo/control_table.py: the control tables built from host/servo/data/dxl_models.json, and
+the firmware's generated header (firmware/app/nv_dxl_models.h) held to them by an independent
 reading of the items."""
 from __future__ import annotations
 

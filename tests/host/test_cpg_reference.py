@@ -16,7 +16,8 @@ from nervo.host.fixed import from_q16, to_q16
 
 def rk4_reference(tau, T, w, b, u0, h, steps, feed=0.0):
     """float64 RK4 of tau dx/dt = -x - W y - b v + u0 + feed, T dv/dt = -v + y, y = max(0, x),
-    from x[2j] = 0.1 (every extensor), feed constant. Returns x after each step, shape (steps, n)."""
+    from x[2j] = 0.1 (every extensor), feed constant. Returns x after each step, shape (steps,
+    n)."""
     tau = np.asarray(tau, dtype=np.float64)
     T = np.asarray(T, dtype=np.float64)
     w = np.asarray(w, dtype=np.float64)

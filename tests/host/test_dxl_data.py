@@ -1,5 +1,6 @@
-"""host/servo/data/dxl_models.json through nervo.host.servo.dxl_data: the table loads, agrees with itself,
-gives the values the hand-written tables gave, and the firmware's generated header is checked."""
+"""host/servo/data/dxl_models.json through nervo.host.servo.dxl_data: the table loads, agrees with
+itself, gives the values the hand-written tables gave, and the firmware's generated header is
+checked."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,5 @@
-"""The genome codec (docs/thesis.md section 3): layout, gene domains, decoding, figures of section 4."""
+"""The genome codec (docs/thesis.md section 3): layout, gene domains, decoding, figures of section
+4."""
 import json
 
 import numpy as np

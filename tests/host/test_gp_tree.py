@@ -1,4 +1,5 @@
-"""Program decoding, reference evaluation, simplification and printing (docs/thesis.md section 3)."""
+"""Program decoding, reference evaluation, simplification and printing (docs/thesis.md section
+3)."""
 import json
 
 import numpy as np

@@ -1,4 +1,5 @@
-"""host/bodies/manifest.py: the shipped manifests match docs/thesis.md section 4, bad ones are refused."""
+"""host/bodies/manifest.py: the shipped manifests match docs/thesis.md section 4, bad ones are
+refused."""
 import json
 import shutil
 

@@ -1,6 +1,7 @@
 """nervo.host.servo.servo_map (the codec) and servo_map_cli without a board: the payload against
-docs/firmware.md's example and the firmware's own decoder, the map derived from a manifest, overrides and refusals. The
-command against the posix firmware is in tests/firmware/test_posix_firmware.py."""
+docs/firmware.md's example and the firmware's own decoder, the map derived from a manifest,
+overrides and refusals. The command against the posix firmware is in
+tests/firmware/test_posix_firmware.py."""
 import json
 import math
 
@@ -99,10 +100,7 @@ def test_a_servo_body_manifest_gives_its_servo_fields_as_written(monkeypatch, tm
         is_servo_manifest=lambda raw: raw.get("name") == "luxo",
         load_servo_manifest=lambda name: types.SimpleNamespace(
             base=luxo, servo_map_dict=lambda: fields_))
-    import sys
-    monkeypatch.setitem(sys.modules, "nervo.host.bodies.servo_manifest", fake)
-    import nervo.host.bodies
-    monkeypatch.setattr(nervo.host.bodies, "servo_manifest", fake)
+    monkeypatch.setattr(smc, "sm", fake)
     man, got = smc.load_body("luxo")
     assert man is luxo and got is fields_
     over = tmp_path / "o.json"

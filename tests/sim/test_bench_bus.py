@@ -1,5 +1,5 @@
-"""`nervo bench bus`: the wire arithmetic against docs/field_notes.md, the JSON fields, and that the bytes
-the firmware really put on the simulated bus per tick are the ones the arithmetic counts.
+"""`nervo bench bus`: the wire arithmetic against docs/field_notes.md, the JSON fields, and that
+the bytes the firmware really put on the simulated bus per tick are the ones the arithmetic counts.
 Rates are in simulated time (lockstep); nothing here depends on the machine's speed."""
 import json
 

@@ -1,4 +1,5 @@
-"""sim/world/body.py: every thesis body loads, stands and simulates; malformed bodies are refused."""
+"""sim/world/body.py: every thesis body loads, stands and simulates; malformed bodies are
+refused."""
 import json
 import shutil
 

@@ -1,4 +1,5 @@
-"""sim/evaluator/episode.py: the stop rules both evaluators share, on a fake Batch whose steps we script."""
+"""sim/evaluator/episode.py: the stop rules both evaluators share, on a fake Batch whose steps we
+script."""
 from __future__ import annotations
 
 import mujoco

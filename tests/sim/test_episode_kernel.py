@@ -1,6 +1,6 @@
-"""The C episode kernel (sim/evaluator/episode_kernel.py, sim/kernel/) against the evaluators' Python
-loops, the reference: every distance, fall, step count, energy and divergence bit for bit, for
-both sensor models, on shipped and random gaits and on several terrains; a trial alone equals
+"""The C episode kernel (sim/evaluator/episode_kernel.py, sim/kernel/) against the evaluators'
+Python loops, the reference: every distance, fall, step count, energy and divergence bit for bit,
+for both sensor models, on shipped and random gaits and on several terrains; a trial alone equals
 the same trial inside a batch, on 1 and on 2 threads; the noise is the same in C and numpy."""
 from __future__ import annotations
 

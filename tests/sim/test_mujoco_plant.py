@@ -1,4 +1,5 @@
-"""sim/robot/mujoco_plant.py: a DYNAMIXEL servo's horn as a MuJoCo joint, on a tiny inline model."""
+"""sim/robot/mujoco_plant.py: a DYNAMIXEL servo's horn as a MuJoCo joint, on a tiny inline
+model."""
 from __future__ import annotations
 
 import math

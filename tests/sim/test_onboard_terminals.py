@@ -1,4 +1,5 @@
-"""sim/world/onboard_terminals.py: quantization, latency, and equality with the firmware's conversion.
+"""sim/world/onboard_terminals.py: quantization, latency, and equality with the firmware's
+conversion.
 
 The firmware's side is the real C code: firmware/app/nv_servo_map.c compiled here into a small
 shared library (it needs only nv_link.h's inline byte readers and libc) and called through

@@ -61,7 +61,7 @@ def test_errors(gait, tmp_path, capsys):
     assert "cannot replay" in capsys.readouterr().err
 
 
-# --- servo bodies (sim/evaluator/servo_eval.py's evaluator) ------------------------------------------
+# --- servo bodies (sim/evaluator/servo_eval.py's evaluator) --------------------------------------
 
 RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results"
 QUAD_GAIT = RESULTS / "quadruped_xl330" / "best.gait"

@@ -1,5 +1,5 @@
-"""The servo-body population evaluator (sim/evaluator/servo_eval.py): randomization read back from the
-Batch, latency in the loop, the firmware's goal clamps, batch == alone, a tiny evolution."""
+"""The servo-body population evaluator (sim/evaluator/servo_eval.py): randomization read back from
+the Batch, latency in the loop, the firmware's goal clamps, batch == alone, a tiny evolution."""
 from __future__ import annotations
 
 import pickle
@@ -295,8 +295,9 @@ def test_time_scale_scales_the_image_time_constants(pop):
 
 
 def test_the_cli_defaults_are_the_evaluators_and_the_servo_maps():
-    """servo_options keeps the timestep as a literal (its parser must not import the evaluator): they must be
-    the evaluator's defaults, which are the servo map's (what the firmware will be sent)."""
+    """servo_options keeps the timestep as a literal (its parser must not import the evaluator):
+    they must be the evaluator's defaults, which are the servo map's (what the firmware will be
+    sent)."""
     from nervo.host.servo import servo_map
     from nervo.sim.evaluator import servo_eval, servo_options
 

@@ -1,4 +1,5 @@
-"""sim/world/terminals.py: the thesis terminal vector against planar kinematics worked out by hand."""
+"""sim/world/terminals.py: the thesis terminal vector against planar kinematics worked out by
+hand."""
 import math
 
 import mujoco
