@@ -8,9 +8,11 @@ import urllib.request
 
 import pytest
 
-from nervo.host import dashboard, evolution, genome, presets
+from nervo.host import dashboard
+from nervo.host.cognitive import evolution, genome, presets
 from nervo.cli import main
-from nervo.host.toy_evaluator import ToyEvaluator
+
+from toy_evaluator import ToyEvaluator
 
 SPEC = genome.GenomeSpec(2, 6, 4)
 

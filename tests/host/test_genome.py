@@ -1,10 +1,11 @@
-"""The genome codec (docs/thesis.md section 3): layout, gene domains, decoding, figures of section 4."""
+"""The genome codec (docs/thesis.md section 3): layout, gene domains, decoding, figures of section
+4."""
 import json
 
 import numpy as np
 import pytest
 
-from nervo.host import genome as gn
+from nervo.host.cognitive import genome as gn
 from nervo.cli import main
 
 # docs/thesis.md section 4: (neurons, parameter genes, total genes, terminals) at height 10.
