@@ -69,25 +69,27 @@ static q30_t nv_step_coeff(uint32_t step_us, q16_t t_q16)
     return (q30_t)q;
 }
 
-/* The link lists and the range of the split stage (docs/fixed_point.md "The network's tick on a
- * Cortex-M0+"): the largest power of two B <= 2^27 such that, with every stage |x_j| and |v_j|
- * below B, the row sums of w_ij y_j stay at or below 2^46 - 2^20 (so each coupling product is
- * below 2^46, nv_q16_mul_nonneg_small, and their rounded sum below 2^30) and |b v| below 2^45
- * (nv_q16_mul_small). 0 when |u0| > 2^27: the split stage is then never taken. */
+/* The link lists and the range of the fused step (docs/fixed_point.md "The network's tick on a
+ * Cortex-M0+"): for each neuron j the neurons i it inhibits (w_ij != 0), and the largest power
+ * of two B <= 2^27 such that, with every stage |x_j| and |v_j| below B, the row sums of w_ij y_j
+ * stay at or below 2^46 - 2^20 (so each coupling product is below 2^46,
+ * nv_q16_mul_nonneg_small, and their rounded sum below 2^30) and |b v| below 2^45
+ * (nv_q16_mul_small). 0 when |u0| > 2^27: the fused step is then never taken. */
 static void nv_cpg_split_limits(nv_cpg_t *cpg)
 {
     uint16_t k = 0;
-    uint64_t w_max = 0;
-    for (uint8_t i = 0; i < cpg->n; i++) {
-        uint64_t row = 0;
-        for (uint8_t j = 0; j < cpg->n; j++) {
+    uint64_t row[NV_MAX_NEURONS] = {0};
+    for (uint8_t j = 0; j < cpg->n; j++) {
+        for (uint8_t i = 0; i < cpg->n; i++) {
             if (cpg->w[i][j] == 0) continue;
-            cpg->link_j[k++] = j;
-            row += (uint64_t)cpg->w[i][j];
+            cpg->link_i[k++] = i;
+            row[i] += (uint64_t)cpg->w[i][j];
         }
-        cpg->link_end[i] = k;
-        if (row > w_max) w_max = row;
+        cpg->link_end[j] = k;
     }
+    uint64_t w_max = 0;
+    for (uint8_t i = 0; i < cpg->n; i++)
+        if (row[i] > w_max) w_max = row[i];
     const uint64_t b_abs = cpg->b < 0 ? (uint64_t)0 - (uint64_t)cpg->b : (uint64_t)cpg->b;
     uint64_t bound = NV_CPG_SPLIT_RANGE;
     while (bound > 1u && (bound * w_max > (UINT64_C(1) << 46) - (UINT64_C(1) << 20)
@@ -182,46 +184,6 @@ static void nv_cpg_stage(const nv_cpg_t *cpg, const q16_t *xs, const q16_t *vs,
 
 static const q16_t nv_cpg_no_feed[NV_MAX_NEURONS];
 
-/* nv_cpg_stage with 32-bit work where that gives the same bits, for ARMv6-M: returns 0 and
- * writes nothing when a stage |x_j| or |v_j| reaches cpg->split_bound, and the caller then runs
- * nv_cpg_stage; the caller has checked |feed_i| <= 2^27. Inside these ranges nothing
- * saturates: each coupling product is below 2^46 before its shift, their sum s below 2^30,
- * |b v| below 2^29 and |u0|, |x|, |feed| at most 2^27, so f = u0 - x - b v + feed - s stays
- * inside int32 and is the reference's f exactly; |y - v| < 2^28 likewise. The increments are
- * the reference's 64-bit values (nv_mul_r16_wide). */
-static int nv_cpg_stage_split(const nv_cpg_t *cpg, const q16_t *xs, const q16_t *vs,
-                              const q16_t *feed, int64_t *kx, int64_t *kv)
-{
-    const uint8_t n = cpg->n;
-    const uint32_t bound = (uint32_t)cpg->split_bound;
-    q16_t y[NV_MAX_NEURONS];
-    if (feed == NULL) feed = nv_cpg_no_feed;
-    /* each of x + B, v + B is in [0, 2B) iff |x|, |v| < B (B = 2^k): then so is their OR */
-    uint32_t any = 0;
-    for (uint8_t j = 0; j < n; j++) {
-        const q16_t x = xs[j];
-        any |= ((uint32_t)x + bound) | ((uint32_t)vs[j] + bound);
-        y[j] = nv_q16_relu(x);
-    }
-    if (bound == 0 || any >= 2u * bound) return 0;
-    const q16_t b = cpg->b, u0 = cpg->u0;
-    const uint8_t *link = cpg->link_j;
-    for (uint8_t i = 0; i < n; i++) {
-        const q16_t *w = cpg->w[i];
-        uint32_t s = 0;
-        for (const uint8_t *end = cpg->link_j + cpg->link_end[i]; link < end; link++) {
-            const uint8_t j = *link;
-            const q16_t yj = y[j];
-            if (yj != 0) s += (uint32_t)nv_q16_mul_nonneg_small(w[j], yj);
-        }
-        const q16_t v = vs[i];
-        const int32_t f = u0 - xs[i] - nv_q16_mul_small(b, v) - (int32_t)s + feed[i];
-        kx[i] = nv_mul_r16_wide(cpg->h_over_tau[i], f);
-        kv[i] = nv_mul_r16_wide(cpg->h_over_T[i], y[i] - v);
-    }
-    return 1;
-}
-
 /* The full state in Q30. */
 static int64_t nv_q30_state(q16_t v, int16_t frac)
 {
@@ -262,17 +224,8 @@ static void nv_store_state(int64_t s_q30, q16_t *out, int16_t *frac)
     }
 }
 
-/* One stage, in the form `split` selects. */
-static void nv_cpg_stage_in(const nv_cpg_t *cpg, const q16_t *xs, const q16_t *vs,
-                            const q16_t *feed, int64_t *kx, int64_t *kv, int split)
+static void nv_cpg_rk4(nv_cpg_t *cpg, const q16_t *feed_q16)
 {
-    if (split && nv_cpg_stage_split(cpg, xs, vs, feed, kx, kv)) return;
-    nv_cpg_stage(cpg, xs, vs, feed, kx, kv);
-}
-
-static void nv_cpg_rk4(nv_cpg_t *cpg, const q16_t *feed_q16, int split)
-{
-    split = split && nv_cpg_feed_in_range(cpg, feed_q16);
     const uint8_t n = cpg->n;
     /* ~1.4 KB of stack at NV_MAX_NEURONS; the start state X (Q30) is rebuilt from x, x_frac
      * where needed rather than stored */
@@ -281,7 +234,7 @@ static void nv_cpg_rk4(nv_cpg_t *cpg, const q16_t *feed_q16, int split)
     q16_t xs[NV_MAX_NEURONS] = {0}, vs[NV_MAX_NEURONS] = {0};   /* {0}: quiets -Wmaybe-uninitialized past n */
 
     /* k1 at the start state (its Q16 part: the rest is below one LSB) */
-    nv_cpg_stage_in(cpg, cpg->x, cpg->v, feed_q16, kx, kv, split);
+    nv_cpg_stage(cpg, cpg->x, cpg->v, feed_q16, kx, kv);
     for (uint8_t i = 0; i < n; i++) {
         sx[i] = kx[i];
         sv[i] = kv[i];
@@ -289,7 +242,7 @@ static void nv_cpg_rk4(nv_cpg_t *cpg, const q16_t *feed_q16, int split)
         vs[i] = nv_stage_half(cpg->v[i], cpg->v_frac[i], kv[i]);
     }
     /* k2 at X + k1/2 */
-    nv_cpg_stage_in(cpg, xs, vs, feed_q16, kx, kv, split);
+    nv_cpg_stage(cpg, xs, vs, feed_q16, kx, kv);
     for (uint8_t i = 0; i < n; i++) {
         sx[i] += 2 * kx[i];
         sv[i] += 2 * kv[i];
@@ -297,7 +250,7 @@ static void nv_cpg_rk4(nv_cpg_t *cpg, const q16_t *feed_q16, int split)
         vs[i] = nv_stage_half(cpg->v[i], cpg->v_frac[i], kv[i]);
     }
     /* k3 at X + k2/2 */
-    nv_cpg_stage_in(cpg, xs, vs, feed_q16, kx, kv, split);
+    nv_cpg_stage(cpg, xs, vs, feed_q16, kx, kv);
     for (uint8_t i = 0; i < n; i++) {
         sx[i] += 2 * kx[i];
         sv[i] += 2 * kv[i];
@@ -305,7 +258,7 @@ static void nv_cpg_rk4(nv_cpg_t *cpg, const q16_t *feed_q16, int split)
         vs[i] = nv_stage_full(cpg->v[i], cpg->v_frac[i], kv[i]);
     }
     /* k4 at X + k3, then X + (k1 + 2 k2 + 2 k3 + k4) / 6 */
-    nv_cpg_stage_in(cpg, xs, vs, feed_q16, kx, kv, split);
+    nv_cpg_stage(cpg, xs, vs, feed_q16, kx, kv);
     for (uint8_t i = 0; i < n; i++) {
         sx[i] += kx[i];
         sv[i] += kv[i];
@@ -316,6 +269,170 @@ static void nv_cpg_rk4(nv_cpg_t *cpg, const q16_t *feed_q16, int split)
     }
 }
 
-void nv_cpg_step(nv_cpg_t *cpg, const q16_t *feed_q16) { nv_cpg_rk4(cpg, feed_q16, NV_CPG_SPLIT); }
-void nv_cpg_step_reference(nv_cpg_t *cpg, const q16_t *feed_q16) { nv_cpg_rk4(cpg, feed_q16, 0); }
-void nv_cpg_step_split(nv_cpg_t *cpg, const q16_t *feed_q16) { nv_cpg_rk4(cpg, feed_q16, 1); }
+#if defined(__GNUC__)
+#define NV_CPG_INLINE static inline __attribute__((always_inline))
+#else
+#define NV_CPG_INLINE static inline
+#endif
+
+/* The fused step's working set: the stage state, the RK4 sums of x and v as h 2^14 + l
+ * (nv_mul_r16_q14's grouping; l < 6 2^14), the firing neurons of the stage and the two range
+ * accumulators. */
+typedef struct nv_cpg_fused {
+    q16_t xs[NV_MAX_NEURONS], vs[NV_MAX_NEURONS];
+    int32_t shx[NV_MAX_NEURONS], shv[NV_MAX_NEURONS];
+    uint32_t slx[NV_MAX_NEURONS], slv[NV_MAX_NEURONS];
+    uint8_t fire[NV_MAX_NEURONS];
+    uint8_t n_fire;
+    uint32_t range;     /* OR of x + B and v + B over the stage states: < 2B iff all |.| < B */
+    uint32_t wide;      /* OR of hi + 2^24 over the increments: < 2^25 iff all |hi| < 2^24 */
+} nv_cpg_fused_t;
+
+/* The stage state for the next stage from the start state (v, frac) and an increment
+ * k = h 2^14 + l: nv_stage_half and nv_stage_full's bits. The multiple of 2^14 passes through
+ * the shift: (k + 2 frac + 2^14) >> 15 = (h + ((l + 2 frac + 2^14) >> 14)) >> 1 (a floor of a
+ * floor), and (k + frac + 2^13) >> 14 = h + ((l + frac + 2^13) >> 14); with |frac| <= 2^13 the
+ * inner sums are in [0, 3 2^14). No saturation: |v| < B <= 2^27 and |h| < 2^26 + 2^18. */
+NV_CPG_INLINE q16_t nv_fused_half(q16_t v, int16_t frac, int32_t h, uint32_t l)
+{
+    return v + ((h + (int32_t)((l + (uint32_t)(2 * frac + (1 << NV_CPG_FRAC_BITS))) >> NV_CPG_FRAC_BITS)) >> 1);
+}
+
+NV_CPG_INLINE q16_t nv_fused_full(q16_t v, int16_t frac, int32_t h, uint32_t l)
+{
+    return v + h + (int32_t)((l + (uint32_t)(frac + (1 << (NV_CPG_FRAC_BITS - 1)))) >> NV_CPG_FRAC_BITS);
+}
+
+/* The start state plus the RK4 sum s = sh 2^14 + sl over 6 (nv_div6_q14: q = qh 2^14 + ql), stored
+ * as nv_store_state does: X + q = (v + qh) 2^14 + (frac + ql), and the rounding shift by 14
+ * passes v + qh through. |v + qh + 1| < 2^27 + 2^30: no saturation. */
+NV_CPG_INLINE void nv_fused_store(q16_t *v, int16_t *frac, int32_t sh, uint32_t sl)
+{
+    int32_t qh, ql;
+    nv_div6_q14(sh, sl, &qh, &ql);
+    const int32_t u = *frac + ql + (1 << (NV_CPG_FRAC_BITS - 1));
+    *v += qh + (u >> NV_CPG_FRAC_BITS);
+    *frac = (int16_t)((int32_t)((uint32_t)u & 0x3FFFu) - (1 << (NV_CPG_FRAC_BITS - 1)));
+}
+
+/* One stage of the fused step (stage 0..3: k1..k4) at st->xs, st->vs: the coupling sums over the
+ * firing neurons' link lists, then per neuron f, g, the increments, the RK4 sums and the next
+ * stage state, written over this one (each neuron reads only its own xs, vs after the coupling
+ * sums). Inside the ranges the caller checks f and g are the reference's exactly (see
+ * nv_cpg_step_fused) and the increments nv_mul_r16_q14's. */
+NV_CPG_INLINE void nv_fused_stage(const nv_cpg_t *cpg, const q16_t *feed, nv_cpg_fused_t *st,
+                                  const int stage)
+{
+    const uint8_t n = cpg->n;
+    uint32_t s[NV_MAX_NEURONS];
+    memset(s, 0, n * sizeof s[0]);
+    /* w_ij y_j for the firing j only: a silent neuron's y is 0, so are its products */
+    for (uint8_t a = 0; a < st->n_fire; a++) {
+        const uint8_t j = st->fire[a];
+        const uint32_t y = (uint32_t)st->xs[j], yl = y & 0xFFFFu, yh = y >> 16;
+        const q16_t *wj = &cpg->w[0][j];
+        const uint8_t *link = cpg->link_i + (j == 0 ? 0u : cpg->link_end[j - 1]);
+        const uint8_t *end = cpg->link_i + cpg->link_end[j];
+        for (; link < end; link++) {
+            const uint8_t i = *link;
+            /* nv_q16_mul_nonneg_small(w_ij, y_j) */
+            const uint32_t w = (uint32_t)wj[i * NV_MAX_NEURONS], wl = w & 0xFFFFu, wh = w >> 16;
+            s[i] += wh * y + wl * yh + nv_round16(wl * yl);
+        }
+    }
+    const q16_t b = cpg->b, u0 = cpg->u0;
+    const uint32_t bound = (uint32_t)cpg->split_bound;
+    uint32_t range = 0, wide = 0;
+    uint8_t n_fire = 0;
+    for (uint8_t i = 0; i < n; i++) {
+        const q16_t x = st->xs[i], v = st->vs[i];
+        const int32_t f = u0 - x - nv_q16_mul_small(b, v) - (int32_t)s[i] + feed[i];
+        const int32_t g = nv_q16_relu(x) - v;
+        int32_t hx, hv;
+        uint32_t lx, lv;
+        wide |= (uint32_t)nv_mul_r16_q14(cpg->h_over_tau[i], f, &hx, &lx) + (1u << 24);
+        wide |= (uint32_t)nv_mul_r16_q14(cpg->h_over_T[i], g, &hv, &lv) + (1u << 24);
+        if (stage == 0) {
+            st->shx[i] = hx; st->slx[i] = lx;
+            st->shv[i] = hv; st->slv[i] = lv;
+        } else if (stage == 3) {
+            st->shx[i] += hx; st->slx[i] += lx;
+            st->shv[i] += hv; st->slv[i] += lv;
+        } else {
+            st->shx[i] += 2 * hx; st->slx[i] += 2u * lx;
+            st->shv[i] += 2 * hv; st->slv[i] += 2u * lv;
+        }
+        if (stage == 3) continue;
+        q16_t xn, vn;
+        if (stage == 2) {
+            xn = nv_fused_full(cpg->x[i], cpg->x_frac[i], hx, lx);
+            vn = nv_fused_full(cpg->v[i], cpg->v_frac[i], hv, lv);
+        } else {
+            xn = nv_fused_half(cpg->x[i], cpg->x_frac[i], hx, lx);
+            vn = nv_fused_half(cpg->v[i], cpg->v_frac[i], hv, lv);
+        }
+        st->xs[i] = xn;
+        st->vs[i] = vn;
+        range |= ((uint32_t)xn + bound) | ((uint32_t)vn + bound);
+        if (xn > 0) st->fire[n_fire++] = i;
+    }
+    st->n_fire = n_fire;
+    st->range |= range;
+    st->wide |= wide;
+}
+
+/* The whole RK4 step in 32-bit work, for ARMv6-M (docs/fixed_point.md "The network's tick on a
+ * Cortex-M0+"): the bits of nv_cpg_rk4, or 0 with the state untouched when a value leaves the
+ * ranges inside which that holds, checked before each stage uses them: every stage |x_j|, |v_j|
+ * below cpg->split_bound and |feed_i| <= 2^27 (then each coupling product is below 2^46, their
+ * sum s below 2^30, |b v| below 2^29 and |u0|, |x|, |feed| at most 2^27, so
+ * f = u0 - x - b v + feed - s stays inside int32 and nothing saturates: f is the reference's;
+ * |y - v| < 2^28 likewise), and every increment's high value |hi| below 2^24 (then the
+ * increments are exact as h 2^14 + l with |h| < 2^26 + 2^18, the stage states stay below 2^28
+ * and the sums' |sh| below 6 (2^26 + 2^18) < 2^29, as nv_div6_q14 needs). */
+static int nv_cpg_step_fused(nv_cpg_t *cpg, const q16_t *feed)
+{
+    const uint8_t n = cpg->n;
+    const uint32_t bound = (uint32_t)cpg->split_bound;
+    if (bound == 0 || !nv_cpg_feed_in_range(cpg, feed)) return 0;
+    if (feed == NULL) feed = nv_cpg_no_feed;
+    nv_cpg_fused_t st;
+    st.range = 0;
+    st.wide = 0;
+    st.n_fire = 0;
+    for (uint8_t i = 0; i < n; i++) {
+        const q16_t x = cpg->x[i], v = cpg->v[i];
+        st.xs[i] = x;
+        st.vs[i] = v;
+        st.range |= ((uint32_t)x + bound) | ((uint32_t)v + bound);
+        if (x > 0) st.fire[st.n_fire++] = i;
+    }
+    const uint32_t range_end = 2u * bound, wide_end = 1u << 25;
+    if (st.range >= range_end) return 0;
+    nv_fused_stage(cpg, feed, &st, 0);
+    if (st.range >= range_end || st.wide >= wide_end) return 0;
+    nv_fused_stage(cpg, feed, &st, 1);
+    if (st.range >= range_end || st.wide >= wide_end) return 0;
+    nv_fused_stage(cpg, feed, &st, 2);
+    if (st.range >= range_end || st.wide >= wide_end) return 0;
+    nv_fused_stage(cpg, feed, &st, 3);
+    if (st.wide >= wide_end) return 0;
+    for (uint8_t i = 0; i < n; i++) {
+        nv_fused_store(&cpg->x[i], &cpg->x_frac[i], st.shx[i], st.slx[i]);
+        nv_fused_store(&cpg->v[i], &cpg->v_frac[i], st.shv[i], st.slv[i]);
+    }
+    return 1;
+}
+
+void nv_cpg_step(nv_cpg_t *cpg, const q16_t *feed_q16)
+{
+    if (NV_CPG_SPLIT && nv_cpg_step_fused(cpg, feed_q16)) return;
+    nv_cpg_rk4(cpg, feed_q16);
+}
+void nv_cpg_step_reference(nv_cpg_t *cpg, const q16_t *feed_q16) { nv_cpg_rk4(cpg, feed_q16); }
+int nv_cpg_step_split(nv_cpg_t *cpg, const q16_t *feed_q16)
+{
+    if (nv_cpg_step_fused(cpg, feed_q16)) return 1;
+    nv_cpg_rk4(cpg, feed_q16);
+    return 0;
+}

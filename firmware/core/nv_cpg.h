@@ -22,10 +22,11 @@ void nv_cpg_reset(nv_cpg_t *cpg);
 void nv_cpg_step(nv_cpg_t *cpg, const q16_t *feed_q16);
 
 /* nv_cpg_step in one form on any target, for tests: the portable reference (what nv_cpg_step is
- * except on ARMv6-M) and the split form with 32-bit stages (what it is on ARMv6-M). Both give
- * the same bits. */
+ * except on ARMv6-M) and the fused 32-bit step (what it is on ARMv6-M), which hands over to the
+ * reference outside its ranges; it returns 1 when the fused step ran, 0 when it handed over.
+ * Both give the same bits. */
 void nv_cpg_step_reference(nv_cpg_t *cpg, const q16_t *feed_q16);
-void nv_cpg_step_split(nv_cpg_t *cpg, const q16_t *feed_q16);
+int nv_cpg_step_split(nv_cpg_t *cpg, const q16_t *feed_q16);
 
 /* y_i = max(0, x_i), the firing rate of neuron i. */
 static inline q16_t nv_cpg_output(const nv_cpg_t *cpg, uint8_t i) { return nv_q16_relu(cpg->x[i]); }

@@ -79,10 +79,10 @@ typedef struct nv_cpg {
      * brings it to 2e-6 (docs/fixed_point.md, docs/cpg.md). */
     int16_t x_frac[NV_MAX_NEURONS];
     int16_t v_frac[NV_MAX_NEURONS];
-    /* For the ARMv6-M stage (nv_cpg.c, docs/fixed_point.md): the non-zero links of each neuron,
-     * row i's j in link_j[link_end[i - 1] .. link_end[i]), and the range inside which the
-     * stage's 32-bit forms give the same bits. */
-    uint8_t link_j[NV_MAX_NEURONS * (NV_MAX_NEURONS - 1u)];
+    /* For the ARMv6-M step (nv_cpg.c, docs/fixed_point.md): the non-zero links of each neuron,
+     * the i with w_ij != 0 of column j in link_i[link_end[j - 1] .. link_end[j]), and the range
+     * inside which the step's 32-bit forms give the same bits. */
+    uint8_t link_i[NV_MAX_NEURONS * (NV_MAX_NEURONS - 1u)];
     uint16_t link_end[NV_MAX_NEURONS];
     q16_t split_bound;                          /* a power of two: needs |x_j|, |v_j| < it; 0 never */
 } nv_cpg_t;

@@ -148,6 +148,59 @@ static inline int64_t nv_mul_r16_wide(int32_t a, int32_t b)
 #endif
 }
 
+/* nv_mul_r16_wide(a, b), 0 <= a < 2^31, regrouped at bit 14 for the CPG's fused step (nv_cpg.c):
+ * the value is *h 2^14 + *l with *l in [0, 2^14). From hi 2^16 + lo (nv_mul_r16_wide's two
+ * values, lo in [0, 2^32)), *h = 4 hi + (lo >> 14). Returns hi, |hi| < 2^30 + 2^15, for the
+ * caller's range check: *h is the value's only when |hi| < 2^24, and then |*h| < 2^26 + 2^18
+ * (outside it 4 hi wraps; unsigned, so without undefined behaviour). 32-bit work on any target. */
+static inline int32_t nv_mul_r16_q14(int32_t a, int32_t b, int32_t *h, uint32_t *l)
+{
+    const int32_t ah = a >> 16, bh = b >> 16;
+    const uint32_t al = (uint32_t)a & 0xFFFFu, bl = (uint32_t)b & 0xFFFFu;
+    const int32_t d = (int32_t)al * bh;
+    const int32_t hi = ah * bh + (d >> 16);
+    const uint32_t lo = ((uint32_t)d & 0xFFFFu) + (uint32_t)ah * bl + nv_round16(al * bl);
+    *h = (int32_t)(((uint32_t)hi << 2) + (lo >> 14));
+    *l = lo & 0x3FFFu;
+    return hi;
+}
+
+/* floor(t / 6) for 0 <= t < 6 2^14: (t 43691) >> 18, where 6 43691 = 2^18 + 2, so the product
+ * is t / 6 + t / (3 2^18) over 2^18, at most 1/8 above t / 6, whose fraction is at most 5/6: the
+ * floor is the same; and t 43691 <= 98303 43691 < 2^32. */
+static inline uint32_t nv_div6_small(uint32_t t) { return (t * 43691u) >> 18; }
+
+/* RK4's 1/6 (nv_cpg.c's nv_div6: |s| R / 2^32 rounded, R = round(2^32 / 6) = (2^32 + 2) / 6, the
+ * sign put back) of s = sh 2^14 + sl, |sh| < 2^29, 0 <= sl < 6 2^14, in 32-bit work: the quotient
+ * is *qh 2^14 + *ql with |*ql| < 2^14 and *qh, *ql of the quotient's sign. With m = |s|,
+ *   (m R + 2^31) / 2^32 = (m + 3 + m / 2^31) / 6,
+ * and its floor is that of n / 6 for the integer n = m + 3 + floor(m / 2^31) (the dropped
+ * fraction is below 1, and n / 6 reaches the next integer only at a multiple of 6). n < 2^43 + 2^14
+ * is divided by 6 in base 2^14, most significant digit first, each step nv_div6_small. */
+static inline void nv_div6_q14(int32_t sh, uint32_t sl, int32_t *qh, int32_t *ql)
+{
+    int32_t t = sh + (int32_t)(sl >> 14);               /* s = t 2^14 + l */
+    uint32_t l = sl & 0x3FFFu;
+    const int neg = t < 0;
+    uint32_t mh, ml;                                    /* m = mh 2^14 + ml */
+    if (neg) {
+        mh = (uint32_t)-t - (l != 0u);
+        ml = (0x4000u - l) & 0x3FFFu;
+    } else {
+        mh = (uint32_t)t;
+        ml = l;
+    }
+    ml += 3u + (mh >> 17);                              /* + 3 + floor(m / 2^31) */
+    mh += ml >> 14;
+    ml &= 0x3FFFu;
+    const uint32_t t2 = mh >> 14, q2 = nv_div6_small(t2);               /* t2 < 2^15 + 1 */
+    const uint32_t t1 = ((t2 - 6u * q2) << 14) | (mh & 0x3FFFu), q1 = nv_div6_small(t1);
+    const uint32_t t0 = ((t1 - 6u * q1) << 14) | ml, q0 = nv_div6_small(t0);
+    const int32_t h = (int32_t)((q2 << 14) + q1);
+    *qh = neg ? -h : h;
+    *ql = neg ? -(int32_t)q0 : (int32_t)q0;
+}
+
 /* H(x) of the thesis (table 3.2): 1 if x >= 0 else 0. */
 static inline q16_t nv_q16_step(q16_t x) { return x >= 0 ? NV_Q16_ONE : 0; }
 /* Max(x) of the thesis: x if x >= 0 else 0 (a rectifier). */

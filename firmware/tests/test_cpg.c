@@ -211,12 +211,12 @@ static q16_t lcg_q16(q16_t lo, q16_t hi)
 
 /* nv_cpg_step_split (nv_cpg_step on ARMv6-M) gives the bits of nv_cpg_step_reference: random
  * networks of every size, with weights, gains, tonic inputs and feeds mostly of the shipped
- * gaits' size and sometimes far outside the split stage's range (so it hands over to the
- * reference stage, also mid-step), compared after every step. */
+ * gaits' size and sometimes far outside the fused step's ranges (so it hands over to the
+ * reference, also mid-step), compared after every step. */
 static void test_split_matches_reference(void)
 {
     static nv_cpg_t a, b;
-    int mismatches = 0, split_trials = 0, outside = 0, steps = 0;
+    int mismatches = 0, split_trials = 0, outside = 0, steps = 0, fused = 0;
     for (int trial = 0; trial < NV_TEST_ITERS(300); trial++) {
         nv_cpg_params_t p;
         memset(&p, 0, sizeof p);
@@ -242,7 +242,7 @@ static void test_split_matches_reference(void)
                 feed[i] = big ? lcg_q16(-INT32_MAX, INT32_MAX) : lcg_q16(Q(-4.0), Q(4.0));
             const q16_t *f = k % 5 == 0 ? NULL : feed;
             nv_cpg_step_reference(&a, f);
-            nv_cpg_step_split(&b, f);
+            fused += nv_cpg_step_split(&b, f);
             steps++;
             if (memcmp(&a, &b, sizeof a) != 0) {
                 mismatches++;
@@ -257,10 +257,50 @@ static void test_split_matches_reference(void)
         }
     }
     printf("test_cpg: split vs reference: %d steps, %d networks in the split range, %d steps "
-           "with a state outside it\n", steps, split_trials, outside);
+           "with a state outside it, %d fused steps\n", steps, split_trials, outside, fused);
     NV_CHECK_EQ_INT(mismatches, 0);
     NV_CHECK(split_trials > NV_TEST_ITERS(300) / 2);
     NV_CHECK(outside > 0 && outside < steps / 2);
+    /* both ways were taken often: the fused step, and the hand-over (outside the state's range
+     * or with an increment too large) */
+    NV_CHECK(fused > steps / 4 && steps - fused > steps / 20);
+}
+
+/* The fused step's other range: states inside the bound, but increments too large for its
+ * 32-bit grouping (|hi| >= 2^24: h/tau = 1 and f near u0 = 2047, so the increment is near 2^41
+ * in Q30 at the start). The first step hands over to the reference, with the reference's bits
+ * (x is then near u0 and the next steps' increments are small again); the same network at
+ * u0 = 2 stays fused. */
+static void test_split_hands_over_large_increments(void)
+{
+    static nv_cpg_t a, b;
+    nv_cpg_params_t p = unit_params();
+    p.tau_s[0] = p.tau_s[1] = Q(0.01);     /* h/tau = 1 at 10 ms */
+    p.w[0][1] = p.w[1][0] = Q(0.5);
+    p.b = Q(0.5);
+    p.u0 = Q(2047.0);
+    NV_CHECK_EQ_INT(nv_cpg_init(&a, &p), NV_CTRL_OK);
+    nv_cpg_init(&b, &p);
+    NV_CHECK(a.split_bound > a.x[0] && a.split_bound > a.u0 / 2);
+    int fused = 0, mismatches = 0;
+    for (int k = 0; k < 20; k++) {
+        nv_cpg_step_reference(&a, NULL);
+        const int f = nv_cpg_step_split(&b, NULL);
+        if (k == 0) NV_CHECK_EQ_INT(f, 0);
+        mismatches += memcmp(&a, &b, sizeof a) != 0;
+    }
+    NV_CHECK_EQ_INT(mismatches, 0);
+    p.u0 = Q(2.0);
+    nv_cpg_init(&a, &p);
+    nv_cpg_init(&b, &p);
+    fused = 0;
+    for (int k = 0; k < 20; k++) {
+        nv_cpg_step_reference(&a, NULL);
+        fused += nv_cpg_step_split(&b, NULL);
+        mismatches += memcmp(&a, &b, sizeof a) != 0;
+    }
+    NV_CHECK_EQ_INT(fused, 20);
+    NV_CHECK_EQ_INT(mismatches, 0);
 }
 
 static void test_init_errors(void)
@@ -332,5 +372,6 @@ int main(void)
     test_saturation_holds_at_bounds();
     test_init_errors();
     test_split_matches_reference();
+    test_split_hands_over_large_increments();
     return nv_test_summary("test_cpg");
 }

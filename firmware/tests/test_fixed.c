@@ -3,7 +3,8 @@
  * target with NV_FIXED_SPLIT_MUL: edge values crossed with each other, then 2 million pairs
  * from a fixed LCG. The products are checked against plain int64 arithmetic written out here,
  * not against the header's other branch; the CPG's ranged forms (nv_q16_mul_nonneg_small,
- * nv_q16_mul_small, nv_mul_r16_wide, nv_round16) likewise, at their ranges' edges too. */
+ * nv_q16_mul_small, nv_mul_r16_wide, nv_round16, and the fused step's nv_mul_r16_q14,
+ * nv_div6_small, nv_div6_q14) likewise, at their ranges' edges too. */
 #define NV_FIXED_SPLIT_MUL 1
 #include "nv_fixed.h"
 #include "nv_test.h"
@@ -20,7 +21,30 @@ static uint32_t lcg(void)
     return lcg_state;
 }
 
-static int bad_u, bad_s, bad_q, bad_n, bad_r, bad_ns, bad_ms, bad_w, n_ns, n_ms;
+static int bad_u, bad_s, bad_q, bad_n, bad_r, bad_ns, bad_ms, bad_w, bad_w14, bad_d6, n_ns, n_ms,
+    n_w14, n_d6;
+
+/* RK4's 1/6 as nv_cpg.c's int64 nv_div6 defines it, written out: |s| R / 2^32 rounded,
+ * R = 715827883, through the 32-bit halves of |s| so no product overflows, the sign put back. */
+static int64_t ref_div6(int64_t s)
+{
+    const uint64_t m = s < 0 ? (uint64_t)0 - (uint64_t)s : (uint64_t)s, r = 715827883u;
+    const uint64_t q = (m >> 32) * r + (((m & 0xFFFFFFFFu) * r + (UINT64_C(1) << 31)) >> 32);
+    return s < 0 ? -(int64_t)q : (int64_t)q;
+}
+
+/* nv_div6_q14 on s = sh 2^14 + sl wherever its range holds (|sh| < 2^29, 0 <= sl < 6 2^14). */
+static void check_div6(int32_t sh, uint32_t sl)
+{
+    if (sh <= -(1 << 29) || sh >= (1 << 29) || sl >= 6u << 14) return;
+    n_d6++;
+    int32_t qh, ql;
+    nv_div6_q14(sh, sl, &qh, &ql);
+    const int64_t q = ref_div6((int64_t)sh * 16384 + sl);
+    if ((int64_t)qh * 16384 + ql != q || ql <= -16384 || ql >= 16384 || (q > 0 && ql < 0) ||
+        (q < 0 && ql > 0))
+        bad_d6++;
+}
 
 static int64_t ref_abs(int32_t v) { return v < 0 ? -(int64_t)v : (int64_t)v; }
 
@@ -38,6 +62,19 @@ static void check_ranged(uint32_t ua, uint32_t ub)
         if (nv_q16_mul_small(a, b) != ((int64_t)a * b + 32768) >> 16) bad_ms++;
     }
     if (a >= 0 && nv_mul_r16_wide(a, b) != ((int64_t)a * b + 32768) >> 16) bad_w++;
+    if (a >= 0) {
+        int32_t h;
+        uint32_t l;
+        const int64_t k = ((int64_t)a * b + 32768) >> 16;
+        const int32_t hi = nv_mul_r16_q14(a, b, &h, &l);
+        /* hi is nv_mul_r16_wide's high value: k - hi 2^16 in [0, 2^32) */
+        if (k - (int64_t)hi * 65536 < 0 || k - (int64_t)hi * 65536 >= ((int64_t)1 << 32)) bad_w14++;
+        if (hi > -(1 << 24) && hi < (1 << 24)) {
+            n_w14++;
+            if ((int64_t)h * 16384 + l != k || l >= 16384u) bad_w14++;
+        }
+    }
+    check_div6(a >> (ub % 32u), ub % (6u << 14));
 }
 
 static void check_pair(uint32_t ua, uint32_t ub)
@@ -77,6 +114,29 @@ int main(void)
         check_ranged((uint32_t)-w_edge[i], (uint32_t)v);
         check_ranged((uint32_t)-w_edge[i], (uint32_t)-v);
     }
+    /* nv_div6_small over its whole range, against the division */
+    int bad_d6s = 0;
+    for (uint32_t t = 0; t < 6u << 14; t++)
+        if (nv_div6_small(t) != t / 6u) bad_d6s++;
+    NV_CHECK_EQ_INT(bad_d6s, 0);
+    /* nv_div6_q14 at its edges: sh at 0, +-1 and the range's ends, sl at 0, 1, 2^14 - 1, 2^14
+     * and its end, and around the multiples of 6 and of 2^31 where the rounding turns */
+    static const int32_t sh_edge[] = {0, 1, -1, 2, -2, 3, -3, 5, -5, 6, -6, 131071, 131072,
+                                      -131072, -131073, (1 << 29) - 1, -(1 << 29) + 1,
+                                      (1 << 28), -(1 << 28), 357913941, -357913941};
+    static const uint32_t sl_edge[] = {0u, 1u, 2u, 3u, 4u, 5u, 6u, 16383u, 16384u, 16385u,
+                                       (6u << 14) - 1u, (6u << 14) - 6u, 65535u, 65536u};
+    for (unsigned i = 0; i < sizeof sh_edge / sizeof sh_edge[0]; i++)
+        for (unsigned j = 0; j < sizeof sl_edge / sizeof sl_edge[0]; j++) check_div6(sh_edge[i], sl_edge[j]);
+    for (int64_t m = 0; m < 100000; m++) {           /* every s near 0 and near +-2^31 k */
+        check_div6((int32_t)(m / 16384), (uint32_t)(m % 16384));
+        check_div6((int32_t)(-m / 16384) - 1, (uint32_t)(16384 - m % 16384));
+        for (int64_t c = 1; c <= 4; c++) {
+            const int64_t s = c * ((int64_t)1 << 31) * 1000 + m - 50000;
+            check_div6((int32_t)(s >> 14), (uint32_t)(s & 0x3FFF));
+            check_div6((int32_t)(-s >> 14), (uint32_t)(-s & 0x3FFF));
+        }
+    }
     for (int k = 0; k < 2000000; k++) {
         uint32_t a = lcg(), b = lcg();
         /* also small magnitudes, where the halves are 0 or -1: shift by random amounts */
@@ -96,8 +156,11 @@ int main(void)
     NV_CHECK_EQ_INT(bad_ns, 0);
     NV_CHECK_EQ_INT(bad_ms, 0);
     NV_CHECK_EQ_INT(bad_w, 0);
-    printf("test_fixed: ranged forms in range: %d, %d pairs\n", n_ns, n_ms);
-    NV_CHECK(n_ns > 100000 && n_ms > 100000);   /* the ranged forms were exercised */
+    NV_CHECK_EQ_INT(bad_w14, 0);
+    NV_CHECK_EQ_INT(bad_d6, 0);
+    printf("test_fixed: ranged forms in range: %d, %d, %d, %d pairs\n", n_ns, n_ms, n_w14, n_d6);
+    /* the ranged forms were exercised */
+    NV_CHECK(n_ns > 100000 && n_ms > 100000 && n_w14 > 100000 && n_d6 > 1000000);
     /* the saturation edges of the non-negative product */
     NV_CHECK_EQ_INT(nv_q16_mul_nonneg(0x7FFFFFFF, 0x7FFFFFFF), NV_Q16_MAX);
     NV_CHECK_EQ_INT(nv_q16_mul_nonneg(0x00B504F3, 0x00B504F3), 2147483574);   /* just below */
