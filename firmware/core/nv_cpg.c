@@ -278,29 +278,41 @@ static void nv_cpg_rk4(nv_cpg_t *cpg, const q16_t *feed_q16)
 /* The fused step's working set: the stage state, the RK4 sums of x and v as h 2^14 + l
  * (nv_mul_r16_q14's grouping; l < 6 2^14), the firing neurons of the stage and the two range
  * accumulators. */
+typedef struct nv_cpg_fused_neuron {
+    q16_t xs, vs;
+    int32_t shx, shv;
+    uint32_t slx, slv;
+    /* the start state's terms of nv_fused_half and nv_fused_full, and h/tau, h/T */
+    q16_t x0, v0;
+    uint32_t x_half, v_half, x_full, v_full;
+    q30_t h_over_tau, h_over_T;
+} nv_cpg_fused_neuron_t;
+
 typedef struct nv_cpg_fused {
-    q16_t xs[NV_MAX_NEURONS], vs[NV_MAX_NEURONS];
-    int32_t shx[NV_MAX_NEURONS], shv[NV_MAX_NEURONS];
-    uint32_t slx[NV_MAX_NEURONS], slv[NV_MAX_NEURONS];
+    nv_cpg_fused_neuron_t nr[NV_MAX_NEURONS];   /* one record a neuron: one pointer reaches all */
     uint8_t fire[NV_MAX_NEURONS];
     uint8_t n_fire;
     uint32_t range;     /* OR of x + B and v + B over the stage states: < 2B iff all |.| < B */
     uint32_t wide;      /* OR of hi + 2^24 over the increments: < 2^25 iff all |hi| < 2^24 */
 } nv_cpg_fused_t;
 
-/* The stage state for the next stage from the start state (v, frac) and an increment
- * k = h 2^14 + l: nv_stage_half and nv_stage_full's bits. The multiple of 2^14 passes through
+/* The stage state for the next stage from the start state (v, frac), through the terms
+ * 2 frac + 2^14 and frac + 2^13 formed once a step, and an increment k = h 2^14 + l:
+ * nv_stage_half and nv_stage_full's bits. The multiple of 2^14 passes through
  * the shift: (k + 2 frac + 2^14) >> 15 = (h + ((l + 2 frac + 2^14) >> 14)) >> 1 (a floor of a
  * floor), and (k + frac + 2^13) >> 14 = h + ((l + frac + 2^13) >> 14); with |frac| <= 2^13 the
  * inner sums are in [0, 3 2^14). No saturation: |v| < B <= 2^27 and |h| < 2^26 + 2^18. */
-NV_CPG_INLINE q16_t nv_fused_half(q16_t v, int16_t frac, int32_t h, uint32_t l)
+NV_CPG_INLINE uint32_t nv_fused_half_term(int16_t frac) { return (uint32_t)(2 * frac + (1 << NV_CPG_FRAC_BITS)); }
+NV_CPG_INLINE uint32_t nv_fused_full_term(int16_t frac) { return (uint32_t)(frac + (1 << (NV_CPG_FRAC_BITS - 1))); }
+
+NV_CPG_INLINE q16_t nv_fused_half(q16_t v, uint32_t half_term, int32_t h, uint32_t l)
 {
-    return v + ((h + (int32_t)((l + (uint32_t)(2 * frac + (1 << NV_CPG_FRAC_BITS))) >> NV_CPG_FRAC_BITS)) >> 1);
+    return v + ((h + (int32_t)((l + half_term) >> NV_CPG_FRAC_BITS)) >> 1);
 }
 
-NV_CPG_INLINE q16_t nv_fused_full(q16_t v, int16_t frac, int32_t h, uint32_t l)
+NV_CPG_INLINE q16_t nv_fused_full(q16_t v, uint32_t full_term, int32_t h, uint32_t l)
 {
-    return v + h + (int32_t)((l + (uint32_t)(frac + (1 << (NV_CPG_FRAC_BITS - 1)))) >> NV_CPG_FRAC_BITS);
+    return v + h + (int32_t)((l + full_term) >> NV_CPG_FRAC_BITS);
 }
 
 /* The start state plus the RK4 sum s = sh 2^14 + sl over 6 (nv_div6_q14: q = qh 2^14 + ql), stored
@@ -315,7 +327,7 @@ NV_CPG_INLINE void nv_fused_store(q16_t *v, int16_t *frac, int32_t sh, uint32_t 
     *frac = (int16_t)((int32_t)((uint32_t)u & 0x3FFFu) - (1 << (NV_CPG_FRAC_BITS - 1)));
 }
 
-/* One stage of the fused step (stage 0..3: k1..k4) at st->xs, st->vs: the coupling sums over the
+/* One stage of the fused step (stage 0..3: k1..k4) at the records' xs, vs: the coupling sums over the
  * firing neurons' link lists, then per neuron f, g, the increments, the RK4 sums and the next
  * stage state, written over this one (each neuron reads only its own xs, vs after the coupling
  * sums). Inside the ranges the caller checks f and g are the reference's exactly (see
@@ -329,7 +341,7 @@ NV_CPG_INLINE void nv_fused_stage(const nv_cpg_t *cpg, const q16_t *feed, nv_cpg
     /* w_ij y_j for the firing j only: a silent neuron's y is 0, so are its products */
     for (uint8_t a = 0; a < st->n_fire; a++) {
         const uint8_t j = st->fire[a];
-        const uint32_t y = (uint32_t)st->xs[j], yl = y & 0xFFFFu, yh = y >> 16;
+        const uint32_t y = (uint32_t)st->nr[j].xs, yl = y & 0xFFFFu, yh = y >> 16;
         const q16_t *wj = &cpg->w[0][j];
         const uint8_t *link = cpg->link_i + (j == 0 ? 0u : cpg->link_end[j - 1]);
         const uint8_t *end = cpg->link_i + cpg->link_end[j];
@@ -345,34 +357,35 @@ NV_CPG_INLINE void nv_fused_stage(const nv_cpg_t *cpg, const q16_t *feed, nv_cpg
     uint32_t range = 0, wide = 0;
     uint8_t n_fire = 0;
     for (uint8_t i = 0; i < n; i++) {
-        const q16_t x = st->xs[i], v = st->vs[i];
+        nv_cpg_fused_neuron_t *r = &st->nr[i];
+        const q16_t x = r->xs, v = r->vs;
         const int32_t f = u0 - x - nv_q16_mul_small(b, v) - (int32_t)s[i] + feed[i];
         const int32_t g = nv_q16_relu(x) - v;
         int32_t hx, hv;
         uint32_t lx, lv;
-        wide |= (uint32_t)nv_mul_r16_q14(cpg->h_over_tau[i], f, &hx, &lx) + (1u << 24);
-        wide |= (uint32_t)nv_mul_r16_q14(cpg->h_over_T[i], g, &hv, &lv) + (1u << 24);
+        wide |= (uint32_t)nv_mul_r16_q14(r->h_over_tau, f, &hx, &lx) + (1u << 24);
+        wide |= (uint32_t)nv_mul_r16_q14(r->h_over_T, g, &hv, &lv) + (1u << 24);
         if (stage == 0) {
-            st->shx[i] = hx; st->slx[i] = lx;
-            st->shv[i] = hv; st->slv[i] = lv;
+            r->shx = hx; r->slx = lx;
+            r->shv = hv; r->slv = lv;
         } else if (stage == 3) {
-            st->shx[i] += hx; st->slx[i] += lx;
-            st->shv[i] += hv; st->slv[i] += lv;
+            r->shx += hx; r->slx += lx;
+            r->shv += hv; r->slv += lv;
         } else {
-            st->shx[i] += 2 * hx; st->slx[i] += 2u * lx;
-            st->shv[i] += 2 * hv; st->slv[i] += 2u * lv;
+            r->shx += 2 * hx; r->slx += 2u * lx;
+            r->shv += 2 * hv; r->slv += 2u * lv;
         }
         if (stage == 3) continue;
         q16_t xn, vn;
         if (stage == 2) {
-            xn = nv_fused_full(cpg->x[i], cpg->x_frac[i], hx, lx);
-            vn = nv_fused_full(cpg->v[i], cpg->v_frac[i], hv, lv);
+            xn = nv_fused_full(r->x0, r->x_full, hx, lx);
+            vn = nv_fused_full(r->v0, r->v_full, hv, lv);
         } else {
-            xn = nv_fused_half(cpg->x[i], cpg->x_frac[i], hx, lx);
-            vn = nv_fused_half(cpg->v[i], cpg->v_frac[i], hv, lv);
+            xn = nv_fused_half(r->x0, r->x_half, hx, lx);
+            vn = nv_fused_half(r->v0, r->v_half, hv, lv);
         }
-        st->xs[i] = xn;
-        st->vs[i] = vn;
+        r->xs = xn;
+        r->vs = vn;
         range |= ((uint32_t)xn + bound) | ((uint32_t)vn + bound);
         if (xn > 0) st->fire[n_fire++] = i;
     }
@@ -402,8 +415,15 @@ static int nv_cpg_step_fused(nv_cpg_t *cpg, const q16_t *feed)
     st.n_fire = 0;
     for (uint8_t i = 0; i < n; i++) {
         const q16_t x = cpg->x[i], v = cpg->v[i];
-        st.xs[i] = x;
-        st.vs[i] = v;
+        nv_cpg_fused_neuron_t *r = &st.nr[i];
+        r->xs = r->x0 = x;
+        r->vs = r->v0 = v;
+        r->x_half = nv_fused_half_term(cpg->x_frac[i]);
+        r->v_half = nv_fused_half_term(cpg->v_frac[i]);
+        r->x_full = nv_fused_full_term(cpg->x_frac[i]);
+        r->v_full = nv_fused_full_term(cpg->v_frac[i]);
+        r->h_over_tau = cpg->h_over_tau[i];
+        r->h_over_T = cpg->h_over_T[i];
         st.range |= ((uint32_t)x + bound) | ((uint32_t)v + bound);
         if (x > 0) st.fire[st.n_fire++] = i;
     }
@@ -418,8 +438,8 @@ static int nv_cpg_step_fused(nv_cpg_t *cpg, const q16_t *feed)
     nv_fused_stage(cpg, feed, &st, 3);
     if (st.wide >= wide_end) return 0;
     for (uint8_t i = 0; i < n; i++) {
-        nv_fused_store(&cpg->x[i], &cpg->x_frac[i], st.shx[i], st.slx[i]);
-        nv_fused_store(&cpg->v[i], &cpg->v_frac[i], st.shv[i], st.slv[i]);
+        nv_fused_store(&cpg->x[i], &cpg->x_frac[i], st.nr[i].shx, st.nr[i].slx);
+        nv_fused_store(&cpg->v[i], &cpg->v_frac[i], st.nr[i].shv, st.nr[i].slv);
     }
     return 1;
 }
