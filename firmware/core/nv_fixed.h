@@ -69,6 +69,55 @@ static inline int64_t nv_smul64(int32_t a, int32_t b)
 #endif
 }
 
+#if defined(__ARM_ARCH_6M__) || defined(NV_FIXED_SPLIT_MUL)
+/* ARMv6-M: the same bits in 32-bit work. GCC keeps the 64-bit sum of nv_q16_sat64 in a register
+ * pair that Thumb-1's eight low registers cannot hold next to the VM's state, and spills it. The
+ * wrapped sum r overflowed when a and b have one sign and r the other; a sum of exactly INT32_MIN
+ * is below NV_Q16_MIN. */
+static inline q16_t nv_q16_from_u32(uint32_t r)
+{
+    if (r == 0x80000000u) return NV_Q16_MIN;
+    return r <= (uint32_t)INT32_MAX ? (q16_t)r : -(q16_t)(~r) - 1;
+}
+static inline q16_t nv_q16_add(q16_t a, q16_t b)
+{
+    const uint32_t r = (uint32_t)a + (uint32_t)b;
+    if (((r ^ (uint32_t)a) & (r ^ (uint32_t)b)) >> 31) return a < 0 ? NV_Q16_MIN : NV_Q16_MAX;
+    return nv_q16_from_u32(r);
+}
+static inline q16_t nv_q16_sub(q16_t a, q16_t b)
+{
+    const uint32_t r = (uint32_t)a - (uint32_t)b;
+    if ((((uint32_t)a ^ (uint32_t)b) & (r ^ (uint32_t)a)) >> 31)
+        return a < 0 ? NV_Q16_MIN : NV_Q16_MAX;
+    return nv_q16_from_u32(r);
+}
+
+/* min(floor((a b + rc) / 2^16), NV_Q16_MAX) for magnitudes a, b <= 2^31 and rc <= 2^15, in
+ * 32-bit work: with 16-bit halves the terms dropped by the shift are multiples of 2^16, so
+ *   (a b + rc) >> 16 = ah bh 2^16 + ah bl + al bh + ((al bl + rc) >> 16)
+ * exactly, and ah bh >= 2^15 alone is past NV_Q16_MAX. */
+static inline uint32_t nv_mag_mul_r16(uint32_t a, uint32_t b, uint32_t rc)
+{
+    const uint32_t al = a & 0xFFFFu, ah = a >> 16, bl = b & 0xFFFFu, bh = b >> 16;
+    const uint32_t hh = ah * bh;
+    if (hh >= 0x8000u) return (uint32_t)NV_Q16_MAX;
+    const uint32_t r = (hh << 16) + ((al * bl + rc) >> 16);   /* <= 2^31 - 1 */
+    const uint32_t c = ah * bl + al * bh;                      /* each < 2^31 */
+    return c > (uint32_t)NV_Q16_MAX - r ? (uint32_t)NV_Q16_MAX : r + c;
+}
+
+/* The product's magnitude m = |a| |b|: (a b + 2^15) >> 16 is (m + 2^15) >> 16 for a b >= 0 and
+ * -((m + 2^15 - 1) >> 16) for a b < 0 (floor of a negative number); either saturates to the
+ * same bound as its magnitude, since NV_Q16_MIN = -NV_Q16_MAX. */
+static inline q16_t nv_q16_mul(q16_t a, q16_t b)
+{
+    const uint32_t ma = a < 0 ? 0u - (uint32_t)a : (uint32_t)a;
+    const uint32_t mb = b < 0 ? 0u - (uint32_t)b : (uint32_t)b;
+    if ((a ^ b) < 0) return -(q16_t)nv_mag_mul_r16(ma, mb, 0x7FFFu);
+    return (q16_t)nv_mag_mul_r16(ma, mb, 0x8000u);
+}
+#else
 static inline q16_t nv_q16_add(q16_t a, q16_t b) { return nv_q16_sat64((int64_t)a + (int64_t)b); }
 static inline q16_t nv_q16_sub(q16_t a, q16_t b) { return nv_q16_sat64((int64_t)a - (int64_t)b); }
 
@@ -76,23 +125,15 @@ static inline q16_t nv_q16_mul(q16_t a, q16_t b)
 {
     return nv_q16_sat64((nv_smul64(a, b) + (int64_t)NV_Q16_HALF) >> 16);
 }
+#endif
 
 /* nv_q16_mul(a, b) for a >= 0 and b >= 0 (the CPG's coupling products: weights are checked >= 0
- * at init, outputs are rectified): the same bits. On ARMv6-M it stays in 32-bit arithmetic, where
- * nv_q16_mul needs the 64-bit sum and saturation. With 16-bit halves,
- *   (a b + 2^15) >> 16 = ah bh 2^16 + ah bl + al bh + ((al bl + 2^15) >> 16)
- * exactly (the terms dropped by the shift are multiples of 2^16), and ah bh >= 2^15 alone is
- * past NV_Q16_MAX. */
+ * at init, outputs are rectified): the same bits. On ARMv6-M it is nv_mag_mul_r16 alone, without
+ * nv_q16_mul's signs. */
 static inline q16_t nv_q16_mul_nonneg(q16_t a, q16_t b)
 {
 #if defined(__ARM_ARCH_6M__) || defined(NV_FIXED_SPLIT_MUL)
-    const uint32_t al = (uint32_t)a & 0xFFFFu, ah = (uint32_t)a >> 16;
-    const uint32_t bl = (uint32_t)b & 0xFFFFu, bh = (uint32_t)b >> 16;
-    const uint32_t hh = ah * bh;
-    if (hh >= 0x8000u) return NV_Q16_MAX;
-    const uint32_t r = (hh << 16) + ((al * bl + 0x8000u) >> 16);   /* <= 2^31 - 2 */
-    const uint32_t c = ah * bl + al * bh;                           /* each < 2^31 */
-    return c > (uint32_t)NV_Q16_MAX - r ? NV_Q16_MAX : (q16_t)(r + c);
+    return (q16_t)nv_mag_mul_r16((uint32_t)a, (uint32_t)b, 0x8000u);
 #else
     return nv_q16_mul(a, b);
 #endif

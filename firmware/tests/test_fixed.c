@@ -21,7 +21,7 @@ static uint32_t lcg(void)
     return lcg_state;
 }
 
-static int bad_u, bad_s, bad_q, bad_n, bad_r, bad_ns, bad_ms, bad_w, bad_w14, bad_d6, n_ns, n_ms,
+static int bad_u, bad_s, bad_q, bad_a, bad_n, bad_r, bad_ns, bad_ms, bad_w, bad_w14, bad_d6, n_ns, n_ms,
     n_w14, n_d6;
 
 /* RK4's 1/6 as nv_cpg.c's int64 nv_div6 defines it, written out: |s| R / 2^32 rounded,
@@ -85,6 +85,8 @@ static void check_pair(uint32_t ua, uint32_t ub)
     if (a != INT32_MIN && b != INT32_MIN &&
         nv_q16_mul(a, b) != ref_sat(((int64_t)a * b + 32768) >> 16))
         bad_q++;
+    if (nv_q16_add(a, b) != ref_sat((int64_t)a + b)) bad_a++;
+    if (nv_q16_sub(a, b) != ref_sat((int64_t)a - b)) bad_a++;
     if (a >= 0 && b >= 0 && nv_q16_mul_nonneg(a, b) != ref_sat(((int64_t)a * b + 32768) >> 16))
         bad_n++;
 }
@@ -151,6 +153,7 @@ int main(void)
     NV_CHECK_EQ_INT(bad_u, 0);
     NV_CHECK_EQ_INT(bad_s, 0);
     NV_CHECK_EQ_INT(bad_q, 0);
+    NV_CHECK_EQ_INT(bad_a, 0);
     NV_CHECK_EQ_INT(bad_n, 0);
     NV_CHECK_EQ_INT(bad_r, 0);
     NV_CHECK_EQ_INT(bad_ns, 0);
