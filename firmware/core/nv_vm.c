@@ -163,18 +163,18 @@ static q16_t run_switch(const uint8_t *code, size_t len, const q16_t *terminals,
 /* Computed goto (a GNU C extension): every handler ends in its own indirect jump, so the
  * branch predictor sees which instruction follows which. About twice the switch's speed on a
  * program it has learned; no gain on a stream of different programs (docs/vm.md). The table
- * covers opcodes below 0x30 (one range check per instruction rather than a 256-entry table:
- * 0x30 pointers is 192 bytes of flash on a Cortex-M). */
+ * ends at LOAD (0x21), the highest opcode: the verifier proved every opcode known, so the
+ * opcode indexes the table unchecked, as operands index terminals and slots (a range check
+ * per instruction was 2 of the ~9 instructions of a Cortex-M0+ dispatch). */
 static q16_t run_threaded(const uint8_t *code, size_t len, const q16_t *terminals,
                           const q16_t *consts)
 {
-    static const void *const handler[0x30] = {
+    static const void *const handler[NV_OP_LOAD + 1] = {
         &&bad, &&push_term, &&push_const, &&push_imm, &&bad, &&bad, &&bad, &&bad,
         &&bad, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad,
         &&add, &&sub, &&mul, &&step, &&relu, &&bad, &&bad, &&bad,
         &&bad, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad,
-        &&tee, &&load, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad,
-        &&bad, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad, &&bad,
+        &&tee, &&load,
     };
     q16_t stack[NV_VM_STACK_MAX];
     q16_t slot[NV_VM_SLOTS];
@@ -185,9 +185,9 @@ static q16_t run_threaded(const uint8_t *code, size_t len, const q16_t *terminal
 #define NV_VM_NEXT()                                  \
     do {                                              \
         if (pc >= end) return tos;                    \
-        const uint8_t op_ = *pc++;                    \
-        if (op_ >= 0x30u) return 0;                   \
-        goto *handler[op_];                           \
+        const void *const to_ = handler[*pc];         \
+        pc++;                                         \
+        goto *to_;                                    \
     } while (0)
     NV_VM_NEXT();
 push_term: *sp++ = tos; tos = terminals[*pc++]; NV_VM_NEXT();
