@@ -21,8 +21,8 @@ static uint32_t lcg(void)
     return lcg_state;
 }
 
-static int bad_u, bad_s, bad_q, bad_a, bad_n, bad_r, bad_ns, bad_ms, bad_w, bad_w14, bad_d6, n_ns, n_ms,
-    n_w14, n_d6;
+static int bad_u, bad_s, bad_q, bad_a, bad_n, bad_r, bad_ns, bad_ms, bad_w, bad_w14, bad_d6, n_ns,
+    n_ms, n_w14, n_d6;
 
 /* RK4's 1/6 as nv_cpg.c's int64 nv_div6 defines it, written out: |s| R / 2^32 rounded,
  * R = 715827883, through the 32-bit halves of |s| so no product overflows, the sign put back. */
