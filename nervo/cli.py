@@ -38,8 +38,8 @@ COMMANDS: list[tuple[str, bool, dict[str, str]]] = [
     ("nervo.host.bodies.bodies_cli", False, {}),
     ("nervo.host.gait.export_cli", False, {}),
     (BENCH, False, {}),                            # `nervo bench`: BENCHMARKS below
-    ("nervo.host.robot.upload", False, {}),
-    ("nervo.host.robot.flash", False, {}),
+    ("nervo.host.robot.upload_cli", False, {}),
+    ("nervo.host.robot.flash_cli", False, {}),
     ("nervo.host.robot.robot_cli", False, {}),
     ("nervo.host.servo.servo_map_cli", False, {}),
     ("nervo.sim.bus.sim_bus_cli", True, {"sim-bus": "run a body's simulated DYNAMIXEL servos on a pty"}),
