@@ -34,7 +34,7 @@ COMMANDS: list[tuple[str, bool, dict[str, str]]] = [
     ("nervo.host.cognitive.gp_cli", False, {}),
     ("nervo.host.cognitive.genome_cli", False, {}),
     ("nervo.host.gait.compile_cli", False, {}),
-    ("nervo.host.gait.cpg_tool", False, {}),
+    ("nervo.host.gait.cpg_cli", False, {}),
     ("nervo.host.bodies.bodies_cli", False, {}),
     ("nervo.host.gait.export_cli", False, {}),
     (BENCH, False, {}),                            # `nervo bench`: BENCHMARKS below
@@ -59,7 +59,7 @@ COMMANDS: list[tuple[str, bool, dict[str, str]]] = [
 # Benchmarks print figures; tests never assert on their speed.
 BENCHMARKS: list[tuple[str, bool, dict[str, str]]] = [
     ("nervo.host.bench_firmware", False, {}),
-    ("nervo.host.gait.bench_tick", False, {}),
+    ("nervo.host.gait.bench_tick_cli", False, {}),
     ("nervo.host.cognitive.bench_cognitive", False, {}),
     ("nervo.sim.evaluator.bench_eval", True, {"eval": "population evaluation in MuJoCo"}),
     ("nervo.sim.bus.bench_bus", True, {"bus": "the simulated bus with the posix firmware"}),

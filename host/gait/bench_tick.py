@@ -1,19 +1,17 @@
 """Time one control tick of a 10-neuron controller (the humanoid's size, docs/thesis.md section 4)
-through nervo._nvcore: `python -m nervo.host.gait.bench_tick`.
+through nervo._nvcore, for `nervo bench tick`.
 
 Three feeds: none (every program NULL), a small program per neuron (7 instructions), and a
 complete tree of the thesis's height 10 per neuron (1023 instructions, table 5.1). Each is timed
 as a C-side loop (Controller.run with record=False: the tick alone) and through Controller.tick
-from Python (adds the call and the array conversion). A benchmark, not a test: it prints.
+from Python (adds the call and the array conversion). A benchmark, not a test.
 """
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
 
-from nervo.host.cli_args import int_range
 from nervo.host.gait.cpg import make_controller
 
 N_NEURONS = 10
@@ -97,43 +95,3 @@ def measure(ticks: int = 100_000) -> list[dict]:
                      "c_loop_us_per_tick": time_c_loop(ctrl, terminals, n, repeats=5) * 1e6,
                      "python_tick_us_per_call": time_python_tick(ctrl, terminals, min(n, 20_000)) * 1e6})
     return rows
-
-
-def _print(rows: list[dict]) -> None:
-    print(f"one tick of a {N_NEURONS}-neuron controller ({N_NEURONS // 2} joints, "
-          f"{N_TERMINALS} terminals), nervo._nvcore built with -O2; best of 5 C-side loops")
-    for r in rows:
-        print(f"  {r['case']:42s} C loop {r['c_loop_us_per_tick']:8.3f} us/tick   "
-              f"Controller.tick() {r['python_tick_us_per_call']:8.3f} us/call")
-
-
-def _run(args) -> int:
-    rows = measure(args.ticks)
-    if args.json:
-        import json
-
-        print(json.dumps({"neurons": N_NEURONS, "terminals": N_TERMINALS, "cases": rows}))
-    else:
-        _print(rows)
-    return 0
-
-
-def add_parser(bench_sub) -> None:
-    """Register `nervo bench tick` under the bench group (nervo/cli.py BENCHMARKS)."""
-    p = bench_sub.add_parser("tick", help="time of one control tick in the Python extension",
-                             description=__doc__)
-    p.add_argument("--ticks", type=int_range(1, 100_000_000), default=100_000,
-                   help="ticks per C-side timing")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=_run)
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m nervo.host.gait.bench_tick", description=__doc__)
-    ap.add_argument("--ticks", type=int, default=100_000, help="ticks per C-side timing")
-    ap.add_argument("--json", action="store_true")
-    return _run(ap.parse_args(argv))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
