@@ -52,7 +52,7 @@ COMMANDS: list[tuple[str, bool, dict[str, str]]] = [
     ("nervo.sim.evaluator.evaluate_cli", True, {"evaluate": "held-out perturbed trials of a gait",
                                       "evaluate-servo": "the older name of `nervo evaluate`"}),
     ("nervo.sim.evaluator.results_cli", True, {"results": "write docs/results.md's held-out table"}),
-    ("nervo.host.dashboard", False, {}),
+    ("nervo.host.dashboard_cli", False, {}),
 ]
 
 # `nervo bench NAME`: each benchmark is a module with add_parser(bench_subparsers).
