@@ -5,8 +5,6 @@ the evolution engine's own cost per generation (no physics).
 """
 from __future__ import annotations
 
-import argparse
-import json
 import tempfile
 import time
 
@@ -14,7 +12,6 @@ import numpy as np
 
 from nervo.host.cognitive import evolution, genome, gp_compiler, presets
 from nervo.host.fixed import to_q16
-from nervo.host.cli_args import int_range
 
 
 def compiler_reduction(n_programs: int, n_terminals: int = 36, height: int = 10,
@@ -68,36 +65,3 @@ def measure(programs: int, generations: int) -> dict:
             key = f"{p.name}{'+checkpoint' if ck else ''}"
             out["engine_s_per_generation"][key] = engine_overhead(p, generations, ck)
     return out
-
-
-def _run(args) -> int:
-    print(json.dumps(measure(args.programs, args.generations), indent=1))
-    return 0
-
-
-def _add_arguments(ap) -> None:
-    ap.add_argument("--programs", type=int_range(1, 1_000_000), default=200,
-                    help="random programs to compile")
-    ap.add_argument("--generations", type=int_range(1, 100_000), default=10,
-                    help="generations per engine timing")
-    ap.add_argument("--json", action="store_true",
-                    help="print one JSON object (the default, indented)")
-
-
-def add_parser(bench_sub) -> None:
-    """Register `nervo bench cognitive` under the bench group (nervo/cli.py BENCHMARKS)."""
-    p = bench_sub.add_parser("cognitive", help="GP compiler size reduction and the evolution "
-                                               "engine's own cost per generation (no physics)",
-                             description=__doc__.splitlines()[0])
-    _add_arguments(p)
-    p.set_defaults(func=_run)
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    _add_arguments(ap)
-    raise SystemExit(_run(ap.parse_args()))
-
-
-if __name__ == "__main__":
-    main()
