@@ -61,8 +61,8 @@ BENCHMARKS: list[tuple[str, bool, dict[str, str]]] = [
     ("nervo.host.bench_firmware_cli", False, {}),
     ("nervo.host.gait.bench_tick_cli", False, {}),
     ("nervo.host.cognitive.bench_cognitive_cli", False, {}),
-    ("nervo.sim.evaluator.bench_eval", True, {"eval": "population evaluation in MuJoCo"}),
-    ("nervo.sim.bus.bench_bus", True, {"bus": "the simulated bus with the posix firmware"}),
+    ("nervo.sim.evaluator.bench_eval_cli", True, {"eval": "population evaluation in MuJoCo"}),
+    ("nervo.sim.bus.bench_bus_cli", True, {"bus": "the simulated bus with the posix firmware"}),
 ]
 
 

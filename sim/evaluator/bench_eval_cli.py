@@ -1,0 +1,69 @@
+"""`nervo bench eval BODY`: the command around sim/evaluator/bench_eval.py (closed-loop
+population evaluation vs open-loop mujoco.rollout; docs/results.md)."""
+from __future__ import annotations
+
+import json
+
+from nervo.host.bodies.manifest import ManifestError
+from nervo.host.cli_args import int_range, seed_int
+from nervo.host.cognitive.evolve_options import MAX_POPULATION
+from nervo.host.errors import InputError
+from nervo.sim.evaluator.bench_eval import bench
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "eval", help="closed-loop population evaluation vs open-loop mujoco.rollout",
+        description="Steps per second of the closed-loop evaluation of random individuals "
+                    "against open-loop mujoco.rollout of the same model and steps, in one "
+                    "process on the same threads.")
+    p.add_argument("body", help="body name (bodies/NAME): a thesis body; servo bodies: see "
+                                "nervo bench bus")
+    p.add_argument("--population", type=int_range(1, MAX_POPULATION), default=100)
+    p.add_argument("--steps", type=int_range(1, 10_000_000), default=2000,
+                   help="steps of 1 ms per simulation")
+    p.add_argument("--threads", type=int_range(1, 256), default=2,
+                   help="threads for both (default 2)")
+    p.add_argument("--height", type=int_range(2, 12), default=10,
+                   help="program tree height (thesis 10)")
+    p.add_argument("--seed", type=seed_int, default=1)
+    p.add_argument("--no-fall", action="store_true",
+                   help="run every simulation the full steps even after a fall (isolates the "
+                        "per-step cost from the shrinking batch)")
+    p.add_argument("--repeat", type=int_range(1, 1000), default=1,
+                   help="run both R times, alternating, and keep the fastest of each "
+                        "(steadier figures on shared cores; default 1)")
+    p.add_argument("--trials", type=int_range(1, 100), default=3,
+                   help="servo bodies: randomized trials per individual (default 3)")
+    p.add_argument("--python", action="store_true",
+                   help="run the evaluator's Python loop (the reference) instead of the C kernel")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench_eval)
+
+
+def cmd_bench_eval(args) -> int:
+    if args.population < 1 or args.steps < 1 or args.threads < 1 or args.repeat < 1 or \
+            args.trials < 1:
+        raise InputError("--population, --steps, --threads, --repeat and --trials must be >= 1")
+    if not 2 <= args.height <= 12:
+        raise InputError(f"--height must be in 2..12, got {args.height}")
+    try:
+        res = bench(args.body, args.population, args.steps, args.threads, args.height, args.seed,
+                    args.no_fall, args.repeat, args.trials, not args.python)
+    except (ManifestError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    if args.json:
+        print(json.dumps(res))
+    else:
+        u = res["us_per_step"]
+        print(f"{res['body']}: closed loop {res['eval_steps_per_s']:,.0f} steps/s, open-loop "
+              f"rollout {res['rollout_steps_per_s']:,.0f} steps/s, ratio {res['ratio']:.3f}")
+        print(f"  per simulated step: tick {u['tick']} us, physics {u['physics']} us, "
+              f"terminals+fall {u['sense']} us, total {u['total']} us; rollout {u['rollout']} us")
+        print(f"  CPU time per step (all threads): closed loop "
+              f"{res['cpu_us_per_step']['eval']} us, rollout {res['cpu_us_per_step']['rollout']}"
+              f" us, ratio {res['cpu_ratio']:.3f}")
+        print(f"  {res['eval_steps']} closed-loop steps ({res['fell']} of {res['simulations']} "
+              f"simulations fell), {res['mean_ops_per_controller']} VM ops per controller, "
+              f"{res['threads']} threads, {res['loop']} loop")
+    return 0
