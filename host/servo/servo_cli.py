@@ -4,10 +4,11 @@ monitor, reboot, factory reset).
 """
 from __future__ import annotations
 
-from nervo.host.servo import servo_bench, servo_tools
+from nervo.host.servo import servo_bench_cli, servo_tools
 from nervo.host.cli_args import add_hidden_alias, int_range, output_file, positive_int
-from nervo.host.servo.servo_tools import (_ids, add_baud, add_common, cmd_calibrate, cmd_latency,
-                                          cmd_scan, cmd_set_baud, cmd_set_id, cmd_set_return_delay)
+from nervo.host.servo.servo_tools_cli import (_ids, add_baud, add_common, cmd_calibrate,
+                                              cmd_latency, cmd_scan, cmd_set_baud, cmd_set_id,
+                                              cmd_set_return_delay)
 
 
 def add_parser(subparsers) -> None:
@@ -35,7 +36,7 @@ def add_parser(subparsers) -> None:
     q.add_argument("--quiet", action="store_true", help="no progress on stderr")
     q.set_defaults(func=cmd_scan)
 
-    servo_bench.add_parsers(sub)
+    servo_bench_cli.add_parsers(sub)
 
     q = sub.add_parser("set-id", help="change a servo's ID")
     common(q)

@@ -7,6 +7,8 @@ from argparse import ArgumentTypeError
 import pytest
 
 from nervo.host.servo import servo_tools as st
+from nervo.host.servo import servo_tools_cli as stc
+from nervo.host.servo.servo_tools_cli import _ids
 from nervo.cli import main
 from nervo.host.errors import InputError
 
@@ -32,11 +34,11 @@ def test_baud_register_values():
 
 
 def test_id_ranges(capsys):
-    assert st._ids("3") == range(3, 4) and st._ids("0-252") == range(0, 253)
+    assert _ids("3") == range(3, 4) and _ids("0-252") == range(0, 253)
     with pytest.raises(ArgumentTypeError):
-        st._ids("5-300")
+        _ids("5-300")
     with pytest.raises(ArgumentTypeError):
-        st._ids("x")
+        _ids("x")
     assert main(["servo", "scan", "--port", "/dev/null", "--ids", "5-300"]) == 2
     assert "--ids" in capsys.readouterr().err
 
@@ -48,7 +50,7 @@ def test_open_error_is_a_user_error(capsys):
 
 def test_scan_json_stays_json_with_a_latency_warning(monkeypatch, capsys):
     """The USB-latency warning and the progress go to stderr: stdout is the JSON alone."""
-    monkeypatch.setattr(st, "check_latency_timer", lambda port: (16, "latency timer is 16 ms"))
+    monkeypatch.setattr(stc, "check_latency_timer", lambda port: (16, "latency timer is 16 ms"))
     calls = {}
 
     def fake_scan(path, **kw):
@@ -57,7 +59,7 @@ def test_scan_json_stays_json_with_a_latency_warning(monkeypatch, capsys):
             kw["progress"](2, 57600, 0, 253, [])
         return [st.Found(2, 57600, 1, 1200, 38)]
 
-    monkeypatch.setattr(st, "scan", fake_scan)
+    monkeypatch.setattr(stc, "scan", fake_scan)
     assert main(["servo", "scan", "--port", "/dev/ttyUSB9", "--latency-ms", "1", "--json"]) == 0
     out, err = capsys.readouterr()
     assert json.loads(out) == [{"protocol": 2, "baud": 57600, "id": 1, "model_number": 1200,
