@@ -5,6 +5,8 @@
   command module is nervo/cli.py, nervo/__main__.py, or a module named *_cli;
 - no nervo.host module names nervo.sim (an import or a module name in a string), so a host-only
   install (`pip install nervo`, no MuJoCo) runs every nervo.host module;
+- a library module defines no command: no function named add_parser, add_parsers or cmd_*
+  (those live in command modules);
 - nervo.host.errors, the library's exceptions, is the only place errors are defined for the
   CLI: no module raises an exception class defined in a command module.
 """
@@ -107,6 +109,20 @@ def test_library_modules_never_import_command_modules():
     bad = {m: sorted(t for t in ts if is_command(t))
            for m, ts in GRAPH.items() if not is_command(m)}
     assert {m: ts for m, ts in bad.items() if ts} == {}
+
+
+def command_functions(path: Path) -> list[str]:
+    """The functions in `path`, at any depth, that only a command module may define."""
+    return sorted(n.name for n in ast.walk(ast.parse(path.read_text(), str(path)))
+                  if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))
+                  and (n.name in ("add_parser", "add_parsers") or n.name.startswith("cmd_")))
+
+
+def test_library_modules_define_no_commands():
+    assert command_functions(MODULES["nervo.host.robot.upload_cli"]) == ["add_parser",
+                                                                        "cmd_upload"]
+    bad = {m: command_functions(p) for m, p in MODULES.items() if not is_command(m)}
+    assert {m: fs for m, fs in bad.items() if fs} == {}
 
 
 def test_nervo_host_never_names_nervo_sim():
