@@ -58,7 +58,7 @@ COMMANDS: list[tuple[str, bool, dict[str, str]]] = [
 # `nervo bench NAME`: each benchmark is a module with add_parser(bench_subparsers).
 # Benchmarks print figures; tests never assert on their speed.
 BENCHMARKS: list[tuple[str, bool, dict[str, str]]] = [
-    ("nervo.host.bench_firmware_cli", False, {}),
+    ("nervo.host.gait.bench_firmware_cli", False, {}),
     ("nervo.host.gait.bench_tick_cli", False, {}),
     ("nervo.host.cognitive.bench_cognitive_cli", False, {}),
     ("nervo.sim.evaluator.bench_eval_cli", True, {"eval": "population evaluation in MuJoCo"}),

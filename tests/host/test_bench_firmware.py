@@ -5,7 +5,7 @@ import shutil
 
 import pytest
 
-from nervo.host import bench_firmware as bf
+from nervo.host.gait import bench_firmware as bf
 from nervo.host.gait.bench_gait import bench_gait
 from nervo.cli import main
 

@@ -26,7 +26,7 @@ from nervo.host.gait.bench_gait import bench_gait
 from nervo.host.gait.gait_header import header_text
 from nervo.host.gait.gait_image import read_checked_image
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BM_DIR = ROOT / "firmware" / "hal" / "baremetal"
 BENCH_SRC = ROOT / "firmware" / "bench" / "bench_tick.c"
 

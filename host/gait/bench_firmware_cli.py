@@ -1,12 +1,12 @@
 """`nervo bench firmware --target cortex-m4|cortex-m0plus [--gait G] --json`: the command around
-host/bench_firmware.py (instructions per control tick under qemu-system-arm, beside a board's
+host/gait/bench_firmware.py (instructions per control tick under qemu-system-arm, beside a board's
 budget; docs/bench_firmware.md)."""
 from __future__ import annotations
 
 import json
 
-from nervo.host.bench_firmware import (BOARDS, DEFAULT_BOARD, DEFAULT_RATE_HZ, TARGETS,
-                                       BenchError, run_bench)
+from nervo.host.gait.bench_firmware import (BOARDS, DEFAULT_BOARD, DEFAULT_RATE_HZ, TARGETS,
+                                            BenchError, run_bench)
 from nervo.host.cli_args import float_range, int_range, output_dir, seed_int
 from nervo.host.errors import InputError
 
