@@ -34,12 +34,12 @@ COMMANDS: list[tuple[str, bool, dict[str, str]]] = [
     ("nervo.host.cognitive.gp_cli", False, {}),
     ("nervo.host.cognitive.genome_cli", False, {}),
     ("nervo.host.gait.compile_cli", False, {}),
-    ("nervo.host.gait.cpg_tool", False, {}),
+    ("nervo.host.gait.cpg_cli", False, {}),
     ("nervo.host.bodies.bodies_cli", False, {}),
     ("nervo.host.gait.export_cli", False, {}),
     (BENCH, False, {}),                            # `nervo bench`: BENCHMARKS below
-    ("nervo.host.robot.upload", False, {}),
-    ("nervo.host.robot.flash", False, {}),
+    ("nervo.host.robot.upload_cli", False, {}),
+    ("nervo.host.robot.flash_cli", False, {}),
     ("nervo.host.robot.robot_cli", False, {}),
     ("nervo.host.servo.servo_map_cli", False, {}),
     ("nervo.sim.bus.sim_bus_cli", True, {"sim-bus": "run a body's simulated DYNAMIXEL servos on a pty"}),
@@ -52,17 +52,17 @@ COMMANDS: list[tuple[str, bool, dict[str, str]]] = [
     ("nervo.sim.evaluator.evaluate_cli", True, {"evaluate": "held-out perturbed trials of a gait",
                                       "evaluate-servo": "the older name of `nervo evaluate`"}),
     ("nervo.sim.evaluator.results_cli", True, {"results": "write docs/results.md's held-out table"}),
-    ("nervo.host.dashboard", False, {}),
+    ("nervo.host.dashboard_cli", False, {}),
 ]
 
 # `nervo bench NAME`: each benchmark is a module with add_parser(bench_subparsers).
 # Benchmarks print figures; tests never assert on their speed.
 BENCHMARKS: list[tuple[str, bool, dict[str, str]]] = [
-    ("nervo.host.bench_firmware", False, {}),
-    ("nervo.host.gait.bench_tick", False, {}),
-    ("nervo.host.cognitive.bench_cognitive", False, {}),
-    ("nervo.sim.evaluator.bench_eval", True, {"eval": "population evaluation in MuJoCo"}),
-    ("nervo.sim.bus.bench_bus", True, {"bus": "the simulated bus with the posix firmware"}),
+    ("nervo.host.gait.bench_firmware_cli", False, {}),
+    ("nervo.host.gait.bench_tick_cli", False, {}),
+    ("nervo.host.cognitive.bench_cognitive_cli", False, {}),
+    ("nervo.sim.evaluator.bench_eval_cli", True, {"eval": "population evaluation in MuJoCo"}),
+    ("nervo.sim.bus.bench_bus_cli", True, {"bus": "the simulated bus with the posix firmware"}),
 ]
 
 

@@ -1,4 +1,5 @@
-"""`nervo cpg`: run one two-neuron Matsuoka unit through the C core and show what it does.
+"""`nervo cpg`: run one two-neuron Matsuoka unit through the C core (host/gait/cpg.py) and show
+what it does.
 
 Both neurons share tau, T, b and u0 and inhibit each other with w; the state starts at the
 documented x1 = 0.1 with feed 0 (docs/cpg.md). Writes t, y1, y2, out = y1 - y2 as CSV, draws
