@@ -25,16 +25,16 @@
 /* Q30 <-> Q16 of the state: 14 bits. */
 #define NV_CPG_FRAC_BITS 14
 
-/* The stage's ARMv6-M form (nv_cpg_stage_split) is what nv_cpg_step runs on ARMv6-M, where
- * 64-bit arithmetic is a sequence of 32-bit instructions; elsewhere nv_cpg_stage, the reference.
- * NV_FIXED_SPLIT_MUL selects the split form on any target, as in nv_fixed.h. */
+/* The ARMv6-M step (nv_cpg_step_fused, 32-bit RK4) is what nv_cpg_step runs on ARMv6-M, where
+ * 64-bit arithmetic is a sequence of 32-bit instructions; elsewhere nv_cpg_rk4, the reference.
+ * NV_FIXED_SPLIT_MUL selects the fused step on any target, as in nv_fixed.h. */
 #if defined(__ARM_ARCH_6M__) || defined(NV_FIXED_SPLIT_MUL)
 #define NV_CPG_SPLIT 1
 #else
 #define NV_CPG_SPLIT 0
 #endif
 
-/* The split stage's range: |x|, |v|, |u0| and |feed| up to 2^27 (Q16 2048.0). */
+/* The fused step's range: |x|, |v|, |u0| and |feed| up to 2^27 (Q16 2048.0). */
 #define NV_CPG_SPLIT_RANGE ((uint32_t)1 << 27)
 
 static int64_t nv_rshift_round(int64_t v, unsigned bits)
@@ -99,7 +99,7 @@ static void nv_cpg_split_limits(nv_cpg_t *cpg)
     cpg->split_bound = in_range ? (q16_t)bound : 0;
 }
 
-/* |feed_i| <= 2^27 for every i (or no feed): the split stage's other range. */
+/* |feed_i| <= 2^27 for every i (or no feed): the fused step's other range. */
 static int nv_cpg_feed_in_range(const nv_cpg_t *cpg, const q16_t *feed)
 {
     if (feed == NULL) return 1;

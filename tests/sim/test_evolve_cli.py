@@ -3,7 +3,6 @@ replays to its fitness."""
 import json
 
 import numpy as np
-import pytest
 
 from nervo.host.cognitive import evolution, genome
 from nervo.host.gait import gait_image
@@ -100,4 +99,4 @@ def test_trials_and_aggregate_are_the_runs_options(tmp_path, capsys):
     trial_seed = int(np.random.SeedSequence([1, 0]).generate_state(1)[0])
     per_trial, _, _ = ev.evaluate_images(
         [ev.image_for(spec, g, state["consts"]) for g in state["population"]], trial_seed, 2)
-    assert log[0]["best"] == pytest.approx(float(per_trial.min(axis=0).max()), abs=0)
+    assert log[0]["best"] == float(per_trial.min(axis=0).max())
