@@ -15,6 +15,9 @@ CORE_HDR  := $(wildcard firmware/core/*.h) firmware/hal/hal.h
 BIND_SRC  := $(wildcard firmware/bindings/python/*.c)
 CTEST_SRC := $(wildcard firmware/tests/test_*.c)
 CTEST_BIN := $(patsubst firmware/tests/%.c,$(BUILD)/native/%,$(CTEST_SRC))
+# the episode kernel's own C (sim/kernel/): its unit tests run natively with the core's
+KTEST_SRC := $(wildcard sim/kernel/tests/test_*.c)
+KTEST_BIN := $(patsubst sim/kernel/tests/%.c,$(BUILD)/native/kernel/%,$(KTEST_SRC))
 
 WARN      := -Wall -Wextra -Werror -Wno-missing-field-initializers
 NATIVE_CFLAGS := -std=c11 -O1 -g $(WARN) -Ifirmware/core -Ifirmware/hal -Ifirmware/tests \
@@ -74,10 +77,14 @@ $(BUILD)/native/%: firmware/tests/%.c $(CORE_SRC) $(CORE_HDR) firmware/tests/nv_
 	@mkdir -p $(dir $@)
 	$(CC) $(NATIVE_CFLAGS) -o $@ $< $(CORE_SRC)
 
-native: $(CTEST_BIN)
+$(BUILD)/native/kernel/%: sim/kernel/tests/%.c sim/kernel/nv_regform.c sim/kernel/nv_regform.h $(CORE_SRC) $(CORE_HDR) firmware/tests/nv_test.h
+	@mkdir -p $(dir $@)
+	$(CC) $(NATIVE_CFLAGS) -Isim/kernel -o $@ $< sim/kernel/nv_regform.c $(CORE_SRC)
+
+native: $(CTEST_BIN) $(KTEST_BIN)
 
 ctest: native
-	@set -e; for t in $(CTEST_BIN); do $$t; done
+	@set -e; for t in $(CTEST_BIN) $(KTEST_BIN); do $$t; done
 
 # --- cross builds of the portable core ----------------------------------------------------
 define ARM_RULES
@@ -315,7 +322,7 @@ include boards.mk
 # inputs each; `make fuzz` runs FUZZ_RUNS each (docs/fuzzing.md records one such run).
 FUZZ_CC      ?= clang
 FUZZ_CFLAGS  := -std=c11 -O1 -g $(WARN) -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
-                -Ifirmware/core -Ifirmware/hal -Ifirmware/app
+                -Ifirmware/core -Ifirmware/hal -Ifirmware/app -Isim/kernel
 FUZZ_TARGETS := link dxl gait vm servo_map
 FUZZ_BIN     := $(patsubst %,$(BUILD)/fuzz/fuzz_%,$(FUZZ_TARGETS))
 # inputs per target in `make fuzz-ci`: about 45 s in all on a loaded 2-core machine (the gait
@@ -335,14 +342,14 @@ FUZZ_GAITS   := $(wildcard docs/results/*/best.gait)
 FUZZ_SRC_link := firmware/core/nv_link.c firmware/core/nv_crc.c
 FUZZ_SRC_dxl := firmware/core/nv_dxl.c firmware/core/nv_crc.c
 FUZZ_SRC_gait := $(CORE_SRC)
-FUZZ_SRC_vm := firmware/core/nv_vm.c
+FUZZ_SRC_vm := firmware/core/nv_vm.c sim/kernel/nv_regform.c
 FUZZ_SRC_servo_map := firmware/app/nv_servo_map.c
 
 .PHONY: check-clang fuzz-ci fuzz
 check-clang:
 	@command -v $(FUZZ_CC) >/dev/null || { echo "error: $(FUZZ_CC) not found (libFuzzer). Install it with: apt-get install -y clang"; exit 1; }
 
-$(BUILD)/fuzz/fuzz_%: firmware/tests/fuzz_%.c $(CORE_SRC) $(CORE_HDR) $(APP_HDR) firmware/app/nv_servo_map.c | check-clang
+$(BUILD)/fuzz/fuzz_%: firmware/tests/fuzz_%.c $(CORE_SRC) $(CORE_HDR) $(APP_HDR) firmware/app/nv_servo_map.c sim/kernel/nv_regform.c sim/kernel/nv_regform.h | check-clang
 	@mkdir -p $(dir $@)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -o $@ $< $(FUZZ_SRC_$*)
 

@@ -70,6 +70,16 @@ void nv_ctrl_tick(nv_ctrl_t *c, const q16_t *terminals, q16_t *targets_rad)
         targets_rad[j] = nv_joint_target_rad(&c->joint[j], nv_ctrl_unit_output(c, j));
 }
 
+void nv_ctrl_tick_feed(nv_ctrl_t *c, const q16_t *feed, q16_t *targets_rad)
+{
+    const uint8_t n = c->cpg.n;
+    if (feed != c->feed) memcpy(c->feed, feed, sizeof(q16_t) * n);
+    nv_cpg_step(&c->cpg, c->feed);
+    if (targets_rad == NULL) return;
+    for (uint8_t j = 0; j < c->n_joints; j++)
+        targets_rad[j] = nv_joint_target_rad(&c->joint[j], nv_ctrl_unit_output(c, j));
+}
+
 q16_t nv_ctrl_unit_output(const nv_ctrl_t *c, uint8_t joint)
 {
     if (joint >= c->n_joints) return 0;

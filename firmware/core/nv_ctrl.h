@@ -127,6 +127,12 @@ void nv_ctrl_reset(nv_ctrl_t *c);
  * step only). No division, no floating point (nv_cpg.c). */
 void nv_ctrl_tick(nv_ctrl_t *c, const q16_t *terminals, q16_t *targets_rad);
 
+/* nv_ctrl_tick with feed_i() already computed (n neuron values, as nv_vm_run gives them): for a
+ * host that runs the programs another way (the simulator's register form, docs/vm.md). The same
+ * step and joint map, so the same state and targets as nv_ctrl_tick for the same feeds. The
+ * firmware does not call it (its linker drops it). */
+void nv_ctrl_tick_feed(nv_ctrl_t *c, const q16_t *feed, q16_t *targets_rad);
+
 /* The joint map (docs/joint_map.md), the only one: signal = y_ext - y_flex, Q16;
  * returns lo + (hi - lo) * (1 + clamp(gain * signal, -1, 1)) / 2, rounded, always in [lo, hi]. */
 q16_t nv_joint_target_rad(const nv_joint_map_t *joint, q16_t signal);

@@ -3,15 +3,18 @@
  * Input: byte 0 = n_terminals, the rest = a program. The verifier must never crash; a program
  * it accepts must run inside its arrays (ASan) and give the value of an independent,
  * bounds-checked interpreter, and the verifier must accept exactly what that interpreter runs.
+ * The simulator's register form of the same program (sim/kernel/nv_regform.c) must give that
+ * value too.
  * Build and run (clang: apt-get install -y clang):
- *   clang -std=c11 -O1 -g -fsanitize=fuzzer,address,undefined -Ifirmware/core \
- *       -o build/fuzz_vm firmware/tests/fuzz_vm.c firmware/core/nv_vm.c
+ *   clang -std=c11 -O1 -g -fsanitize=fuzzer,address,undefined -Ifirmware/core -Isim/kernel \
+ *       -o build/fuzz_vm firmware/tests/fuzz_vm.c firmware/core/nv_vm.c sim/kernel/nv_regform.c
  *   build/fuzz_vm -max_total_time=60 -max_len=600
  */
 #include <stdlib.h>
 #include <string.h>
 
 #include "nv_fixed.h"
+#include "nv_regform.h"
 #include "nv_vm.h"
 
 static int shadow(const uint8_t *code, size_t len, uint8_t n_terms, const q16_t *terms,
@@ -76,6 +79,20 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         q16_t *t = malloc(n_terms ? n_terms * sizeof *t : 1);
         memcpy(t, terms, n_terms * sizeof *t);
         if (nv_vm_run(code, len, t, consts) != want) abort();
+        /* the register form, as program 0 of a two-neuron controller (neuron 1 has none) */
+        nv_ctrl_t c;
+        memset(&c, 0, sizeof c);
+        c.cpg.n = 2;
+        c.n_terminals = n_terms;
+        memcpy(c.consts, consts, sizeof c.consts);
+        c.program[0].code = code;
+        c.program[0].len = (uint16_t)len;
+        nv_regform_t rf;
+        q16_t feed[2];
+        if (nv_regform_build(&rf, &c) != 0) abort();
+        nv_regform_feed(&rf, t, feed);
+        if (feed[0] != want || feed[1] != 0) abort();
+        nv_regform_free(&rf);
         free(t);
     } else if (info.error_offset > (len > NV_VM_MAX_BYTES ? NV_VM_MAX_BYTES : len)) {
         abort();

@@ -18,8 +18,11 @@ controller, the terminals and the Python step loop cost nothing beside the physi
 shared cores wall time depends on the other jobs, so the CPU time of this process per step is
 reported too (cpu_ratio), and --no-fall keeps every simulation running, which separates the
 per-step cost from the smaller batches left after falls. --repeat R runs both R times, alternating,
-and keeps the fastest of each (and the profile of the fastest closed loop): a burst of another job
-then spoils one round, not the figure.
+and keeps the fastest of each: a burst of another job then spoils one round, not the figure. The
+timed runs do not time their parts (as in evolution); the breakdown comes from one more closed
+loop that does (`us_per_step`; its clocks add their own cost, its total is `total_timed`), and
+`tick_ns_per_op` is its tick's thread time per feed-program instruction. `--feed stack` runs the
+feed programs on the firmware's stack machine instead of the kernel's register form (docs/vm.md).
 
 Servo bodies (sim/evaluator/servo_eval.py) are served too, with their randomized trials: P
 individuals x
@@ -36,6 +39,7 @@ import numpy as np
 from nervo.host.bodies.manifest import load_manifest
 from nervo.host.cognitive import genome
 from nervo.host.gait import gait_build
+from nervo.sim.evaluator import episode_kernel
 from nervo.sim.evaluator.servo_eval import ServoPopulationEvaluator, is_servo_body
 
 
@@ -67,10 +71,10 @@ def _closed_loop_thesis(body_name, population, steps, threads, height, seed, no_
                              kernel=kernel)
     ev.run_images(images[:1], steps=1)  # build the model and warm up
 
-    def run():
-        prof: dict = {}
+    def run(profiled: bool):
+        prof: dict | None = {} if profiled else None
         ep = ev.run_images(images, profile=prof)
-        return int(ep.steps.sum()), int(ep.fell.sum()), prof
+        return int(ep.steps.sum()), int(ep.fell.sum()), prof or {}
     return run, ev.body, population, steps, ops
 
 
@@ -96,10 +100,10 @@ def _closed_loop_servo(body_name, population, steps, threads, height, seed, tria
     trial_of = np.repeat(np.arange(trials), population)
     ev.run_images(sims[:1], params, trial_of[:1])   # build the model and warm up
 
-    def run():
-        prof: dict = {}
+    def run(profiled: bool):
+        prof: dict | None = {} if profiled else None
         ep = ev.run_images(sims, params, trial_of, profile=prof)
-        return int(ep.ticks.sum()) * nstep, int(ep.fell.sum()), prof
+        return int(ep.ticks.sum()) * nstep, int(ep.fell.sum()), prof or {}
     return run, ev.body, len(sims), ticks * nstep, ops
 
 
@@ -118,9 +122,9 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
                                                            threads, height, seed, no_fall,
                                                            kernel)
 
-    def closed_loop():
+    def closed_loop(profiled: bool = False):
         t, c = time.perf_counter(), _cpu_s()
-        taken, fell, prof = run()
+        taken, fell, prof = run(profiled)
         return time.perf_counter() - t, _cpu_s() - c, taken, fell, prof
 
     m = body.model
@@ -152,13 +156,17 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
         res = open_loop()
         if best_roll is None or res[0] < best_roll[0]:
             best_roll = res
-    eval_s, eval_cpu, eval_steps, fell, prof = best_eval
+    eval_s, eval_cpu, eval_steps, fell, _ = best_eval
+    # the parts of a step from one more run that times them: its clocks cost time of their own
+    # (5 readings a step), so the ratio above comes from runs without them, as evolution runs
+    prof_s, _, prof_steps, _, prof = closed_loop(profiled=True)
     roll_s, roll_cpu = best_roll
     roll_steps = nsim * nsteps
 
     eval_rate = eval_steps / eval_s
     roll_rate = roll_steps / roll_s
     per = 1e6 / eval_steps
+    per_prof = 1e6 / max(prof_steps, 1)
     return {
         "eval_steps_per_s": round(eval_rate, 1),
         "rollout_steps_per_s": round(roll_rate, 1),
@@ -172,9 +180,13 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
         "cpu_us_per_step": {"eval": round(eval_cpu * per, 3),
                             "rollout": round(roll_cpu * 1e6 / roll_steps, 3)},
         "cpu_ratio": round((roll_cpu / roll_steps) / max(eval_cpu / eval_steps, 1e-12), 4),
-        "us_per_step": {"tick": round(prof.get("tick", 0.0) * per, 3),
-                        "physics": round(prof.get("physics", 0.0) * per, 3),
-                        "sense": round(prof.get("sense", 0.0) * per, 3),
+        "us_per_step": {"tick": round(prof.get("tick", 0.0) * per_prof, 3),
+                        "physics": round(prof.get("physics", 0.0) * per_prof, 3),
+                        "sense": round(prof.get("sense", 0.0) * per_prof, 3),
+                        "total_timed": round(prof_s * per_prof, 3),
                         "total": round(eval_s * per, 3),
                         "rollout": round(1e6 / roll_rate, 3)},
+        "feed_loop": episode_kernel.FEED_LOOP if kernel else "stack",
+        "tick_ns_per_op": round(prof.get("tick", 0.0) * per_prof * 1e3 * threads
+                                / max(ops, 1e-9), 3),
     }

@@ -8,6 +8,7 @@ from nervo.host.bodies.manifest import ManifestError
 from nervo.host.cli_args import int_range, seed_int
 from nervo.host.cognitive.evolve_options import MAX_POPULATION
 from nervo.host.errors import InputError
+from nervo.sim.evaluator import episode_kernel
 from nervo.sim.evaluator.bench_eval import bench
 
 
@@ -37,6 +38,9 @@ def add_parser(subparsers) -> None:
                    help="servo bodies: randomized trials per individual (default 3)")
     p.add_argument("--python", action="store_true",
                    help="run the evaluator's Python loop (the reference) instead of the C kernel")
+    p.add_argument("--feed", choices=episode_kernel.FEED_LOOPS, default=episode_kernel.FEED_LOOP,
+                   help="how the C kernel runs the feed programs: its register form (default) "
+                        "or the firmware's stack machine (docs/vm.md); the same fitness bits")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_eval)
 
@@ -47,6 +51,7 @@ def cmd_bench_eval(args) -> int:
         raise InputError("--population, --steps, --threads, --repeat and --trials must be >= 1")
     if not 2 <= args.height <= 12:
         raise InputError(f"--height must be in 2..12, got {args.height}")
+    episode_kernel.FEED_LOOP = args.feed
     try:
         res = bench(args.body, args.population, args.steps, args.threads, args.height, args.seed,
                     args.no_fall, args.repeat, args.trials, not args.python)
@@ -58,12 +63,14 @@ def cmd_bench_eval(args) -> int:
         u = res["us_per_step"]
         print(f"{res['body']}: closed loop {res['eval_steps_per_s']:,.0f} steps/s, open-loop "
               f"rollout {res['rollout_steps_per_s']:,.0f} steps/s, ratio {res['ratio']:.3f}")
-        print(f"  per simulated step: tick {u['tick']} us, physics {u['physics']} us, "
-              f"terminals+fall {u['sense']} us, total {u['total']} us; rollout {u['rollout']} us")
+        print(f"  per simulated step: total {u['total']} us, rollout {u['rollout']} us; a run "
+              f"that times the parts ({u['total_timed']} us): tick {u['tick']} us "
+              f"({res['tick_ns_per_op']} ns of thread time per feed instruction), physics "
+              f"{u['physics']} us, terminals+fall {u['sense']} us")
         print(f"  CPU time per step (all threads): closed loop "
               f"{res['cpu_us_per_step']['eval']} us, rollout {res['cpu_us_per_step']['rollout']}"
               f" us, ratio {res['cpu_ratio']:.3f}")
         print(f"  {res['eval_steps']} closed-loop steps ({res['fell']} of {res['simulations']} "
               f"simulations fell), {res['mean_ops_per_controller']} VM ops per controller, "
-              f"{res['threads']} threads, {res['loop']} loop")
+              f"{res['threads']} threads, {res['loop']} loop, feed {res['feed_loop']}")
     return 0

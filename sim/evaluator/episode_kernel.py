@@ -32,6 +32,11 @@ from nervo.sim.world.onboard_terminals import DEG16_RAD
 from nervo.sim.world.terminals import ThesisTerminals
 
 CHUNK_TICKS = 1000   # ticks per kernel call: a progress point, a chance to stop
+# How the kernel runs the feed programs: "register", their register form (sim/kernel/nv_regform.c,
+# docs/vm.md), or "stack", the firmware's nv_vm_run. The same bits; `nervo bench eval --feed`.
+FEED_LOOPS = ("register", "stack")
+FEED_LOOP = "register"
+last_register_sims = 0   # of the last run: how many simulations ran their feeds in register form
 
 try:
     from nervo import _nvepisode
@@ -80,8 +85,12 @@ def _outputs(n: int) -> dict:
 def _run(kb: KernelBatch, images, cfg: dict, nticks: int, profile: dict | None,
          progress=None) -> None:
     cfg["profile"] = int(profile is not None)
+    if FEED_LOOP not in FEED_LOOPS:
+        raise ValueError(f"episode_kernel.FEED_LOOP is {FEED_LOOP!r}; one of {FEED_LOOPS}")
+    cfg["regform"] = int(FEED_LOOP == "register")
     t0 = time.perf_counter()
-    kb.kernel.start(list(images), cfg)
+    global last_register_sims
+    last_register_sims = kb.kernel.start(list(images), cfg)
     done = 0
     while done < nticks:
         done = min(nticks, done + CHUNK_TICKS)

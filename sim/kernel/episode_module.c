@@ -103,6 +103,8 @@ static int kernel_enter(kernel_t *k)
 
 static void release(kernel_t *k)
 {
+    if (k->sim != NULL)
+        for (int s = 0; s < k->nsim; s++) nv_regform_free(&k->sim[s].rf);
     for (int i = 0; i < k->nbuf; i++) PyBuffer_Release(&k->buf[i]);
     k->nbuf = 0;
     if (k->image != NULL) {
@@ -313,7 +315,8 @@ static int parse_cfg(kernel_t *k, PyObject *cfg)
     k->out.diverged = get_buf(k, cfg, "diverged", n, 1, 1, 0, &err);
     k->out.active = get_buf(k, cfg, "active", n, 1, 1, 0, &err);
     k->profile_ns = get_buf(k, cfg, "profile_ns", 3, 8, 1, 0, &err);
-    if (err || get_int(cfg, "profile", &c->profile)) return -1;
+    if (err || get_int(cfg, "profile", &c->profile) || get_int(cfg, "regform", &c->regform))
+        return -1;
     const int nj = c->nj;
     if (c->mode == NV_EP_THESIS) {
         if (get_ints(cfg, "term_kind", c->term_kind, c->nt) != c->nt ||
@@ -401,7 +404,8 @@ bad_len:
     return -1;
 }
 
-/* start(images, cfg): a controller per simulation, the run's description */
+/* start(images, cfg): a controller per simulation, the run's description; returns how many
+ * simulations run their feeds in register form (cfg.regform, and not too large for it) */
 static PyObject *kernel_start(kernel_t *k, PyObject *args)
 {
     PyObject *images, *cfg;
@@ -452,6 +456,7 @@ static PyObject *kernel_start(kernel_t *k, PyObject *args)
                          (unsigned)k->sim[s].ctrl.n_terminals, k->cfg.nj, k->cfg.nt);
             goto fail;
         }
+        if (k->cfg.regform && nv_regform_build(&k->sim[s].rf, &k->sim[s].ctrl) < 0) goto nomem;
         k->out.x_start[s] = k->out.x_end[s] = NAN;
         k->out.energy[s] = 0.0;
         k->out.steps[s] = 0;
@@ -461,7 +466,9 @@ static PyObject *kernel_start(kernel_t *k, PyObject *args)
     }
     Py_DECREF(seq);
     k->ready = 1;
-    Py_RETURN_NONE;
+    int in_regform = 0;   /* what start returns: the simulations whose feeds run in register form */
+    for (int s = 0; s < k->nsim; s++) in_regform += k->sim[s].rf.val != NULL;
+    return PyLong_FromLong(in_regform);
 nomem:
     PyErr_NoMemory();
 fail:

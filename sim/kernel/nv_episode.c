@@ -201,6 +201,19 @@ static void thesis_start(const nv_ep_cfg_t *c, nv_ep_sim_t *sim, int s, const mj
     for (int j = 0; j < c->nj; j++) sim->prev_ctrl[j] = d->ctrl[j];
 }
 
+/* nv_ctrl_tick, with the feeds from the register form when the simulation has one (cfg.regform,
+ * and not too large for it): the same bits */
+static void ctrl_tick(nv_ep_sim_t *sim, const q16_t *tq, q16_t *target)
+{
+    if (sim->rf.val != NULL) {
+        q16_t feed[NV_MAX_NEURONS];
+        nv_regform_feed(&sim->rf, tq, feed);
+        nv_ctrl_tick_feed(&sim->ctrl, feed, target);
+    } else {
+        nv_ctrl_tick(&sim->ctrl, tq, target);
+    }
+}
+
 static void thesis_ticks(const nv_ep_cfg_t *c, nv_ep_sim_t *sim, const nv_ep_out_t *out, int s,
                          const mjModel *m, mjData *d, int until)
 {
@@ -219,7 +232,7 @@ static void thesis_ticks(const nv_ep_cfg_t *c, nv_ep_sim_t *sim, const nv_ep_out
         }
         thesis_terminals(c, sd, tq);
         const int64_t t1 = now_ns(prof);
-        nv_ctrl_tick(&sim->ctrl, tq, target);
+        ctrl_tick(sim, tq, target);
         const int64_t t2 = now_ns(prof);
         for (int j = 0; j < c->nj; j++) d->ctrl[j] = (double)target[j] * (1.0 / 65536.0);
         if (c->energy) {
@@ -330,7 +343,7 @@ static void servo_ticks(const nv_ep_cfg_t *c, nv_ep_sim_t *sim, const nv_ep_out_
         }
         /* nv_app_loop.c control_tick: clamp the target, step toward it; or the soft start */
         const int64_t t1 = now_ns(prof);
-        if (sim->running) nv_ctrl_tick(&sim->ctrl, tq, target);
+        if (sim->running) ctrl_tick(sim, tq, target);
         const int64_t t2 = now_ns(prof);
         if (sim->running) {
             for (int j = 0; j < nj; j++) {

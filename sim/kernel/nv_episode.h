@@ -26,6 +26,7 @@
 #include <mujoco/mujoco.h>
 
 #include "nv_ctrl.h"
+#include "nv_regform.h"
 #include "nv_servo_map.h"
 
 enum { NV_EP_THESIS = 0, NV_EP_SERVO = 1 };
@@ -77,11 +78,13 @@ typedef struct nv_ep_cfg {
     const int64_t *init_q16;    /* (nsim, nj) the gait's initial pose, clamped */
     const uint8_t *refused;     /* (nsim,) images the firmware refuses: never run */
     int profile;                /* time the parts of each tick (nv_ep_sim_t.ns) */
+    int regform;                /* 1: the feeds in register form (nv_regform.h); 0: nv_vm_run */
 } nv_ep_cfg_t;
 
 /* One simulation's running episode. */
 typedef struct nv_ep_sim {
     nv_ctrl_t ctrl;
+    nv_regform_t rf;            /* ctrl's programs in register form, with cfg.regform */
     int started, active, armed, running, in_step, ring_ready, head;
     int next_tick;              /* ticks done so far */
     int warn_seen;

@@ -166,3 +166,35 @@ def test_randomized_trials_draw_counter_noise():
     expect = trial_noise(5, 2, ev.ticks, nj, 0) * Randomization().angle_noise_ticks
     assert np.array_equal(p.angle_noise_ticks, expect)
     assert p.trial_seed == 5 and p.angle_noise_std == Randomization().angle_noise_ticks
+
+
+@pytest.mark.parametrize("body", ["cheetah", "quadruped_xl330"])
+def test_register_form_equals_the_stack_machine(monkeypatch, body):
+    """The kernel's feeds in register form (sim/kernel/nv_regform.c) and on the firmware's stack
+    machine give the same episodes, bit for bit, for random height-10 gaits."""
+    if body == "cheetah":
+        images, _ = random_images(body, 6, 10, seed=21)
+        ev = PopulationEvaluator(body, steps=400, energy_weight=1.0)
+        run, fields = (lambda: ev.run_images(images)), THESIS_FIELDS
+    else:
+        ev = ServoPopulationEvaluator(body, duration_s=1.0, randomization=Randomization())
+        images = _servo_images(ev, 4, 21, height=10)
+        params = ev.draw_trials(21, 2)
+        sims = images + images
+        trial_of = np.repeat(np.arange(2), len(images))
+        run, fields = (lambda: ev.run_images(sims, params, trial_of)), SERVO_FIELDS
+    monkeypatch.setattr(episode_kernel, "FEED_LOOP", "stack")
+    stack = run()
+    assert episode_kernel.last_register_sims == 0
+    monkeypatch.setattr(episode_kernel, "FEED_LOOP", "register")
+    register = run()
+    assert episode_kernel.last_register_sims == len(images) * (1 if body == "cheetah" else 2)
+    _same(stack, register, fields)
+    assert np.asarray(getattr(register, fields[2])).sum() > 0
+
+
+def test_feed_loop_must_be_known(monkeypatch):
+    images, _ = random_images("luxo2", 1, 3, seed=1)
+    monkeypatch.setattr(episode_kernel, "FEED_LOOP", "jit")
+    with pytest.raises(ValueError, match="FEED_LOOP"):
+        PopulationEvaluator("luxo2", steps=10).run_images(images)
