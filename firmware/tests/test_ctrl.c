@@ -73,6 +73,35 @@ static void test_tick_equals_step_with_program_feeds(void)
     NV_CHECK_EQ_INT(c.feed[0], 0);
 }
 
+/* nv_ctrl_tick_feed with the feeds nv_vm_run gives: the same state, feeds and targets as
+ * nv_ctrl_tick (the simulator computes its feeds another way and calls it) */
+static void test_tick_feed_equals_tick(void)
+{
+    nv_cpg_params_t p = two_joint_params();
+    const nv_program_t progs[4] = {{prog_t0, sizeof prog_t0}, {prog_c1, sizeof prog_c1},
+                                   {prog_mul, sizeof prog_mul}, {NULL, 0}};
+    const q16_t consts[NV_VM_N_CONSTS] = {Q(0.5), Q(-0.25), 0, 0};
+    static nv_ctrl_t a, b;
+    NV_CHECK_EQ_INT(nv_ctrl_init(&a, &p, joints2, consts, progs, 2), NV_CTRL_OK);
+    NV_CHECK_EQ_INT(nv_ctrl_init(&b, &p, joints2, consts, progs, 2), NV_CTRL_OK);
+    int same = 1;
+    for (int k = 0; k < 3000; k++) {
+        const q16_t terms[2] = {(q16_t)((k % 150) * 400 - 30000), (q16_t)(k * 37 % 90000)};
+        q16_t ta[2], tb[2], feed[4];
+        nv_ctrl_tick(&a, terms, ta);
+        for (int i = 0; i < 4; i++)
+            feed[i] = progs[i].code != NULL
+                ? nv_vm_run(progs[i].code, progs[i].len, terms, consts) : 0;
+        nv_ctrl_tick_feed(&b, feed, k % 2 ? tb : NULL);
+        if (k % 2 == 0) memcpy(tb, ta, sizeof tb);   /* targets NULL: step only */
+        if (memcmp(&a.cpg, &b.cpg, sizeof a.cpg) != 0 || memcmp(a.feed, b.feed, sizeof a.feed) != 0
+            || memcmp(ta, tb, sizeof ta) != 0)
+            same = 0;
+    }
+    NV_CHECK(same);
+    NV_CHECK(a.cpg.x[0] != 6554);   /* it moved */
+}
+
 static void test_unit_output(void)
 {
     nv_cpg_params_t p = two_joint_params();
@@ -162,6 +191,7 @@ static void test_joint_map(void)
 int main(void)
 {
     test_tick_equals_step_with_program_feeds();
+    test_tick_feed_equals_tick();
     test_unit_output();
     test_program_errors();
     test_joint_map();

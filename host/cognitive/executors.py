@@ -84,18 +84,27 @@ class ProcessExecutor:
 
 
 class RayExecutor:
-    """Chunks as Ray tasks. `address` is a cluster's ("auto", "ray://host:10001") or None for a
-    local instance started here. Needs the optional extra: pip install 'nervo[ray]'."""
+    """Chunks on Ray actors, one actor per CPU of the cluster. `address` is a cluster's ("auto",
+    "ray://host:10001") or None for a local instance started here. Needs the optional extra:
+    pip install 'nervo[ray]'.
 
-    def __init__(self, address: str | None = None, chunks: int | None = None, **init_kwargs):
+    Each actor holds the evaluator for the whole run, so what the evaluator builds lazily (the
+    MuJoCo model, its batches, the kernel) is built once per actor. Plain Ray tasks would get a
+    fresh copy of the evaluator from the object store for every chunk and rebuild all of it:
+    that measured 7 times slower than one process (docs/episode_kernel.md)."""
+
+    def __init__(self, address: str | None = None, chunks: int | None = None,
+                 actors: int | None = None, **init_kwargs):
         try:
             import ray  # noqa: F401
         except ImportError as exc:
             raise RuntimeError("the Ray executor needs ray: pip install 'nervo[ray]'") from exc
         self.address = address
         self.chunks = chunks
+        self.actors = actors
         self.init_kwargs = init_kwargs
         self._started_ray = False
+        self._actors: list = []
 
     def start(self, evaluator: Any) -> None:
         import ray
@@ -103,28 +112,43 @@ class RayExecutor:
         if not ray.is_initialized():
             ray.init(address=self.address, **self.init_kwargs)
             self._started_ray = True
-        self._evaluator_ref = ray.put(evaluator)
-        self._task = ray.remote(_ray_eval)
+        n = self.actors or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        actor = ray.remote(num_cpus=1)(_RayWorker)
+        evaluator_ref = ray.put(evaluator)
+        self._actors = [actor.remote(evaluator_ref) for _ in range(n)]
         if self.chunks is None:
-            self.chunks = max(1, int(ray.cluster_resources().get("CPU", 1)) * 2)
+            self.chunks = 2 * n
 
     def evaluate(self, batch) -> np.ndarray:
         import ray
 
-        refs = [self._task.remote(self._evaluator_ref, part) for part in batch.split(self.chunks)]
+        if not self._actors:
+            raise RuntimeError("RayExecutor.start(evaluator) was not called")
+        parts = batch.split(self.chunks)
+        refs = [self._actors[i % len(self._actors)].evaluate.remote(part)
+                for i, part in enumerate(parts)]
         results = ray.get(refs)
         return np.concatenate(results) if results else np.empty(0)
 
     def close(self) -> None:
         import ray
 
+        for a in self._actors:
+            ray.kill(a)
+        self._actors = []
         if self._started_ray and ray.is_initialized():
             ray.shutdown()
         self._started_ray = False
 
 
-def _ray_eval(evaluator, batch) -> np.ndarray:
-    return call_evaluator(evaluator, batch)
+class _RayWorker:
+    """A Ray actor's state: the evaluator, kept between chunks and generations."""
+
+    def __init__(self, evaluator: Any):
+        self.evaluator = evaluator
+
+    def evaluate(self, batch) -> np.ndarray:
+        return call_evaluator(self.evaluator, batch)
 
 
 def make_executor(kind: str = "local", *, workers: int | None = None,

@@ -17,3 +17,16 @@ def test_bench_eval_json_fields(capsys):
 
 def test_bench_eval_rejects_bad_options(capsys):
     assert main(["bench", "eval", "luxo2", "--population", "0", "--json"]) == 2
+
+
+def test_bench_eval_scaling_rows():
+    from nervo.sim.evaluator.bench_scale import scaling
+
+    res = scaling("luxo2", populations=(2, 5), steps=20, height=3, ray_workers=())
+    rows = res["rows"]
+    assert [r["population"] for r in rows] == [2, 5]
+    for r in rows:
+        assert r["executor"] == "in-process" and r["wall_s"] > 0
+        assert abs(r["individuals_per_s"] - r["population"] / r["wall_s"]) <= \
+            0.05 + 1e-3 * r["individuals_per_s"]
+        assert r["max_steps_per_s"] > r["individuals_per_s"]
