@@ -65,7 +65,7 @@ def scaling(body: str, populations=(100, 1000, 10_000), steps: int = 500, thread
     for p in populations:
         wall, _ = _time(serial, _batch(ev, p, height, seed, k))
         rows.append({"executor": "in-process", "workers": 1, "threads": threads,
-                     "population": p, "wall_s": round(wall, 3),
+                     "population": p, "wall_s": round(wall, 6),
                      "individuals_per_s": round(p / wall, 1),
                      "max_steps_per_s": round(p * k * nsteps / wall, 1)})
     serial.close()
@@ -82,7 +82,7 @@ def scaling(body: str, populations=(100, 1000, 10_000), steps: int = 500, thread
             ex.close()
         rows.append({"executor": "ray", "workers": w, "threads": max(1, threads // w),
                      "population": ray_population, "first_generation_s": round(first, 3),
-                     "wall_s": round(wall, 3),
+                     "wall_s": round(wall, 6),
                      "individuals_per_s": round(ray_population / wall, 1),
                      "max_steps_per_s": round(ray_population * k * nsteps / wall, 1)})
     return {"body": body, "steps": nsteps, "trials": k, "height": height, "rows": rows,
