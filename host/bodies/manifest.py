@@ -12,7 +12,27 @@ from nervo.host.bodies.manifest_base import (available_bodies, BODIES_DIR, FALL_
                                       MAX_TERMINALS, N_CONSTANTS, parse_body_spec,
                                       parse_manifest, resolve_manifest_path, TERMINAL_SETS,
                                       thesis_terminal_names)
-from nervo.host.bodies.servo_manifest import parse_servo_manifest
+from nervo.host.bodies.servo_manifest import _read_json, is_servo_manifest, parse_servo_manifest
+
+SENSOR_MODELS = TERMINAL_SETS   # "thesis": MuJoCo sensors; "onboard": a servo body's registers
+
+
+def sensor_model(name_or_path) -> str:
+    """The body's sensor model, "thesis" or "onboard" (a servo body: its manifest's terminal_set
+    is "onboard", or it is a variant of one). The one place that decides whether a body is a
+    servo body: the evaluator, the body loader and every command ask here. Raises
+    ManifestError for a body that is not there or a malformed "name:variant" spec."""
+    text, _ = parse_body_spec(name_or_path)
+    return "onboard" if is_servo_manifest(_read_json(resolve_manifest_path(text))) else "thesis"
+
+
+def is_servo_body(name_or_path) -> bool:
+    """sensor_model(...) == "onboard"; False for a body that cannot be read (the thesis path
+    then reports what is wrong with it)."""
+    try:
+        return sensor_model(name_or_path) == "onboard"
+    except (ManifestError, OSError, ValueError):
+        return False
 
 
 def load_manifest(name_or_path: str | Path) -> Manifest:
@@ -31,7 +51,7 @@ def load_manifest(name_or_path: str | Path) -> Manifest:
     except json.JSONDecodeError as exc:
         raise ManifestError(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno} "
                             f"column {exc.colno}") from None
-    if isinstance(raw, dict) and (raw.get("terminal_set") == "onboard" or "variant_of" in raw):
+    if isinstance(raw, dict) and is_servo_manifest(raw):
         # A servo robot (or a variant of one): the servo map, board and onboard terminals are
         # parsed there, on top of the fields every manifest has.
         return parse_servo_manifest(raw, path)
@@ -39,7 +59,7 @@ def load_manifest(name_or_path: str | Path) -> Manifest:
 
 
 __all__ = ["BODIES_DIR", "FALL_RULES", "MANIFEST_FILE", "MANIFEST_FORMAT", "MAX_JOINTS",
-           "MAX_TERMINALS", "Manifest", "ManifestError", "N_CONSTANTS", "TERMINAL_SETS",
-           "available_bodies", "load_manifest", "parse_body_spec", "parse_manifest",
+           "MAX_TERMINALS", "Manifest", "ManifestError", "N_CONSTANTS", "SENSOR_MODELS", "TERMINAL_SETS",
+           "available_bodies", "is_servo_body", "load_manifest", "sensor_model", "parse_body_spec", "parse_manifest",
            "resolve_manifest_path",
            "thesis_terminal_names"]

@@ -1,32 +1,37 @@
-"""Evaluate a whole population in MuJoCo through the C core (item 4).
+"""Evaluate a whole population in MuJoCo through the C core, for every body (item 4).
 
-One compiled model, one mujoco.batch.Batch of (individuals x trials) simulations, one
-nervo._nvcore.CtrlBatch of the individuals' gait images. Every control step of h = 1 ms
-(docs/thesis.md section 1: controller and physics share the step):
-    sensordata (all sims) -> ThesisTerminals.q16 (numpy, no loop over individuals)
-    -> FallRule: newly fallen sims stop (their controller and physics are no longer stepped)
+One compiled model, one mujoco.batch.Batch of (trials x individuals) simulations, one
+nervo._nvcore.CtrlBatch of the individuals' gait images. Every control tick:
+    the model's sensors -> terminals (Q16)
+    -> the fall rule: newly fallen sims stop (their controller and physics are no longer stepped)
     -> CtrlBatch.tick(terminals, active, nthread) -> joint targets, Q16 rad
-    -> ctrl = targets (the bodies' position actuators, the thesis's PD muscle)
-    -> Batch.step(ids=active, stage=VEL), so the next sensordata describe the new state.
+    -> the model's actuators -> ctrl
+    -> Batch.step(ids=active), so the next sensordata describe the new state.
 
-An individual stops after `steps` steps (thesis: 10,000 of 1 ms = 10 s) or at the step where it
-is first seen fallen (sim/world/fall.py; thesis 5.1).
+What sits between sensordata and terminals, and between targets and ctrl, is the body's sensor
+model, chosen once from its manifest (nervo.host.bodies.manifest.sensor_model):
+
+- "thesis" (sim/evaluator/thesis_model.py, the five thesis bodies): MuJoCo sensors, a tick every
+  1 ms physics step, the joint map straight to the position actuators, Perturbation trials;
+- "onboard" (sim/evaluator/onboard_model.py, the servo bodies): the servos' registers
+  (quantisation, bus latency, noise), the firmware's clamps and soft start, the servo model, the
+  board's control period, Randomization trials.
+
+The loop, the stops (sim/evaluator/episode.py), the fitness, the trials' layout and aggregate,
+the trace and the evaluator protocol are this module's, once for both.
+
+An individual stops at the end of the evaluation (thesis bodies: `steps` of 1 ms, the thesis's
+10,000; servo bodies: `duration_s`), at the tick where it is first seen fallen (the manifest's
+fall rule, sim/world/fall.py; thesis 5.1), or when its physics diverged.
 
 Fitness (thesis table 5.1, S = D): the forward distance of the centre of mass, x of the COG at
-the end of the evaluation (the last step, or the step the fall was seen) minus x at the start,
+the end of the evaluation (the last tick, or the tick the fall was seen) minus x at the start,
 in metres. Falling is not penalised beyond stopping the distance: the thesis's rule (an option,
-fall_penalty, charges a fall some body lengths; not the thesis, off by default). An optional
-energy term (docs/thesis.md section 5, "future work"): fitness -= energy_weight * sum over steps
-and joints of |ctrl change| (rad), which charges jumpy gaits; 0 by default.
-
-Trials (the default preset asks for 3): trial k is perturbed by a Perturbation drawn from
-(batch.trial_seed, k) alone -- the same trials for every individual of the batch --, and the
-fitness is the trials' mean. A perturbed trial moves every joint of the start pose and gives it
-a small start velocity, and scales every body's mass (and inertia) and every geom's sliding
-friction by a few per cent (docs/evaluate.md says why these ranges). Trial 0 of a 1-trial batch
-is not perturbed: the start pose exactly, the nominal model (the thesis: one deterministic
-evaluation). Masses and frictions go through mujoco.batch's per-simulation fields
-(Batch.expand, then set_const), never through copies of the model.
+fall_penalty, charges a fall some body lengths; off by default here, the CLIs' default for the
+servo bodies is 1). An optional energy term: fitness -= energy_weight x the model's energy
+(thesis: sum over steps and joints of |ctrl change| in rad; onboard: sum |torque x velocity| x dt
+in J); 0 by default. With K trials (trial k drawn from (batch.trial_seed, k) alone, the same for
+every individual of a batch) the fitness is the trials' mean, or their worst.
 
 Bit-exactness: each simulation's result depends only on its own gait and trial. Batch computes
 every simulation as a loop over one MjData would (mujoco/batch.py), CtrlBatch.tick is the same
@@ -39,108 +44,87 @@ built lazily, in whichever process evaluates (nervo.host.cognitive.executors).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
-from nervo.host.gait import gait_build
-from nervo.host.fixed import ONE
-from nervo.sim.evaluator.episode import (Episode, EpisodeStops, LoopTimes, aggregate_trials,
-                                check_aggregate, row_sum)
 from nervo import _nvcore
+from nervo.host.bodies.manifest import sensor_model
+from nervo.host.gait import gait_build
 from nervo.sim.evaluator import episode_kernel
-from nervo.sim.world.body import load_body
-from nervo.sim.world.fall import FallRule
-from nervo.sim.world.terminals import ThesisTerminals
+from nervo.sim.evaluator.episode import (Episode, EpisodeStops, LoopTimes, aggregate_trials,
+                                         check_aggregate)
+from nervo.sim.evaluator.onboard_model import OnboardModel
+from nervo.sim.evaluator.thesis_model import THESIS_STEPS, Perturbation, ThesisModel, Trials
 
-THESIS_STEPS = 10_000          # thesis table 5.1: 10,000 steps of h = 1 ms
-_TRIAL_TAG = 0x7E1A            # mixed into the trial seed: thesis-body trials
-
-
-@dataclass(frozen=True)
-class Perturbation:
-    """The ranges a perturbed trial of a thesis body is drawn from (docs/evaluate.md).
-
-    joint_rad: each joint of the start pose moved by U(-a, a) rad (inside its limits).
-    joint_velocity_rad_s: each joint starts with a velocity U(-a, a) rad/s.
-    mass_scale: every body's mass, and its inertia, x U(lo, hi), per body.
-    friction_scale: every geom's sliding friction x U(lo, hi), one factor per trial (MuJoCo
-        takes the larger of two geoms' frictions, so a factor per geom would be masked).
-    """
-
-    joint_rad: float = 0.02
-    joint_velocity_rad_s: float = 0.05
-    mass_scale: tuple[float, float] = (0.97, 1.03)
-    friction_scale: tuple[float, float] = (0.95, 1.05)
-
-    def __post_init__(self):
-        import math
-
-        if not (math.isfinite(self.joint_rad) and self.joint_rad >= 0 and
-                math.isfinite(self.joint_velocity_rad_s) and self.joint_velocity_rad_s >= 0):
-            raise ValueError("joint_rad and joint_velocity_rad_s must be finite and >= 0")
-        for name in ("mass_scale", "friction_scale"):
-            lo, hi = getattr(self, name)
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
-                raise ValueError(f"perturbation {name} must be a range 0 < lo <= hi, got "
-                                 f"({lo}, {hi})")
-
-    def to_dict(self) -> dict:
-        from dataclasses import asdict
-
-        return asdict(self)
-
-
-@dataclass
-class Trials:
-    """K perturbed trials' parameters, as drawn (arrays with K rows)."""
-
-    joint_rad: np.ndarray             # (K, J) start-pose offsets
-    joint_velocity_rad_s: np.ndarray  # (K, J) start velocities
-    mass_scale: np.ndarray            # (K, nbody), the world body's 1
-    friction_scale: np.ndarray        # (K,)
+MODELS = {"thesis": ThesisModel, "onboard": OnboardModel}
 
 
 class PopulationEvaluator:
     """`evaluate(batch) -> fitness` for nervo.host.cognitive.evolution, on one body and terrain.
 
     Args:
-      body: a body name (bodies/<name>) or manifest path.
+      body: a body name (bodies/<name>, "name:variant") or manifest path; its manifest's sensor
+        model chooses the model (self.model: a ThesisModel or an OnboardModel).
       terrain: "flat", "ramp" or "rough" (sim/world/terrain.py defaults).
-      steps: steps of 1 ms per evaluation (thesis 10,000).
       nthread: threads of the Batch and of CtrlBatch.tick (set explicitly: docs/field_notes.md).
       energy_weight: weight of the optional energy term (0: fitness = distance).
       trials: None uses batch.trials (the preset's); an int overrides it.
       aggregate: how the trials' fitnesses make one: "mean" or "worst" (their minimum).
       fall_penalty: body lengths charged to an individual that falls (0: the thesis's S = D,
-        a fall only ends the evaluation). Not the thesis: an option for the default preset.
-      perturbation: the ranges of a perturbed trial (batches of 2 or more trials); None keeps
-        every trial nominal.
+        a fall only ends the evaluation).
+      stop_on_fall: end a simulation at its fall (the thesis); False runs it on.
+      time_scale: multiplies the genome's CPG time constants in the image (1: as decoded;
+        gait_build.scale_time_constants). The genome's T, tau come from real genes in
+        [0.01, 15] s (thesis table 5.1): median tau about 5 s, an oscillator far too slow for a
+        10 s trial of a servo body; 0.1 puts it near 0.5 s.
       kernel: run the episodes in the C kernel (sim/evaluator/episode_kernel.py) when it is built;
-        False, or a record callback, runs the Python loop below (the reference).
+        False, or a record / trace callback, runs the Python loop below (the reference).
+      terrain_options: Terrain fields for the loader (sim/world/body.py load_body).
+      **model_options: the model's (ThesisModel: steps, perturbation; OnboardModel: duration_s,
+        timestep_s, randomization, loads, imu, max_speed_rad_s, soft_start_speed_rad_s). An
+        option of the other model is a ValueError naming the body's model. They read back as
+        the evaluator's attributes (ev.steps, ev.randomization, ...).
     """
 
-    def __init__(self, body: str, terrain: str = "flat", *, steps: int = THESIS_STEPS,
-                 nthread: int = 2, energy_weight: float = 0.0, trials: int | None = None,
+    def __init__(self, body: str, terrain: str = "flat", *, nthread: int = 2,
+                 energy_weight: float = 0.0, trials: int | None = None,
                  aggregate: str = "mean", fall_penalty: float = 0.0, stop_on_fall: bool = True,
-                 perturbation: Perturbation | None = Perturbation(), kernel: bool = True):
-        if steps < 1:
-            raise ValueError(f"steps must be >= 1, got {steps}")
+                 time_scale: float = 1.0, kernel: bool = True,
+                 terrain_options: dict | None = None, **model_options):
         if nthread < 1:
             raise ValueError(f"nthread must be >= 1, got {nthread}")
         check_aggregate(aggregate)
+        if not 0 < time_scale <= 1e3:
+            raise ValueError(f"time_scale must be in (0, 1000], got {time_scale}")
         self.body_name = str(body)
         self.terrain = terrain
-        self.steps = int(steps)
         self.nthread = int(nthread)
         self.energy_weight = float(energy_weight)
         self.trials = trials
         self.aggregate = aggregate
         self.fall_penalty = float(fall_penalty)
         self.stop_on_fall = bool(stop_on_fall)
-        self.perturbation = perturbation
+        self.time_scale = float(time_scale)
         self.kernel = bool(kernel)
+        self.terrain_options = dict(terrain_options or {})
+        self.sensor_model = sensor_model(body)
+        cls = MODELS[self.sensor_model]
+        try:
+            self.model = cls(**model_options)
+        except TypeError as exc:
+            raise ValueError(f"{self.body_name} has the {self.sensor_model!r} sensor model: "
+                             f"{exc}") from None
         self._lazy = None
+
+    # the model's options read as the evaluator's (ev.steps, ev.randomization, ev.loads ...)
+    def __getattr__(self, item):
+        if item.startswith("_") or item == "model":
+            raise AttributeError(item)
+        try:
+            return getattr(self.__dict__["model"], item)
+        except (KeyError, AttributeError):
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {item!r}") \
+                from None
 
     # picklable: drop the MuJoCo objects, rebuild them where evaluate() runs
     def __getstate__(self):
@@ -150,22 +134,33 @@ class PopulationEvaluator:
 
     def _setup(self):
         if self._lazy is None:
-            body = load_body(self.body_name, self.terrain)
-            m = body.model
-            self._lazy = {"body": body, "terminals": ThesisTerminals(body),
-                          "fall": FallRule(body), "batches": {},
-                          "nominal": {"body_mass": m.body_mass.copy(),
-                                      "body_inertia": m.body_inertia.copy(),
-                                      "geom_friction": m.geom_friction.copy()}}
+            lazy = self.model.load(self)
+            m = lazy["body"].model
+            lazy.update(batches={}, nominal={"body_mass": m.body_mass.copy(),
+                                             "body_inertia": m.body_inertia.copy(),
+                                             "geom_friction": m.geom_friction.copy()})
+            self._lazy = lazy
         return self._lazy
 
     @property
     def body(self):
+        """The body (a servo body's manifest declaring only the evolved terminals)."""
         return self._setup()["body"]
 
     @property
     def manifest(self):
         return self.body.manifest
+
+    @property
+    def control_period_us(self) -> int:
+        """The controller's period: the physics step of a thesis body (1000), the board's
+        control period of a servo body; the gait image's CPG step."""
+        return int(self._setup()["period_us"])
+
+    @property
+    def ticks(self) -> int:
+        """Control ticks per evaluation."""
+        return self.model.ticks(self._setup())
 
     def _batch(self, nsim: int):
         """A Batch of nsim simulations, cached by size (a generation's sizes repeat)."""
@@ -180,147 +175,125 @@ class PopulationEvaluator:
                                              persistent=True)
         return cache[nsim]
 
-    # --- the core loop -------------------------------------------------------------------
-    def apply_trials(self, b, trials: "Trials | None", trial_of) -> None:
-        """Each simulation's masses and frictions: its trial's (trial_of[s] of trials), or the
-        nominal model's when trials is None (a cached Batch may hold an earlier call's)."""
-        nom = self._setup()["nominal"]
-        if trials is None:
-            if b.expanded("body_mass") is None:
-                return                      # never perturbed: the shared model's fields
-            ms = np.ones((b.nsim, nom["body_mass"].shape[0]))
-            fs = np.ones(b.nsim)
-        else:
-            ms = trials.mass_scale[trial_of]
-            fs = trials.friction_scale[trial_of]
-        b.expand("body_mass")[:] = nom["body_mass"][None] * ms
-        b.expand("body_inertia")[:] = nom["body_inertia"][None] * ms[:, :, None]
-        fr = b.expand("geom_friction")
-        fr[:] = nom["geom_friction"][None]
-        fr[:, :, 0] = nom["geom_friction"][None, :, 0] * fs[:, None]
-        b.set_const()
+    # --- trials ----------------------------------------------------------------------------
+    def draw_trials(self, trial_seed: int, trials: int):
+        """K trials' parameters from (trial_seed, k) alone (the model's: Trials or None for a
+        thesis body, TrialParams for a servo body)."""
+        return self.model.draw_trials(self._setup(), trial_seed, trials)
 
-    def run_images(self, images: list[bytes], trials: "Trials | None" = None,
-                   trial_of=None, steps: int | None = None, record=None,
-                   profile: dict | None = None) -> Episode:
+    def apply_trials(self, b, trials, trial_of) -> None:
+        """Each simulation's model fields (masses, frictions, servo gains) from its trial."""
+        self.model.apply_trials(self._setup(), b, trials, trial_of)
+
+    apply_params = apply_trials
+
+    # --- the core loop -------------------------------------------------------------------
+    def run_images(self, images: list[bytes], trials=None, trial_of=None,
+                   steps: int | None = None, record=None, profile: dict | None = None,
+                   trace: dict | None = None) -> Episode:
         """Simulate one gait image per simulation, all together.
 
         Args:
           images: gait image bytes, one per simulation.
-          trials: perturbed trials (draw_trials), or None for the nominal start and model.
+          trials: drawn trials (draw_trials); a thesis body takes None for the nominal start and
+            model, a servo body's None is one trial with the randomization off.
           trial_of: (n_sims,) the trial of each simulation (with trials).
-          steps: overrides self.steps.
-          record: optional callable(step, qpos (n_sims, nq) view, active) called after
-            each step (replay uses it for frames; None in evolution).
+          steps: control ticks, overriding self.ticks.
+          record: optional callable(tick, qpos (n_sims, nq) view, active) called after
+            each tick (replay uses it for frames; None in evolution).
           profile: optional dict; seconds spent in "sense" (terminals, fall rule, ctrl write),
             "tick" (CtrlBatch.tick) and "physics" (Batch.step) are added to it.
+          trace: optional dict (servo bodies); per tick, lists "fresh_q16" (the terminals of
+            this tick's readings), "terminals_q16" (what the controller got: delayed),
+            "running" (the controller ticked: the soft start is over), "goal_q16" (after the
+            firmware's clamps) and "ctrl" (the actuators' goal, after the play) are appended.
 
-        Without record, and with self.kernel, the C kernel runs the same loop
+        Without record and trace, and with self.kernel, the C kernel runs the same loop
         (sim/evaluator/episode_kernel.py): the same Episode, bit for bit.
         """
-        import mujoco
-        import mujoco.batch
-
         lazy = self._setup()
-        body, terms, fall = lazy["body"], lazy["terminals"], lazy["fall"]
+        model = self.model
         n = len(images)
         if n == 0:
-            z = np.zeros(0)
-            return Episode(z, z.astype(bool), z.astype(np.int64), z, z, z)
-        steps = self.steps if steps is None else int(steps)
-        man = body.manifest
-        ctrl_batch = _nvcore.CtrlBatch(list(images), expect_body=man)   # checks every image
+            return Episode.empty(0)
+        ticks = self.ticks if steps is None else int(steps)
+        if trials is None:
+            trials, trial_of = model.nominal_trials(lazy, n)
         if trials is not None:
             trial_of = np.asarray(trial_of, dtype=np.int64).reshape(n)
-        if record is None and self.kernel and episode_kernel.available():
-            return episode_kernel.run_thesis(self, images, trials, trial_of, steps, profile)
+        images, refused = model.admit(lazy, images)
+        if images is None:                          # every image refused
+            return Episode.empty(n, distance=np.nan, fell=True)
+        man = lazy["body"].manifest
+        ctrl_batch = _nvcore.CtrlBatch(list(images), expect_body=man)   # checks every image
+        prep = model.prepare(lazy, ctrl_batch, images)
+        if record is None and trace is None and self.kernel and episode_kernel.available():
+            return model.run_kernel(self, images, trials, trial_of, ticks, prep, refused,
+                                    profile)
         b = self._batch(n)
-        self.apply_trials(b, trials, trial_of)
-        b.reset(keyframe=np.zeros(n, dtype=np.int32), stage=mujoco.mjtStage.mjSTAGE_NONE)
-        qpos, ctrl = b.bind("qpos"), b.bind("ctrl")
-        # the start pose inside the joint limits, the actuators holding it (a trial's offsets
-        # and start velocities on top)
-        q = qpos[:, body.joint_qpos_adr]
-        if trials is not None:
-            q = q + trials.joint_rad[trial_of]
-            b.bind("qvel")[:, body.joint_dof_adr] = trials.joint_velocity_rad_s[trial_of]
-        q = np.clip(q, np.asarray(man.joint_lo_rad), np.asarray(man.joint_hi_rad))
-        qpos[:, body.joint_qpos_adr] = q
-        ctrl[:, :] = q
-        b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL)
-        sd = b.bind("sensordata")
-        cog_x = body.sensor_adr["cog.pos"][0]
+        model.apply_trials(lazy, b, trials, trial_of)
+        run = model.start(self, lazy, b, trials, trial_of, prep, refused, trace)
+        sd, qpos = run.sd, run.qpos
+        cog_x = lazy["body"].sensor_adr["cog.pos"][0]
 
         # falls and divergence (a simulation MuJoCo reset silently counts too):
-        # sim/evaluator/episode.py
-        stops = EpisodeStops(b, sd[:, cog_x])
+        # sim/evaluator/episode.py; a refused image counts as fallen from the start
+        stops = EpisodeStops(b, sd[:, cog_x], running=None if refused is None else ~refused)
         active = stops.active
-        done_steps = np.zeros(n, dtype=np.int64)
+        done = np.zeros(n, dtype=np.int64)
         energy = np.zeros(n)
-        prev = ctrl.copy()
-        scale = 1.0 / ONE
         clock = time.perf_counter
         times = LoopTimes()
-        for k in range(steps):
+        for k in range(ticks):
             t0 = clock()
-            stops.fall(fall.fell(sd, qpos), sd[:, cog_x], stop=self.stop_on_fall)
+            seen, diverged = run.seen_fallen()
+            stops.fall(seen, sd[:, cog_x], stop=self.stop_on_fall, diverged=diverged)
             active = stops.active
             if not active.any():
                 break
-            tq = terms.q16(sd)
+            tq, go = run.sense(k, active, trace)
             t1 = clock()
-            targets = ctrl_batch.tick(tq, active=active, nthread=self.nthread)
+            targets = ctrl_batch.tick(tq, active=go, nthread=self.nthread) if go.any() \
+                else None
             t2 = clock()
-            # every row, stopped ones too (they are not stepped): no fancy-indexed copy
-            np.multiply(targets, scale, out=ctrl)
+            run.actuate(targets, active, trace)
             if self.energy_weight:
-                energy[active] += row_sum(np.abs(ctrl[active] - prev[active]))
-                prev[active] = ctrl[active]
+                energy[active] += run.energy(active)
             t3 = clock()
-            stops.step(sd[:, cog_x], stage=mujoco.mjtStage.mjSTAGE_VEL)
+            stops.step(sd[:, cog_x], **run.step_kw)
             active = stops.active
             t4 = clock()
             times.add(t0, t1, t2, t3, t4)
-            done_steps[active] += 1
+            done[active] += 1
             if record is not None:
                 record(k, qpos, active)
         times.into(profile)
-        # the survivors: their state after the last step; a last fall check at that state
-        stops.finish(fall.fell(sd, qpos), sd[:, cog_x])
-        return Episode(stops.distance_m, stops.fell, done_steps, energy, stops.x_start,
-                       stops.x_end)
+        # the survivors: their state after the last tick; a last fall check at that state
+        stops.finish(run.seen_fallen()[0], sd[:, cog_x])
+        dist = stops.distance_m if refused is None else \
+            np.where(refused, np.nan, stops.distance_m)
+        return Episode(dist, stops.fell, done, energy, stops.x_start, stops.x_end,
+                       stops.diverged)
 
     # --- the evaluator protocol ------------------------------------------------------------
+    def gait_image(self, spec, genes, consts):
+        """The GaitImage of a chromosome: the CPG step = the control period; with time_scale
+        != 1 the decoded T and tau are multiplied by it, T kept >= 4 h and tau in
+        [max(0.1 T, 2 h), 0.5 T] (h/tau <= 0.5: the RK4 step stays accurate). The image is
+        what the board runs, so its numbers, not the genome's, are the gait."""
+        image = gait_build.build_gait_image(spec, genes, consts, self.manifest,
+                                            step_us=self.control_period_us)[0]
+        return gait_build.scale_time_constants(image, self.time_scale)
+
     def image_for(self, spec, genes, consts) -> bytes:
-        return gait_build.build_gait_image(spec, genes, consts, self.manifest)[0].to_bytes()
+        return self.gait_image(spec, genes, consts).to_bytes()
 
     def images_for(self, batch) -> list[bytes]:
         return [self.image_for(batch.spec, batch.genes[k], batch.consts)
                 for k in range(len(batch))]
 
-    def draw_trials(self, trial_seed: int, trials: int) -> Trials | None:
-        """K perturbed trials from (trial_seed, k) alone; None for a single trial or no
-        perturbation (the thesis: one deterministic evaluation)."""
-        p = self.perturbation
-        if trials == 1 or p is None:
-            return None
-        m = self.body.model
-        nj = self.manifest.n_joints
-        out = {k: [] for k in ("q", "v", "m", "f")}
-        for k in range(trials):
-            rng = np.random.default_rng([int(trial_seed) & 0xFFFFFFFFFFFFFFFF, _TRIAL_TAG, k])
-            out["q"].append(rng.uniform(-p.joint_rad, p.joint_rad, size=nj))
-            out["v"].append(rng.uniform(-p.joint_velocity_rad_s, p.joint_velocity_rad_s,
-                                        size=nj))
-            ms = rng.uniform(*p.mass_scale, size=m.nbody)
-            ms[0] = 1.0
-            out["m"].append(ms)
-            out["f"].append(rng.uniform(*p.friction_scale))
-        return Trials(np.array(out["q"]), np.array(out["v"]), np.array(out["m"]),
-                      np.array(out["f"]))
-
     def fitness_of(self, ep: Episode) -> np.ndarray:
-        f = ep.distance_m - self.energy_weight * ep.energy_rad
+        f = ep.distance_m - self.energy_weight * ep.energy
         if self.fall_penalty:
             f = f - self.fall_penalty * self.body.size_m * ep.fell
         return np.where(np.isfinite(f), f, np.nan)
@@ -347,4 +320,4 @@ class PopulationEvaluator:
     __call__ = evaluate
 
 
-__all__ = ["Episode", "Perturbation", "PopulationEvaluator", "THESIS_STEPS", "Trials"]
+__all__ = ["Episode", "MODELS", "Perturbation", "PopulationEvaluator", "THESIS_STEPS", "Trials"]

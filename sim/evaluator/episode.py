@@ -1,8 +1,7 @@
 """Which simulations of a mujoco.batch.Batch are still running, and where each one ended.
 
-Both population evaluators (sim/evaluator/batch_eval.py for the thesis bodies,
-sim/evaluator/servo_eval.py for the servo bodies) run many simulations in one Batch and stop each
-at its own moment: at the end of the evaluation, at the first step it is seen fallen, or when its
+The population evaluator (sim/evaluator/batch_eval.py, for the thesis and the servo bodies alike)
+runs many simulations in one Batch and stops each at its own moment: at the end of the evaluation, at the first step it is seen fallen, or when its
 physics diverged. EpisodeStops keeps that bookkeeping in one place, so both stop a simulation by
 the same rules:
 
@@ -38,7 +37,7 @@ class EpisodeStops:
       batch: the mujoco.batch.Batch being stepped.
       x_now: (n,) the distance coordinate now (a view of sensordata is fine: it is copied).
       running: (n,) bool, the simulations that start; the others count as fallen from the
-        start (servo_eval: images the firmware would refuse). None: all.
+        start (servo bodies: images the firmware would refuse). None: all.
     """
 
     def __init__(self, batch, x_now, running=None):
@@ -150,14 +149,41 @@ class LoopTimes:
 
 @dataclass
 class Episode:
-    """Per-simulation results of one evaluation (arrays of length n_sims)."""
+    """Per-simulation results of one evaluation (arrays of length n_sims), for every body."""
 
-    distance_m: np.ndarray      # COG x at the end (or at the fall) minus COG x at the start
-    fell: np.ndarray            # bool: stopped by the fall rule
-    steps: np.ndarray           # steps simulated
-    energy_rad: np.ndarray      # sum of |ctrl change| over steps and joints
+    distance_m: np.ndarray      # COG x at the end (or at the fall) minus COG x at the start;
+                                # NaN for an image the firmware refuses (servo bodies)
+    fell: np.ndarray            # bool: stopped by the fall rule (or diverged, or refused)
+    steps: np.ndarray           # control ticks simulated
+    energy: np.ndarray          # the sensor model's energy term: thesis sum |ctrl change|
+                                # (rad), onboard sum |torque x velocity| x dt (J)
     x_start_m: np.ndarray
     x_end_m: np.ndarray
+    diverged: np.ndarray = None  # bool: ended because the physics diverged
+
+    def __post_init__(self):
+        if self.diverged is None:
+            self.diverged = np.zeros(len(self.distance_m), dtype=bool)
+
+    @classmethod
+    def empty(cls, n: int, *, distance: float = 0.0, fell: bool = False) -> "Episode":
+        """n simulations that never ran (every image refused: distance NaN, fell)."""
+        z = np.zeros(n)
+        return cls(np.full(n, distance), np.full(n, fell, dtype=bool), np.zeros(n, dtype=np.int64),
+                   z, z.copy(), z.copy(), np.zeros(n, dtype=bool))
+
+    # the names the two evaluators' episodes had
+    @property
+    def ticks(self) -> np.ndarray:
+        return self.steps
+
+    @property
+    def energy_rad(self) -> np.ndarray:
+        return self.energy
+
+    @property
+    def energy_j(self) -> np.ndarray:
+        return self.energy
 
 
 AGGREGATES = ("mean", "worst")

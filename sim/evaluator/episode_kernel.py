@@ -1,17 +1,18 @@
 """The evaluators' episode loop in C: nervo._nvepisode (sim/kernel/nv_episode.c).
 
-PopulationEvaluator.run_images (sim/evaluator/batch_eval.py) and
-ServoPopulationEvaluator.run_images (sim/evaluator/servo_eval.py) hand their simulations here
-unless they are asked for a per-step callback (record, trace), which only their Python loops serve.
+PopulationEvaluator.run_images (sim/evaluator/batch_eval.py) hands its simulations here, through
+its sensor model (run_thesis for the thesis model, sim/evaluator/thesis_model.py; run_servo for the
+onboard model, sim/evaluator/onboard_model.py), unless it is asked for a per-step callback (record,
+trace), which only its Python loop serves.
 Python sets a run up once: the controllers from the gait images, the sensor indices, the firmware's
 constants, the trials' parameters; then the kernel runs the episodes in chunks of CHUNK_TICKS
 control ticks (one mjb_apply each: every thread of the batch runs whole stretches of its
 simulations' episodes, sensors -> terminals -> nv_ctrl_tick -> actuators -> mj_step -> stops and
 fitness terms, without coming back to Python) and writes the results into numpy arrays.
 
-The Python loops stay as the reference: the kernel does their operations in their order, and
+The Python loop stays as the reference: the kernel does its operations in its order, and
 tests/sim/test_episode_kernel.py checks every distance, fall, step count and energy bit for bit
-against them, alone and in batches, on 1 and 2 threads.
+against it, alone and in batches, on 1 and 2 threads.
 
 Threads: the kernel's own mjBatch (mjb_makeBatch, not persistent: one mjData per thread, so
 memory does not grow with the population) and mjb_apply, rather than a C mjcb_control inside
@@ -46,7 +47,7 @@ def available() -> bool:
 
 class KernelBatch:
     """nsim simulations of a copy of model in the kernel, with mujoco.batch.Batch's expand()
-    and set_const() (so that ServoPopulationEvaluator.apply_params serves both)."""
+    and set_const() (so that the models' apply_trials serve both)."""
 
     def __init__(self, model, nsim: int, nthread: int):
         self.model = model
@@ -92,7 +93,7 @@ def _run(kb: KernelBatch, images, cfg: dict, nticks: int, profile: dict | None,
             break
     if profile is not None:
         # the threads' time in each part, summed over the simulations, shares out the wall
-        # time of the run (as the Python loops' LoopTimes measure wall time)
+        # time of the run (as the Python loop's LoopTimes measure wall time)
         ns = cfg["profile_ns"].astype(np.float64)
         wall = time.perf_counter() - t0
         busy = float(ns.sum())
@@ -100,10 +101,10 @@ def _run(kb: KernelBatch, images, cfg: dict, nticks: int, profile: dict | None,
             profile[key] = profile.get(key, 0.0) + (wall * float(v) / busy if busy else 0.0)
 
 
-# --- thesis bodies (sim/evaluator/batch_eval.py) -------------------------------------------------
+# --- thesis bodies (sim/evaluator/thesis_model.py) -------------------------------------------------
 def thesis_cfg(lazy, n: int, steps: int, offsets, stop_on_fall: bool, energy: bool,
                start_qvel=None) -> dict:
-    """The kernel's description of a PopulationEvaluator run (its lazy setup)."""
+    """The kernel's description of a thesis-model run (the evaluator's lazy setup)."""
     body, terms, fall = lazy["body"], lazy["terminals"], lazy["fall"]
     assert isinstance(terms, ThesisTerminals)
     man = body.manifest
@@ -130,7 +131,8 @@ def thesis_cfg(lazy, n: int, steps: int, offsets, stop_on_fall: bool, energy: bo
 
 def run_thesis(ev, images, trials, trial_of, steps: int, profile: dict | None = None,
                progress=None):
-    """PopulationEvaluator.run_images without record: the same Episode, from the kernel.
+    """PopulationEvaluator.run_images of a thesis body without record: the same Episode, from
+    the kernel.
     trials, trial_of: its perturbed trials (masses and friction into the kernel's per-
     simulation fields, start-pose offsets and velocities into the start), or None."""
     lazy = ev._setup()
@@ -145,12 +147,13 @@ def run_thesis(ev, images, trials, trial_of, steps: int, profile: dict | None = 
     cfg = thesis_cfg(lazy, n, steps, offsets, ev.stop_on_fall, bool(ev.energy_weight), qvel)
     _run(kb, images, cfg, int(steps), profile, progress)
     x0, x1 = cfg["x_start"], cfg["x_end"]
-    return Episode(x1 - x0, cfg["fell"].astype(bool), cfg["steps"], cfg["energy"], x0, x1)
+    return Episode(x1 - x0, cfg["fell"].astype(bool), cfg["steps"], cfg["energy"], x0, x1,
+                   cfg["diverged"].astype(bool))
 
 
-# --- servo bodies (sim/evaluator/servo_eval.py) --------------------------------------------------
-def servo_cfg(ev, lazy, n: int, params, trial_of, init_q16, refused) -> dict:
-    """The kernel's description of a ServoPopulationEvaluator run."""
+# --- servo bodies (sim/evaluator/onboard_model.py) --------------------------------------------------
+def servo_cfg(ev, lazy, n: int, params, trial_of, init_q16, refused, ticks: int) -> dict:
+    """The kernel's description of an onboard-model run."""
     body, t, fall = lazy["body"], lazy["terminals"], lazy["fall"]
     man = body.manifest
     nj = man.n_joints
@@ -158,7 +161,8 @@ def servo_cfg(ev, lazy, n: int, params, trial_of, init_q16, refused) -> dict:
     flts = lambda a: [float(v) for v in np.asarray(a, dtype=np.float64).reshape(-1)]  # noqa
     cfg = _outputs(n)
     cfg.update(
-        mode=1, nj=nj, nt=t.n, nstep=int(lazy["nstep"]), nticks=int(ev.ticks), stop_on_fall=1,
+        mode=1, nj=nj, nt=t.n, nstep=int(lazy["nstep"]), nticks=int(ticks),
+        stop_on_fall=int(ev.stop_on_fall),
         use_energy=int(bool(ev.energy_weight)), cog_x=int(body.sensor_adr["cog.pos"][0]),
         touch=ints(fall._touch),
         tilt=int(fall._q[0]) if fall._cos_max is not None else -1,
@@ -185,19 +189,20 @@ def servo_cfg(ev, lazy, n: int, params, trial_of, init_q16, refused) -> dict:
     return cfg
 
 
-def run_servo(ev, images, params, trial_of, init_q16, refused, profile: dict | None = None,
-              progress=None):
-    """ServoPopulationEvaluator.run_images without record or trace: (distance, fell, ticks,
-    energy, diverged), from the kernel."""
+def run_servo(ev, images, params, trial_of, init_q16, refused, ticks: int,
+              profile: dict | None = None, progress=None):
+    """PopulationEvaluator.run_images of a servo body without record or trace: the same
+    Episode, from the kernel."""
     lazy = ev._setup()
     n = len(images)
     kb = _kernel_batch(lazy, ev.nthread, n)
     ev.apply_params(kb, params, trial_of)
-    cfg = servo_cfg(ev, lazy, n, params, trial_of, init_q16, refused)
-    _run(kb, images, cfg, int(ev.ticks), profile, progress)
-    dist = np.where(refused, math.nan, cfg["x_end"] - cfg["x_start"])
-    return dist, cfg["fell"].astype(bool), cfg["steps"], cfg["energy"], \
-        cfg["diverged"].astype(bool)
+    cfg = servo_cfg(ev, lazy, n, params, trial_of, init_q16, refused, ticks)
+    _run(kb, images, cfg, int(ticks), profile, progress)
+    x0, x1 = cfg["x_start"], cfg["x_end"]
+    dist = np.where(refused, math.nan, x1 - x0)
+    return Episode(dist, cfg["fell"].astype(bool), cfg["steps"], cfg["energy"], x0, x1,
+                   cfg["diverged"].astype(bool))
 
 
 def _kernel_batch(lazy, nthread: int, nsim: int) -> KernelBatch:

@@ -45,8 +45,6 @@ from nervo.host.atomic import atomic_path
 from nervo.host.bodies.manifest import BODIES_DIR, MANIFEST_FILE, available_bodies
 from nervo.host.fixed import ONE
 from nervo.sim.evaluator.servo_eval import ServoPopulationEvaluator
-from nervo.sim.world.fall import FallRule
-from nervo.sim.world.terminals import ThesisTerminals
 
 FPS = 25
 MAX_SECONDS = 3600.0     # simulated seconds of one replay
@@ -82,13 +80,8 @@ def replay(gait_bytes: bytes, body: str, terrain: str = "flat", seconds: float =
     from nervo.sim.evaluator.batch_eval import PopulationEvaluator
 
     steps = max(1, int(round(seconds * 1000)))
-    ev = PopulationEvaluator(body, terrain, steps=steps, nthread=1)
-    if terrain_options:
-        from nervo.sim.world.body import load_body
-
-        b = load_body(body, terrain, **terrain_options)
-        ev._lazy = {"body": b, "terminals": ThesisTerminals(b), "fall": FallRule(b),
-                    "batches": {}}
+    ev = PopulationEvaluator(body, terrain, steps=steps, nthread=1,
+                             terrain_options=terrain_options)
     frames: list[np.ndarray] = []
     rec = None
     if frame_every:

@@ -24,7 +24,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from nervo.host.bodies.manifest import Manifest, ManifestError, load_manifest
+from nervo.host.bodies.manifest import Manifest, ManifestError, load_manifest, sensor_model
 from nervo.sim.world.terrain import Terrain, add_terrain
 from nervo.host.errors import InputError
 
@@ -315,19 +315,32 @@ def prepare_world(root: ET.Element, terrain: Terrain, *, nuserdata: int = 0,
 
 
 def load_body(name_or_path, terrain: Terrain | str = "flat", *, nuserdata: int = 0,
+              timestep_s: float | None = None, variant: str | None = None,
               **terrain_options) -> Body:
-    """Load bodies/<name> (or a manifest path) on a terrain.
+    """Load bodies/<name> (or a manifest path) on a terrain: every body, thesis or servo.
 
     Args:
-      name_or_path: a body name or the path of a manifest.json (or its folder).
+      name_or_path: a body name ("name:variant" for a servo body's variant) or the path of a
+        manifest.json (or its folder, or a variant file).
       terrain: a Terrain, or a terrain kind ("flat", "ramp", "rough") built with
         terrain_options (Terrain's fields). If start_m is not given, the ramp or rough patch
         starts 0.25 body sizes ahead of the body's front.
       nuserdata: mjData.userdata size, for per-simulation controller state.
+      timestep_s: the physics step (None: TIMESTEP_S, the thesis's 1 ms).
+      variant: a servo body's variant (as "name:variant").
 
     Returns:
-      The Body. Raises BodyError (bad MJCF) or ManifestError (bad manifest).
+      The Body; for a servo body (the manifest's sensor model "onboard",
+      nervo.host.bodies.manifest.sensor_model) a ServoBody, its servos, onboard sensors and
+      free root added by sim/world/servo_body.py. Raises BodyError (bad MJCF) or ManifestError
+      (bad manifest).
     """
+    if variant is not None or sensor_model(name_or_path) == "onboard":
+        from nervo.sim.world.servo_body import load_servo_body
+
+        return load_servo_body(name_or_path, terrain, variant=variant,
+                               timestep_s=TIMESTEP_S if timestep_s is None else timestep_s,
+                               nuserdata=nuserdata, **terrain_options)
     man = load_manifest(name_or_path)
     path = man.mjcf_path
     root = _parse_xml(path)
@@ -349,7 +362,7 @@ def load_body(name_or_path, terrain: Terrain | str = "flat", *, nuserdata: int =
     terrain, extent_x, extent_z = place_start(raw, qpos, rq[1], terrain, terrain_options)
 
     # the compiled model: loader's options, floor-only collisions, terrain, sensors, keyframe
-    sensor, root_body = prepare_world(root, terrain, nuserdata=nuserdata)
+    sensor, root_body = prepare_world(root, terrain, nuserdata=nuserdata, timestep_s=timestep_s)
     if not root_body:
         raise _fail(path, "<worldbody>/<body>", "the root body needs a name")
     sensor.extend(_sensors(man, root_body))

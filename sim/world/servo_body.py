@@ -35,7 +35,7 @@ import numpy as np
 from nervo.host.bodies.servo_manifest import ServoManifest, load_servo_manifest
 from nervo.sim.world import body as thesis_body
 from nervo.sim.world.body import BodyError, TIMESTEP_S
-from nervo.sim.world.fall import FallRule
+from nervo.sim.world.fall import ServoFallRule  # noqa: F401  (the older name, one rule)
 from nervo.sim.world.servo_model import ServoActuators, servo_type
 from nervo.sim.world.terrain import Terrain
 
@@ -255,34 +255,6 @@ def load_servo_body(name_or_path, terrain: Terrain | str = "flat", *, variant: s
         sensor_adr=sensor_adr, extent_x_m=extent_x, extent_z_m=extent_z,
         total_mass_kg=float(model.body_subtreemass[1]),
     )
-
-
-class ServoFallRule(FallRule):
-    """Sensordata rows -> fallen flags: the manifest's contact rule and non-finite check
-    (sim/world/fall.py), or the tilt body's up axis leaning more than tilt_max_rad from
-    vertical."""
-
-    def __init__(self, body: ServoBody):
-        super().__init__(body)
-        man = body.manifest
-        self._cos_max = None
-        if man.tilt_body is not None:
-            name = ("imu.quat" if man.imu is not None and man.imu.body == man.tilt_body
-                    else f"{man.tilt_body}.tilt_quat")
-            a = body.sensor_adr[name][0]
-            self._q = np.arange(a, a + 4)
-            self._cos_max = math.cos(man.tilt_max_rad)
-
-    def tilt_cos(self, sensordata) -> np.ndarray:
-        """(N,) cosine of the tilt body's lean: its z axis's world z component."""
-        sd = np.atleast_2d(np.asarray(sensordata, dtype=np.float64))
-        _w, x, y, _z = (sd[:, self._q[i]] for i in range(4))
-        return 1.0 - 2.0 * (x * x + y * y)
-
-    def _fallen_pose(self, sd):
-        if self._cos_max is None:
-            return False
-        return self.tilt_cos(sd) < self._cos_max
 
 
 __all__ = ["ServoBody", "ServoFallRule", "load_servo_body"]
