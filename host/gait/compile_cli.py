@@ -1,7 +1,8 @@
 """`nervo compile GAIT --target T [--json]`: sizes and costs of a gait image's programs.
 
-GAIT is a gait image file, or an evolution run directory (its best individual is compiled; give
---body, and --out to write the image).
+GAIT is a gait image file, or an evolution run directory (its best individual is compiled, built
+with the run's settings from its run.json; a run of an earlier release without one needs --body;
+--out writes the image).
 """
 from __future__ import annotations
 
@@ -56,11 +57,10 @@ def cmd_compile(args) -> int:
     src = Path(args.gait)
     sizes = None
     if src.is_dir() and (src / gait_build.RUN_FILE).is_file():
-        # a servo run (evolve-servo): built as its evaluator builds it; --body, --step-us
-        # would only contradict the run
-
+        # a run with its settings (run.json, any body): built as its evaluator builds it;
+        # --body, --step-us would only contradict the run
         try:
-            image = gait_build.servo_gait_from_run(src)
+            image = gait_build.run_gait(src)
         except (ManifestError, ValueError) as exc:
             raise InputError(str(exc)) from None
         if args.out:
@@ -106,9 +106,10 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("compile", help="program sizes and ops per tick of a gait image")
     p.add_argument("gait", metavar="GAIT", help="gait image file, or an evolution run directory")
     p.add_argument("--target", default="cortex-m0plus", choices=TARGETS)
-    p.add_argument("--body", help="body of a run directory (name or manifest path)")
+    p.add_argument("--body", help="body of a run directory without run.json (name or manifest path)")
     p.add_argument("--step-us", type=int_range(1, MAX_STEP_US), default=1000,
-                   help=f"control period for a run's image, 1..{MAX_STEP_US} us (default 1000)")
+                   help=f"control period for the image of a run without run.json, 1..{MAX_STEP_US} us "
+                        f"(default 1000)")
     p.add_argument("--out", type=output_file, help="write the run's gait image here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_compile)

@@ -3,7 +3,7 @@ genome codec, joint map and servo IDs from the body's manifest, programs from th
 
     image, sizes = build_gait_image(spec, genes, consts, manifest, step_us=1000)
     image, sizes = gait_from_run("runs/humanoid", manifest)    # the run's best individual
-    image = servo_gait_from_run("runs/quad")                   # a servo run, as evolve-servo
+    image = run_gait("runs/quad")          # a run's best gait, built with its run.json settings
 """
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from nervo.host.bodies.servo_manifest import evolved_manifest, load_servo_manife
 from nervo.host.cognitive.evolution import load_checkpoint
 from nervo.host.errors import InputError
 from nervo.host.gait.gait_image import GaitImage
+from nervo.host.gait.run_settings import RUN_FILE, read_run_settings
 
 
 def _gait_image_cls():
@@ -79,7 +80,7 @@ def gait_from_run(run_dir, manifest, *, step_us: int = 1000):
 
 
 def scale_time_constants(image, time_scale: float):
-    """A servo gait's CPG time constants x time_scale (sim/evaluator/servo_eval.py, --time-scale),
+    """A gait's CPG time constants x time_scale (sim/evaluator/batch_eval.py, --time-scale),
     in place, T kept >= 4 h and tau in [max(0.1 T, 2 h), 0.5 T] with h the image's step (h/tau <=
     0.5: the RK4 step stays accurate). Returns the image."""
     if time_scale == 1.0:
@@ -92,23 +93,17 @@ def scale_time_constants(image, time_scale: float):
     return image
 
 
-RUN_FILE = "run.json"     # a servo run's settings, written by evolve-servo when it starts
-
-
-def servo_gait_from_run(run_dir):
-    """The gait image a servo run (nervo evolve-servo) would write as best.gait now: its best
+def run_gait(run_dir):
+    """The gait image a run (nervo evolve, any body) would write as best.gait now: its best
     individual (the best upright one when the best ever fell), built as the run's evaluator
-    builds it (its terminal set, control period and time scale, from RUN_FILE). ValueError
-    names what is missing."""
-    import json
-
+    builds it -- its body and terminal set, control period and time scale, from its run.json
+    (host/gait/run_settings.py; an earlier release's evolve-servo record too). ValueError names
+    what is missing."""
     p = Path(run_dir)
-    try:
-        run = json.loads((p / RUN_FILE).read_text())
-    except FileNotFoundError:
-        raise ValueError(f"{p}: no {RUN_FILE}: not an evolve-servo run directory (or one "
-                         f"started before runs recorded their settings: use its best.gait)") \
-            from None
+    rs = read_run_settings(p)
+    if rs is None:
+        raise ValueError(f"{p}: no {RUN_FILE}: not a run directory of this release's nervo "
+                         f"evolve (or an older thesis-body run: give --body BODY)")
     meta, arrays = load_checkpoint(p)
     spec = gn.GenomeSpec.from_dict(meta["spec"])
     genes = arrays["best_genes"]
@@ -116,11 +111,17 @@ def servo_gait_from_run(run_dir):
     if up.is_file():
         with np.load(up) as z:
             if float(z["fitness"]) < float(meta["best_fitness"]):
-                genes = z["genes"].copy()     # the best ever fell: as evolve-servo picks
-    man = evolved_manifest(load_servo_manifest(run["manifest"]), loads=bool(run["loads"]),
-                           imu=bool(run["imu"]))
-    image = build_gait_image(spec, genes, arrays["consts"], man, step_us=int(run["step_us"]))[0]
-    return scale_time_constants(image, float(run["time_scale"]))
+                genes = z["genes"].copy()     # the best ever fell: as nervo evolve picks
+    image = build_gait_image(spec, genes, arrays["consts"], run_manifest(rs),
+                             step_us=int(rs.control_period_us))[0]
+    return scale_time_constants(image, float(rs.time_scale))
+
+
+def run_manifest(rs):
+    """The manifest a run's gaits are built for: a servo body's with the run's terminal set."""
+    if rs.servo:
+        return evolved_manifest(load_servo_manifest(rs.body), loads=rs.loads, imu=rs.imu)
+    return load_manifest(rs.body)
 
 
 def load_gait(path):

@@ -175,6 +175,63 @@ class PopulationEvaluator:
                                              persistent=True)
         return cache[nsim]
 
+    def run_settings(self, **extra):
+        """The run's settings as a RunSettings record (host/gait/run_settings.py: run.json);
+        extra: generations, options, versions, kind, or a field to record otherwise (trials:
+        the preset's, when the evaluator takes the batch's)."""
+        from nervo.host.gait.run_settings import RunSettings
+
+        lazy = self._setup()
+        m = self.model
+        onboard = m.name == "onboard"
+        trial_ranges = m.randomization if onboard else m.perturbation
+        return RunSettings(**{**dict(
+            body=self.body_name, sensor_model=m.name, control_period_us=self.control_period_us,
+            time_scale=self.time_scale,
+            soft_start_speed_rad_s=m.soft_start_speed_rad_s if onboard else None,
+            max_speed_rad_s=m.max_speed_rad_s if onboard else None,
+            timestep_s=float(lazy["body"].model.opt.timestep),
+            loads=bool(onboard and m.loads), imu=bool(onboard and m.imu),
+            terminals=tuple(self.manifest.terminal_names), trials=self.trials,
+            aggregate=self.aggregate,
+            perturbation=None if onboard or trial_ranges is None else trial_ranges.to_dict(),
+            randomization=trial_ranges.to_dict() if onboard and trial_ranges else None,
+            terrain=self.terrain, steps=self.ticks,
+            duration_s=self.ticks * self.control_period_us * 1e-6,
+            energy_weight=self.energy_weight, fall_penalty=self.fall_penalty), **extra})
+
+    @classmethod
+    def from_run_settings(cls, rs, **overrides) -> "PopulationEvaluator":
+        """The evaluator a run's RunSettings describe; overrides (nthread, trials, terrain,
+        steps / duration_s, ...) replace its options."""
+        from nervo.sim.evaluator.onboard_model import Randomization
+
+        kw = dict(terrain=rs.terrain, trials=rs.trials, aggregate=rs.aggregate,
+                  energy_weight=rs.energy_weight, fall_penalty=rs.fall_penalty,
+                  time_scale=rs.time_scale)
+        if rs.sensor_model == "onboard":
+            r = rs.randomization
+            kw.update(loads=rs.loads, imu=rs.imu,
+                      randomization=None if r is None else Randomization(
+                          **{k: tuple(v) if isinstance(v, list) else v for k, v in r.items()}))
+            if rs.duration_s is not None:
+                kw["duration_s"] = rs.duration_s
+            if rs.timestep_s is not None:
+                kw["timestep_s"] = rs.timestep_s
+            if rs.max_speed_rad_s is not None:
+                kw["max_speed_rad_s"] = rs.max_speed_rad_s
+            if rs.soft_start_speed_rad_s is not None:
+                kw["soft_start_speed_rad_s"] = rs.soft_start_speed_rad_s
+        else:
+            p = rs.perturbation
+            kw["perturbation"] = None if p is None else Perturbation(
+                **{k: tuple(v) if isinstance(v, list) else v for k, v in p.items()})
+            if rs.steps is not None:
+                kw["steps"] = rs.steps
+        kw.update(overrides)
+        terrain = kw.pop("terrain")
+        return cls(rs.body, terrain, **kw)
+
     # --- trials ----------------------------------------------------------------------------
     def draw_trials(self, trial_seed: int, trials: int):
         """K trials' parameters from (trial_seed, k) alone (the model's: Trials or None for a

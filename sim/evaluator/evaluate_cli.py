@@ -5,13 +5,14 @@
     nervo evaluate docs/results/quadruped_xl330/best.gait --terrain ramp --trials 20
     nervo evaluate runs/quad --trials 20              # a run directory: its best gait
 
-The body is the one the image names (or --body). A thesis body runs PopulationEvaluator with
-its Perturbation (start pose, start velocities, masses, friction: sim/evaluator/batch_eval.py); a
-servo body runs ServoPopulationEvaluator with its domain randomization
-(sim/evaluator/servo_eval.py). Either way the trials come from --seed alone, a seed no evolution
+The body is the run's (run.json in the run directory or beside the gait file), else the one the
+image names (or --body). One evaluator, PopulationEvaluator (sim/evaluator/batch_eval.py), runs
+every body with its sensor model's trials: a thesis body's Perturbation (start pose, start
+velocities, masses, friction), a servo body's domain randomization. Either way the trials come from --seed alone, a seed no evolution
 trains on, so the figures are held out, and the same seed gives the same figures bit for bit.
 
-`evaluate-servo GAIT --body B` is the same command under its older name.
+`evaluate-servo GAIT --body B` is the same command under its older name (the same parser; a
+one-line note on stderr says so).
 
 One result line (--json) carries: trials, falls, worst_m, median_m, mean_m, body_length_m,
 worst_body_lengths, and each trial's distance_m and fell.
@@ -29,9 +30,11 @@ from nervo.host.errors import InputError, UsageError
 from nervo.host.bodies.manifest import ManifestError
 from nervo.host.cli_args import float_range, int_range, seed_int
 from nervo.host.gait import gait_build
+from nervo.host.gait.run_settings import read_run_settings
 from nervo.host.versions import mujoco_mismatch
 from nervo.sim.evaluator.replay import body_of_image
-from nervo.sim.evaluator.servo_eval import is_servo_body
+from nervo.host.bodies.manifest import is_servo_body
+from nervo.sim.evaluator.evolve_run import note_older_name
 
 
 def add_parser(subparsers) -> None:
@@ -60,7 +63,7 @@ def add_parser(subparsers) -> None:
         t.add_argument("--friction-scale", nargs=2, type=float_range(0.0, 100.0, lo_open=True), metavar=("LO", "HI"),
                        help="friction x U(lo, hi) (default 0.95 1.05)")
         sec.add_randomization_arguments(p)
-        p.set_defaults(func=cmd_evaluate)
+        p.set_defaults(func=cmd_evaluate, older_name=None if name == "evaluate" else name)
 
 
 def thesis_perturbation(args):
@@ -83,6 +86,11 @@ def thesis_perturbation(args):
 
 
 def _thesis_image(path: Path):
+    """A gait file, or a run directory's best.gait (while the run goes on: its best so far,
+    built with the run's settings from run.json)."""
+    if path.is_dir() and not (path / "best.gait").is_file() and \
+            (path / gait_build.RUN_FILE).is_file():
+        return gait_build.run_gait(path)
     return gait_build.load_gait(path / "best.gait" if path.is_dir() else path)
 
 
@@ -134,11 +142,12 @@ def evaluate_servo(args, body: str, trials: int):
 
 
 def body_of_gait(path: Path) -> str:
-    """The body a gait file (or a run directory's) was evolved for."""
+    """The body a gait file (or a run directory's) was evolved for: the run's settings
+    (run.json in the directory, or beside the file), else the one the image names."""
+    rs = read_run_settings(path)
+    if rs is not None:
+        return rs.body
     if path.is_dir():
-        run = path / gait_build.RUN_FILE
-        if run.is_file():
-            return str(json.loads(run.read_text())["manifest"])
         path = path / "best.gait"
     return body_of_image(gait_build.load_gait(path).body_name)
 
@@ -181,4 +190,5 @@ def cmd_evaluate(args) -> int:
         print(f"worst {out['worst_m']:.3f} m, median {out['median_m']:.3f} m, "
               f"{out['falls']} of {out['trials']} fell ({out['worst_body_lengths']:.2f} body "
               f"lengths of {out['body_length_m']:.3f} m worst)")
+    note_older_name(args, "evaluate")
     return 0

@@ -1,8 +1,16 @@
-"""`nervo evolve BODY`: evolve a gait for a body in MuJoCo (docs/evolve.md).
+"""`nervo evolve BODY`: evolve a gait for any body in MuJoCo (docs/evolve.md,
+docs/servo_evolution.md).
 
     nervo evolve luxo2 --preset thesis --generations 40 --out runs/luxo2
     nervo evolve humanoid --resume runs/humanoid --generations 200
     nervo evolve luxo2 --quick --out runs/demo       # small budget, a visible gait in minutes
+    nervo evolve quadruped_xl330 --out runs/quad --generations 60     # a servo body
+
+One command, one evaluator (sim/evaluator/batch_eval.py) for every body: the body's manifest
+says which sensor model evaluates it (nervo.host.bodies.manifest.sensor_model). A servo body
+takes the servo options too (--duration, --time-scale, the domain randomization,
+sim/evaluator/servo_options.py); a thesis body refuses them. `nervo evolve-servo` is the same
+command under its older name (the same parser; a note on stderr says so).
 
 Writes, in DIR:
   checkpoint.npz, log.jsonl   the engine's (nervo.host.cognitive.evolution)
@@ -13,6 +21,9 @@ Writes, in DIR:
   gaits.jsonl                 per generation: the best upright individual's distance, and
                               whether it is a gait (>= one body length without falling)
   first_gait.json             the first generation that held a gait, with the wall time to it
+  run.json                    the run's settings (host/gait/run_settings.py RunSettings),
+                              written when it starts: compile, replay, evaluate, --resume and
+                              virtual-robot read them
 
 "best": the best individual ever by fitness, unless it fell; then the best individual that did
 not fall (a gait should not end on the floor). With --executor local or ray the evaluation runs
@@ -26,39 +37,55 @@ import time
 from pathlib import Path
 
 from nervo.sim.evaluator.evolve_run import (FITNESS_PNG_EVERY, QUICK, GaitWatch, add_selection_arguments,
-                                   choose_best, held_out_brief, plot_fitness, write_best)
+                                   choose_best, held_out_brief, note_older_name, plot_fitness,
+                                   write_best_of)
 from nervo.host.errors import InputError, UsageError
 from nervo.sim.evaluator.episode import AGGREGATES
-from nervo.host.bodies.manifest import ManifestError
+from nervo.sim.evaluator import servo_options as sec
+from nervo.host.bodies.manifest import ManifestError, is_servo_body
 from nervo.host.cli_args import int_range, nonneg_float
 from nervo.host.cognitive import evolution, genome
+from nervo.host.gait.run_settings import read_run_settings
 from nervo.host.cognitive.evolve_options import (add_evolution_arguments, executor_from_args,
                                                  preset_from_args)
-from nervo.sim.evaluator.servo_eval import is_servo_body
-from nervo.sim.evaluator.servo_eval_cli import evolve_from_evolve_args
 
 MAX_STEPS = 10_000_000       # 10^4 s of simulated time per evaluation
 
 
 def add_parser(subparsers) -> None:
+    for name in ("evolve", "evolve-servo"):
+        _add_parser(subparsers, name)
+
+
+def _add_parser(subparsers, name: str) -> None:
+    older = name != "evolve"
     p = subparsers.add_parser(
-        "evolve", help="evolve a gait for a body in MuJoCo",
+        name, help="the older name of `nervo evolve`" if older else
+        "evolve a gait for a body in MuJoCo",
         description="Evolve a gait (GA + GP, docs/thesis.md section 3) for a body, evaluated in "
-                    "MuJoCo through the C core. Writes DIR/best.gait, best.json, log.jsonl, "
-                    "fitness.png. See docs/evolve.md.")
-    p.add_argument("body", help="body name (bodies/NAME) or manifest path")
+                    "MuJoCo through the C core: a thesis body with MuJoCo's sensors every 1 ms, "
+                    "a servo body at the board's rate with the firmware's terminals and K "
+                    "randomized trials. Writes DIR/best.gait, best.json, log.jsonl, "
+                    "fitness.png, run.json. See docs/evolve.md."
+                    + (f" `nervo {name}` is the older name of `nervo evolve`." if older else ""))
+    p.add_argument("body", help="body name (bodies/NAME, NAME:VARIANT) or manifest path")
     p.add_argument("--terrain", default="flat", choices=("flat", "ramp", "rough"))
     p.add_argument("--steps", type=int_range(1, MAX_STEPS), default=None,
-                   help="steps of 1 ms per evaluation (default 10000, the thesis's 10 s)")
+                   help="control ticks per evaluation (default 10000 of 1 ms for the thesis "
+                        "bodies, the thesis's 10 s; a servo body takes steps of 1 ms as its "
+                        "--duration)")
     p.add_argument("--height", type=int_range(2, 12), default=None,
-                   help="program tree height (default: the preset's; thesis 10). "
-                        "Not allowed with --preset thesis")
+                   help="program tree height (default: the preset's, thesis 10; a servo body: "
+                        "the manifest's board.program_height). Not allowed with --preset "
+                        "thesis on a thesis body")
     p.add_argument("--energy-weight", type=nonneg_float, default=0.0,
-                   help="fitness -= weight x sum |ctrl change| (rad): against jumpy gaits")
+                   help="fitness -= weight x the energy term (thesis bodies: sum |ctrl change| "
+                        "in rad, against jumpy gaits; servo bodies: sum |torque x velocity| dt "
+                        "in J)")
     p.add_argument("--fall-penalty", type=nonneg_float, default=None, metavar="LENGTHS",
                    help="charge a fall this many body lengths (default 0 for the thesis bodies: "
-                        "the thesis's fitness, where a fall only ends the evaluation; 1 for the "
-                        "servo bodies)")
+                        "the thesis's fitness, where a fall only ends the evaluation; "
+                        f"{sec.SERVO_FALL_PENALTY:g} for the servo bodies)")
     p.add_argument("--trials", type=int_range(1, 1000), default=None, metavar="K",
                    help="perturbed trials per individual (default: the preset's, thesis 1 "
                         "exact trial, default 3; docs/evaluate.md); servo bodies: randomized "
@@ -68,37 +95,62 @@ def add_parser(subparsers) -> None:
     p.add_argument("--quick", action="store_true",
                    help=f"small budget for a demo: population {QUICK['population']}, "
                         f"{QUICK['generations']} generations, {QUICK['steps']} steps, tree "
-                        f"height {QUICK['height']} (not with --preset thesis; each unless "
-                        f"given)")
+                        f"height {QUICK['height']} (thesis bodies; not with --preset thesis; "
+                        f"each unless given)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_selection_arguments(p)
     p.add_argument("--json", action="store_true",
                    help="print the run's summary as one JSON object (the default; kept for "
                         "the convention that every reporting command takes --json)")
+    sec.add_randomization_arguments(p, shared=False)
     add_evolution_arguments(p)
     # one process, the Batch's threads do the parallel work (docs/field_notes.md: 2 threads here);
-    # --workers K sets those threads (serial) or the worker processes (--executor local)
-    p.set_defaults(executor="serial", func=cmd_evolve)
+    # --workers K sets those threads (serial) or the worker processes (--executor local).
+    # The servo options' defaults are the servo bodies' (filled in by _servo_defaults): None
+    # here tells a thesis body's run that they were not given.
+    p.set_defaults(executor="serial", func=cmd_evolve, older_name=name if older else None,
+                   **{dest: None for dest in SERVO_DEFAULTS})
     for action in p._actions:
         if action.dest == "generations":
             action.default = None
             action.help = "generations in all (default 100; --quick: 6)"
         if action.dest == "executor":
             action.help = ("serial (default): this process, --workers threads; local: worker "
-                           "processes, one thread each; ray")
+                           "processes, one thread each; ray (thesis bodies)")
 
 
-def _resolve(args):
-    """Fill --quick's defaults and check the options; returns (preset, steps)."""
+# the servo options whose defaults only a servo body takes (servo_options.py), and the servo-
+# only options a thesis body refuses
+SERVO_DEFAULTS = {"duration": 10.0, "time_scale": sec.SERVO_TIME_SCALE,
+                  "timestep_ms": sec.SERVO_TIMESTEP_MS, "max_speed": sec.SERVO_MAX_SPEED_RAD_S,
+                  "soft_start_speed": sec.SERVO_SOFT_START_RAD_S, "threads": None}
+SERVO_ONLY = (("no_randomize", "--no-randomize"), ("mass_scale", "--mass-scale"),
+              ("friction", "--friction"), ("kp_scale", "--kp-scale"), ("latency", "--latency"),
+              ("angle_noise_ticks", "--angle-noise-ticks"),
+              ("velocity_noise", "--velocity-noise"), ("backlash_deg", "--backlash-deg"),
+              ("timestep_ms", "--timestep-ms"), ("max_speed", "--max-speed"),
+              ("soft_start_speed", "--soft-start-speed"), ("loads", "--loads"), ("imu", "--imu"))
+
+
+def _resolve(args, servo: bool = False):
+    """Fill --quick's defaults and check the options; returns (preset, steps). A servo body's
+    steps are its duration's control ticks, decided with its evaluator (_servo_defaults)."""
     quick = args.quick
     if args.generations is None:
         args.generations = QUICK["generations"] if quick else 100
-    steps = args.steps if args.steps is not None else (QUICK["steps"] if quick else 10_000)
+    if args.duration is not None and not servo:
+        steps = max(1, int(round(args.duration * 1000)))       # 1 ms steps
+    else:
+        steps = args.steps if args.steps is not None else (QUICK["steps"] if quick else 10_000)
     if steps < 1:
         raise UsageError("--steps must be >= 1")
     if quick and args.population is None:
         args.population = QUICK["population"]
     preset = preset_from_args(args)
+    if servo:
+        if args.trials:
+            preset = preset.with_(trials=args.trials)
+        return preset, steps
     # --quick lowers the tree height for the default preset only: thesis keeps table 5.1's 10
     quick_h = QUICK["height"] if quick and args.preset != "thesis" else None
     height = args.height if args.height is not None else quick_h
@@ -119,34 +171,103 @@ def _resolve(args):
     return preset, steps
 
 
-def cmd_evolve(args) -> int:
+def _settings_of_resumed_run(args) -> None:
+    """--resume DIR: the settings the command line leaves unset are the run's, from its
+    run.json (host/gait/run_settings.py): the steps or duration, trials, fall penalty, time
+    scale, the servo model and the terminal set."""
+    if not args.resume or not Path(args.resume).is_dir():
+        return
+    rs = read_run_settings(args.resume)
+    if rs is None:
+        return
+    if rs.servo:
+        if args.steps is None and args.duration is None and rs.duration_s is not None:
+            args.duration = rs.duration_s
+        for dest, value in (("time_scale", rs.time_scale), ("max_speed", rs.max_speed_rad_s),
+                            ("soft_start_speed", rs.soft_start_speed_rad_s),
+                            ("timestep_ms", None if rs.timestep_s is None
+                             else rs.timestep_s * 1e3)):
+            if getattr(args, dest, None) is None and value is not None:
+                setattr(args, dest, value)
+        if not (args.loads or args.imu):
+            args.loads, args.imu = rs.loads, rs.imu
+    elif args.steps is None and args.duration is None and rs.steps is not None:
+        args.steps = rs.steps
+    if args.trials is None and rs.trials is not None:
+        args.trials = rs.trials
+    if args.fall_penalty is None and rs.fall_penalty is not None:
+        args.fall_penalty = rs.fall_penalty
+
+
+def _servo_defaults(args) -> None:
+    """A servo body's defaults for what was not given: the servo options', a fall penalty of
+    SERVO_FALL_PENALTY; --steps (ms) as the duration."""
+    for dest, default in SERVO_DEFAULTS.items():
+        if getattr(args, dest, None) is None:
+            setattr(args, dest, default)
+    if args.fall_penalty is None:
+        args.fall_penalty = sec.SERVO_FALL_PENALTY
+    steps = args.steps if args.steps is not None else (QUICK["steps"] if args.quick else None)
+    if steps is not None:
+        args.duration = steps / 1000.0
+    args.threads = args.workers or args.threads or 2
+
+
+def _evaluator(args, servo: bool, steps: int, nthread: int):
+    """The run's PopulationEvaluator, its body loaded (errors here, not mid-run)."""
     from nervo.sim.evaluator.batch_eval import PopulationEvaluator
 
-    if is_servo_body(args.body):
-        # servo robots: onboard terminals at the board's rate, servo model, randomization
-
-        return evolve_from_evolve_args(args)
+    if servo:
+        args.threads = nthread
+        return sec.make_evaluator(args, args.body, args.trials)
+    given = [opt for dest, opt in SERVO_ONLY if getattr(args, dest, None) not in (None, False)]
+    if given:
+        raise UsageError(f"{', '.join(given)}: servo bodies only; {args.body} is a thesis body "
+                         f"(docs/evolve.md)")
     if args.fall_penalty is None:
         args.fall_penalty = 0.0
+    try:
+        ev = PopulationEvaluator(args.body, args.terrain, steps=steps, nthread=nthread,
+                                 energy_weight=args.energy_weight, aggregate=args.aggregate,
+                                 fall_penalty=args.fall_penalty,
+                                 time_scale=1.0 if args.time_scale is None else args.time_scale)
+        ev.body  # load now: errors here, not in the middle of a run
+    except (ManifestError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    return ev
 
-    preset, steps = _resolve(args)
+
+def _run_dir(args) -> Path:
     out_dir = args.resume or args.out
     if args.resume and args.out and args.resume != args.out:
         raise UsageError("--resume DIR continues DIR: drop --out, or give the same directory")
     if out_dir is None:
         raise UsageError("give --out DIR (where best.gait, log.jsonl, ... go) or --resume DIR")
-    out = Path(out_dir)
-    threads = args.workers or 2
+    return Path(out_dir)
+
+
+def cmd_evolve(args) -> int:
+    servo = is_servo_body(args.body)     # the manifest's sensor model (the one place)
+    if args.steps is not None and args.duration is not None:
+        raise UsageError("--steps and --duration say the same: give one")
+    _settings_of_resumed_run(args)
+    if servo:
+        _servo_defaults(args)
+    preset, steps = _resolve(args, servo)
+    out = _run_dir(args)
     serial = args.executor == "serial"
-    evaluator = PopulationEvaluator(args.body, args.terrain, steps=steps,
-                                    nthread=threads if serial else 1,
-                                    energy_weight=args.energy_weight,
-                                    aggregate=args.aggregate, fall_penalty=args.fall_penalty)
-    try:
-        body = evaluator.body
-    except (ManifestError, ValueError) as exc:
-        raise InputError(str(exc)) from None
+    if servo and not serial:
+        raise UsageError("a servo body evolves in this process (--executor serial): the Batch's "
+                         "--threads do the parallel work")
+    threads = args.workers or getattr(args, "threads", None) or 2
+    evaluator = _evaluator(args, servo, steps, threads if serial else 1)
+    body = evaluator.body
     manifest = body.manifest
+    if servo:
+        height = args.height or manifest.board.program_height
+        if not 2 <= height <= 12:
+            raise InputError(f"--height must be in 2..12, got {height}")
+        preset = preset.with_(height=height)
     spec = genome.spec_for_body(manifest, preset.height)
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -162,8 +283,16 @@ def cmd_evolve(args) -> int:
     options = {"command": "nervo " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("nervo")
                else None, "body": manifest.name, "terrain": args.terrain, "preset": preset.name,
                "population": preset.population, "height": preset.height, "trials": preset.trials,
-               "aggregate": args.aggregate, "steps": steps, "seed": args.seed,
+               "aggregate": args.aggregate, "steps": evaluator.ticks, "seed": args.seed,
                "energy_weight": args.energy_weight, "fall_penalty": args.fall_penalty}
+    if servo:
+        options.update({"duration_s": args.duration,
+                        "randomization": evaluator.randomization.to_dict()
+                        if evaluator.randomization else None,
+                        "terminals": list(manifest.terminal_names),
+                        "control_period_us": evaluator.control_period_us,
+                        "time_scale": evaluator.time_scale})
+    write_run_settings(out, evaluator, args, preset, options, resume=bool(args.resume))
 
     bar = None
     if not args.no_progress:
@@ -173,7 +302,8 @@ def cmd_evolve(args) -> int:
                    desc=manifest.name, dynamic_ncols=True)
     last = {"t": time.perf_counter(), "evals": prior[-1]["evaluations"] if prior else 0}
     history = list(prior)
-    title = f"{manifest.name}, preset {preset.name}, seed {args.seed}"
+    title = f"{manifest.name}, preset {preset.name}, seed {args.seed}" + \
+        (", randomized" if servo else "")
 
     def on_generation(entry):
         history.append(entry)
@@ -203,7 +333,7 @@ def cmd_evolve(args) -> int:
     info = {"selected": which, "best_fitness": result.best_fitness,
             "best_generation": result.best_generation, "generations": result.generation,
             "options": options, "versions": result.versions, "held_out": held_out}
-    write_best(out, spec, genes, result.consts, manifest, info)
+    write_best_of(out, evaluator, spec, genes, result.consts, info)
     plot_fitness(result.history, out / "fitness.png", title)
     gens_here = result.generation - len(prior)
     summary = {"out": str(out), "generations": result.generation,
@@ -212,4 +342,21 @@ def cmd_evolve(args) -> int:
                "s_per_generation": round(wall / max(gens_here, 1), 3),
                "first_gait": watch.first if watch is not None else None}
     print(json.dumps(summary))
+    note_older_name(args, "evolve")
     return 0
+
+
+def write_run_settings(out: Path, ev, args, preset, options: dict, *, resume: bool) -> None:
+    """RUN_DIR/run.json: the evaluator's RunSettings (a resume keeps the start's versions)."""
+    from nervo.host.versions import versions
+
+    kept = None
+    if resume:
+        try:
+            old = read_run_settings(out)
+            kept = old.versions if old is not None else None
+        except ValueError:
+            kept = None
+    rs = ev.run_settings(generations=args.generations, options=options, trials=preset.trials,
+                         versions=kept or versions())
+    rs.write(out)

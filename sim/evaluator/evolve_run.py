@@ -1,10 +1,11 @@
-"""A run directory of `nervo evolve` and `nervo evolve-servo`: the gaits watched while it runs,
-best.gait and best.json, fitness.png, the progress line, and best.gait chosen by held-out trials
-(docs/servo_evolution.md, README.md).
+"""A run directory of `nervo evolve` (every body): the gaits watched while it runs, best.gait and
+best.json, fitness.png, the progress line, and best.gait chosen by held-out trials
+(docs/evolve.md, docs/servo_evolution.md, README.md).
 """
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from nervo.host.cognitive import genome, gp_tree
 from nervo.host.cognitive import operators as ops
 from nervo.host.atomic import atomic_path, write_atomic
 from nervo.host.cli_args import int_range
-from nervo.host.cognitive.evolution import RunDirError, format_duration
+from nervo.host.cognitive.evolution import RunDirError
 from nervo.host.versions import versions
 from nervo.sim.evaluator.held_out import summary
 
@@ -107,10 +108,11 @@ def _formulas(spec, genes, consts, manifest) -> list[str]:
     return out
 
 
-def write_best(out: Path, spec, genes, consts, manifest, info: dict) -> None:
-    """best.gait and best.json of one chromosome."""
-    image, sizes = gait_build.build_gait_image(spec, genes, consts, manifest)
-    image.save(out / "best.gait")
+def write_best(out: Path, spec, genes, consts, manifest, info: dict, *, image=None) -> None:
+    """best.gait and best.json of one chromosome (image: the gait image to save, by default
+    the chromosome's with a 1 ms step)."""
+    built, sizes = gait_build.build_gait_image(spec, genes, consts, manifest)
+    (built if image is None else image).save(out / "best.gait")
     d = genome.decode(spec, genes)
     doc = dict(info)
     doc["versions"] = info.get("versions") or versions()   # the run's (nervo.host.versions)
@@ -126,6 +128,33 @@ def write_best(out: Path, spec, genes, consts, manifest, info: dict) -> None:
         "program_bytes": [int(s.bytes) for s in sizes],
     })
     write_atomic(out / "best.json", json.dumps(doc, indent=1) + "\n")
+
+
+def write_best_of(out: Path, ev, spec, genes, consts, info: dict) -> None:
+    """best.gait as the evaluator builds it (its CPG step = the control period, its time
+    scale) and best.json; for a servo body best.json also says the period, the time scale, the
+    image's time constants and the terminals."""
+    image = ev.gait_image(spec, genes, consts)
+    write_best(out, spec, genes, consts, ev.manifest, info, image=image)
+    if ev.sensor_model != "onboard":
+        return
+    doc = json.loads((out / "best.json").read_text())
+    doc["step_us"] = ev.control_period_us
+    doc["time_scale"] = ev.time_scale
+    doc["cpg"]["tau_s"] = [float(v) for v in image.tau_s]       # what the image runs
+    doc["cpg"]["T_s"] = [float(v) for v in image.T_s]
+    doc["terminals"] = list(ev.manifest.terminal_names)
+    write_atomic(out / "best.json", json.dumps(doc, indent=1) + "\n")
+
+
+def note_older_name(args, name: str) -> None:
+    """One line on stderr when a command ran under its older name (evolve-servo,
+    evaluate-servo: kept as aliases for this release), once it has done its work (a failing
+    command's error stays the one line on stderr)."""
+    older = getattr(args, "older_name", None)
+    if older:
+        print(f"note: `nervo {older}` is the older name of `nervo {name}`, which takes every "
+              f"body; it goes away in a later release", file=sys.stderr)
 
 
 def held_out_brief(held_out: dict | None) -> dict | None:
@@ -235,14 +264,3 @@ def choose_best(args, ev, spec, result, watch):
         # the best ever fell (else it would be the best upright): ship the best upright one
         genes, which = watch.best_upright[1], "best upright (the best ever fell)"
     return genes, which, None
-
-
-def progress_line(entry: dict, done_here: int, target: int, elapsed_s: float) -> str:
-    """The per-generation line: fitness, the rate and the ETA, from the wall time of the
-    done_here generations this process has run (checkpointing and plotting included)."""
-    per = elapsed_s / done_here if done_here else None
-    rate = f"{60.0 / per:.2f} gen/min" if per else "? gen/min"
-    left = max(0, target - (entry["generation"] + 1))
-    return (f"gen {entry['generation'] + 1}/{target} best {entry['best']:.3f} "
-            f"mean {entry['mean']:.3f} best ever {entry['best_ever']:.3f} "
-            f"({elapsed_s:.0f} s, {rate}, ETA {format_duration(left * per if per else None)})")

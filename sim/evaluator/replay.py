@@ -12,7 +12,7 @@ one): same start pose, same controller ticks, same fall rule, same stop. So on t
 evolved on, for the thesis's 10 s, `distance_m` equals the gait's fitness bit for bit. With
 --seconds beyond 10 the gait simply runs longer.
 
-Servo bodies (sim.servo_eval.is_servo_body; docs/servo_evolution.md): the run is one nominal
+Servo bodies (nervo.host.bodies.manifest.is_servo_body; docs/servo_evolution.md): the run is one nominal
 trial of sim/evaluator/servo_eval.py's ServoPopulationEvaluator (randomization off: the nominal
 model, the manifest's bus latency, no noise, no play), i.e. the controller at the board's rate on
 the onboard terminals through the firmware's goal clamps, with evolve-servo's --timestep-ms,
@@ -113,16 +113,16 @@ def servo_evaluator(body: str, terrain: str = "flat", seconds: float = 10.0, *,
                     loads: bool = False, imu: bool = False, slope_deg: float | None = None):
     """The ServoPopulationEvaluator of a replay: one nominal trial, one thread, `seconds` long.
 
-    slope_deg: the terrain built as load_servo_body builds it by name (the ramp starting a
+    slope_deg: the terrain built as load_body builds it by name (the ramp starting a
     quarter body length ahead of the body's front), with that slope; the evaluator gets the
     Terrain itself, since it takes no terrain options. Raises ManifestError, BodyError or
     ValueError for a bad body or option."""
     timestep_s = timestep_ms * 1e-3
     terr = terrain
     if slope_deg is not None:
-        from nervo.sim.world.servo_body import load_servo_body
+        from nervo.sim.world.body import load_body
 
-        terr = load_servo_body(body, terrain, timestep_s=timestep_s, slope_deg=slope_deg).terrain
+        terr = load_body(body, terrain, timestep_s=timestep_s, slope_deg=slope_deg).terrain
     ev = ServoPopulationEvaluator(body, terr, randomization=None, nthread=1, duration_s=seconds,
                                   trials=1, timestep_s=timestep_s, max_speed_rad_s=max_speed_rad_s,
                                   soft_start_speed_rad_s=soft_start_speed_rad_s,

@@ -23,7 +23,9 @@ from nervo.host.bodies.manifest import ManifestError
 from nervo.host.cli_args import float_range, int_range, output_file_ending, size_wxh
 from nervo.host.gait import gait_build
 from nervo.host.versions import mujoco_mismatch
-from nervo.sim.evaluator.servo_eval import is_servo_body, terminal_set_of
+from nervo.host.bodies.manifest import is_servo_body
+from nervo.host.gait.run_settings import read_run_settings
+from nervo.sim.evaluator.servo_eval import terminal_set_of
 from nervo.sim.evaluator.servo_options import add_servo_model_arguments
 
 
@@ -117,12 +119,24 @@ def _refused_text(exc: GaitRefused, image, ev) -> str:
                 f"or evolve a gait for this body")
     else:
         hint = ("the file is damaged or not a gait for this firmware: copy it again, or "
-                "rebuild it with nervo evolve-servo")
+                "rebuild it with nervo evolve")
     return f"the firmware would refuse this gait image: {why}; {hint}"
 
 
-def _run_servo(args, image, body: str, every_frames: bool):
-    """A servo body's replay: (result, frames, poses, evaluator); InputError for what is wrong."""
+def _run_servo(args, image, body: str, every_frames: bool, rs=None):
+    """A servo body's replay: (result, frames, poses, evaluator); InputError for what is wrong.
+    rs: the gait's run's RunSettings (run.json beside it): its terminal set, physics step and
+    servo map speeds, where the command line leaves them at their defaults."""
+    if rs is not None and rs.servo:
+        if not (args.loads or args.imu):
+            args.loads, args.imu = rs.loads, rs.imu
+        if rs.timestep_s is not None and args.timestep_ms == sec.SERVO_TIMESTEP_MS:
+            args.timestep_ms = rs.timestep_s * 1e3
+        if rs.max_speed_rad_s is not None and args.max_speed == sec.SERVO_MAX_SPEED_RAD_S:
+            args.max_speed = rs.max_speed_rad_s
+        if rs.soft_start_speed_rad_s is not None and \
+                args.soft_start_speed == sec.SERVO_SOFT_START_RAD_S:
+            args.soft_start_speed = rs.soft_start_speed_rad_s
     if not args.timestep_ms > 0:
         raise InputError("--timestep-ms must be > 0")
     loads, imu = args.loads, args.imu
@@ -165,7 +179,8 @@ def _servo_camera(body) -> dict:
 
 def cmd_replay(args) -> int:
     image = gait_build.load_gait(args.gait)
-    body = args.body or body_of_image(image.body_name)
+    rs = read_run_settings(args.gait)       # the gait's run (run.json beside it), if any
+    body = args.body or (rs.body if rs is not None else body_of_image(image.body_name))
     warning = mujoco_mismatch(args.gait)
     if warning:
         print(warning, file=sys.stderr)
@@ -186,7 +201,7 @@ def cmd_replay(args) -> int:
     poses: list = []
     view: dict = {}
     if servo:
-        res, frames, poses, ev = _run_servo(args, image, body, out_path is not None)
+        res, frames, poses, ev = _run_servo(args, image, body, out_path is not None, rs)
         view = _servo_camera(ev.body)
         view["frame_dt_s"] = frame_every_ticks(args.fps, ev.control_period_us) * \
             ev.control_period_us * 1e-6

@@ -1,24 +1,22 @@
-"""The servo bodies' options that evolve-servo, `nervo evaluate` and `nervo replay` share: domain
-randomization and the servo model (docs/servo_evolution.md), and the evaluator, gait and
-best.gait they make of them.
+"""The servo bodies' options that `nervo evolve`, `nervo evaluate` and `nervo replay` share: domain
+randomization and the servo model (docs/servo_evolution.md), and the evaluator and gait they make
+of them.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from nervo.host.cognitive import evolution
 from nervo.host.gait import gait_build
+from nervo.host.gait.run_settings import read_run_settings
 from nervo.host.cognitive import genome as gn
-from nervo.host.atomic import write_atomic
 from nervo.host.cli_args import float_range, int_range, nonneg_float, nonneg_int, positive_float
 from nervo.host.errors import InputError
 from nervo.host.bodies.manifest import ManifestError
 from nervo.host.servo.servo_map import DEFAULT_MAX_SPEED_RAD_S, DEFAULT_SOFT_START_RAD_S
 from nervo.sim.evaluator.episode import AGGREGATES
-from nervo.sim.evaluator.evolve_run import write_best
 from nervo.sim.evaluator.servo_eval import Randomization, ServoPopulationEvaluator, terminal_set_of
 
 # Defaults for servo bodies, from the quadruped runs of docs/servo_evolution.md: with the
@@ -58,7 +56,10 @@ def add_servo_model_arguments(g) -> None:
                         "firmware that reads it)")
 
 
-def add_randomization_arguments(p) -> None:
+def add_randomization_arguments(p, *, shared: bool = True) -> None:
+    """The servo bodies' evaluation options; shared=False leaves out those a parser already
+    has for every body (--aggregate, --trials, --energy-weight, --fall-penalty, --terrain:
+    `nervo evolve`)."""
     g = p.add_argument_group("servo evaluation and domain randomization (docs/servo_evolution.md)")
     g.add_argument("--no-randomize", action="store_true",
                    help="nominal model, the manifest's latency, no noise or play")
@@ -70,11 +71,12 @@ def add_randomization_arguments(p) -> None:
     g.add_argument("--angle-noise-ticks", type=nonneg_float)
     g.add_argument("--velocity-noise", type=nonneg_float, metavar="RAD_S")
     g.add_argument("--backlash-deg", nargs=2, type=nonneg_float, metavar=("LO", "HI"))
-    g.add_argument("--aggregate", choices=AGGREGATES, default="mean",
-                   help="fitness over the trials (default mean)")
-    g.add_argument("--trials", type=int_range(1, 10_000),
-                   help="randomized trials per individual (default: the preset's; "
-                        "evaluate-servo: 20)")
+    if shared:
+        g.add_argument("--aggregate", choices=AGGREGATES, default="mean",
+                       help="fitness over the trials (default mean)")
+        g.add_argument("--trials", type=int_range(1, 10_000),
+                       help="randomized trials per individual (default: the preset's; "
+                            "evaluate: 20)")
     g.add_argument("--duration", type=float_range(0.0, 3600.0, lo_open=True), default=10.0,
                    metavar="S",
                    help="simulated seconds per trial (default 10)")
@@ -83,13 +85,15 @@ def add_randomization_arguments(p) -> None:
                         f"(default {SERVO_TIME_SCALE}: it brings the thesis's gene range, "
                         "0.01-15 s, near walking frequencies; docs/servo_evolution.md)")
     add_servo_model_arguments(g)
-    g.add_argument("--energy-weight", type=nonneg_float, default=0.0,
-                   help="fitness -= weight x sum |torque x velocity| dt (J)")
-    g.add_argument("--fall-penalty", type=nonneg_float, default=SERVO_FALL_PENALTY,
-                   metavar="LENGTHS",
-                   help=f"charge a fall this many body lengths (default {SERVO_FALL_PENALTY}: "
-                        "without it the population learns to lunge and fall)")
-    g.add_argument("--terrain", default="flat", choices=("flat", "ramp", "rough"))
+    if shared:
+        g.add_argument("--energy-weight", type=nonneg_float, default=0.0,
+                       help="fitness -= weight x sum |torque x velocity| dt (J)")
+        g.add_argument("--fall-penalty", type=nonneg_float, default=SERVO_FALL_PENALTY,
+                       metavar="LENGTHS",
+                       help=f"charge a fall this many body lengths (default "
+                            f"{SERVO_FALL_PENALTY}: without it the population learns to "
+                            f"lunge and fall)")
+        g.add_argument("--terrain", default="flat", choices=("flat", "ramp", "rough"))
     g.add_argument("--threads", type=int_range(1, 256), default=2,
                    help="Batch threads (default 2)")
 
@@ -132,14 +136,15 @@ def make_evaluator(args, body: str, trials=None):
 
 
 def terminal_set_from(args) -> None:
-    """Neither --loads nor --imu: take the terminal set the gait was evolved on, from a run
-    directory's run.json or from how many terminals the image reads (terminal_set_of)."""
+    """Neither --loads nor --imu: take the terminal set the gait was evolved on, from the run's
+    run.json (a run directory, or a gait file beside one) or from how many terminals the image
+    reads (terminal_set_of)."""
     p = Path(args.gait)
     try:
-        if p.is_dir():
-            run = json.loads((p / gait_build.RUN_FILE).read_text())
-            args.loads, args.imu = bool(run["loads"]), bool(run["imu"])
-        else:
+        rs = read_run_settings(p)
+        if rs is not None and rs.servo:
+            args.loads, args.imu = rs.loads, rs.imu
+        elif not p.is_dir():
             n = gait_build.load_gait(p).n_terminals
             args.loads, args.imu = terminal_set_of(int(n), args.body)
     except (OSError, ValueError, KeyError):
@@ -155,7 +160,7 @@ def gait_of(path, ev):
         return gait_build.load_gait(p / "best.gait")
     if (p / gait_build.RUN_FILE).is_file() and (p / evolution.CHECKPOINT).is_file():
         try:
-            return gait_build.servo_gait_from_run(p)     # built with the run's own settings
+            return gait_build.run_gait(p)     # built with the run's own settings
         except ValueError as exc:
             raise InputError(str(exc)) from None
     if not (p / evolution.CHECKPOINT).is_file():
@@ -170,18 +175,3 @@ def gait_of(path, ev):
         return ev.gait_image(spec, genes, arrays["consts"])
     except ValueError as exc:
         raise InputError(f"{p}: {exc} (add or drop --loads / --imu as in the run)") from None
-
-
-def write_best_servo(out: Path, ev, spec, genes, consts, info: dict) -> None:
-    """best.gait (CPG step = the control period) and best.json, as evolve_run.write_best."""
-    man = ev.manifest
-    image = ev.gait_image(spec, genes, consts)
-    write_best(out, spec, genes, consts, man, info)   # best.json (+ a 1 ms image)
-    image.save(out / "best.gait")                                # replaced: the board's step
-    doc = json.loads((out / "best.json").read_text())
-    doc["step_us"] = ev.control_period_us
-    doc["time_scale"] = ev.time_scale
-    doc["cpg"]["tau_s"] = [float(v) for v in image.tau_s]       # what the image runs
-    doc["cpg"]["T_s"] = [float(v) for v in image.T_s]
-    doc["terminals"] = list(man.terminal_names)
-    write_atomic(out / "best.json", json.dumps(doc, indent=1) + "\n")

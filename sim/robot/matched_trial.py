@@ -173,16 +173,21 @@ class DelayedImu:
 
 def compare_matched_trials(body: str, gait: bytes, *, trials: int, seconds: float,
                            seed: int | None = None, terrain: str = "flat",
-                           firmware: str | None = None) -> dict:
+                           firmware: str | None = None,
+                           terminal_set: tuple[bool, bool] | None = None) -> dict:
     """The evaluator's `trials` randomized trials of a gait beside the firmware's, trial for
     trial: the firmware on the virtual robot runs each under MatchedTrial k. Returns per-trial
     distances of both ("evaluator_m", "firmware_m"), their medians, the evaluator's spread, the
-    gap of the medians in per cent and whether every firmware trial lies inside that spread."""
+    gap of the medians in per cent and whether every firmware trial lies inside that spread.
+    terminal_set: the gait's (loads, imu), e.g. from its run's RunSettings; None: found from the
+    image's terminal count."""
     seed = HELD_OUT_SEED if seed is None else int(seed)
     if trials < 2:
         raise ValueError(f"trials must be >= 2 to compare spreads, got {trials}")
     _, smap = load_world_body(body, terrain)
-    loads, imu = terminal_set_of(_nvcore.gait_decode(bytes(gait))["n_terminals"], body)
+    # (loads, imu): the run's (run.json, given by the caller), else the image's terminal count's
+    loads, imu = terminal_set if terminal_set is not None else \
+        terminal_set_of(_nvcore.gait_decode(bytes(gait))["n_terminals"], body)
     ev = ServoPopulationEvaluator(body, terrain, duration_s=seconds, nthread=2, loads=loads,
                                   imu=imu, randomization=Randomization.from_manifest(body),
                                   max_speed_rad_s=smap.max_speed_rad_s,

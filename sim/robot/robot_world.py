@@ -3,10 +3,8 @@ simulated DYNAMIXEL servo per joint whose plant is the MuJoCo joint (sim/robot/v
 """
 from __future__ import annotations
 
-import json
-
 from nervo.host.errors import InputError
-from nervo.host.bodies.manifest import ManifestError, parse_body_spec, resolve_manifest_path
+from nervo.host.bodies.manifest import ManifestError
 from nervo.host.servo.servo_map import (MODELS as MAP_MODELS, ServoMapError, from_manifest,
                                         load_body as load_map_body)
 from nervo.sim.bus.dxl_control_table import BY_MODEL_NUMBER
@@ -15,33 +13,20 @@ from nervo.sim.world.onboard_terminals import OnboardTerminals
 
 
 def load_world_body(body: str, terrain: str = "flat", timestep_s: float | None = None):
-    """(compiled body, its servo map) for a thesis body (sim/world/body.py) or a servo body
-    (sim/world/servo_body.py). The map is what `nervo servo-map set --from-manifest BODY` sends."""
+    """(compiled body, its servo map) for any body (sim/world/body.py load_body: a thesis body, or
+    a servo body with its servos modelled). The map is what `nervo servo-map set
+    --from-manifest BODY` sends."""
     from nervo.sim.world.body import BodyError
 
     try:
-        name, variant = parse_body_spec(body)
-        raw = json.loads(resolve_manifest_path(name).read_text())
         manifest, servo_fields = load_map_body(body)
         smap = from_manifest(manifest, servo_fields)
     except (ManifestError, OSError, ValueError, ServoMapError) as exc:
         raise InputError(f"body {body}: {exc}") from None
     try:
-        from nervo.host.bodies.servo_manifest import is_servo_manifest
+        from nervo.sim.world.body import load_body
 
-        servo = is_servo_manifest(raw)
-    except ImportError:
-        servo = False
-    try:
-        if servo:
-            from nervo.sim.world.servo_body import load_servo_body
-
-            kw = {} if timestep_s is None else {"timestep_s": timestep_s}
-            b = load_servo_body(name, terrain, variant=variant, **kw)
-        else:
-            from nervo.sim.world.body import load_body
-
-            b = load_body(body, terrain)
+        b = load_body(body, terrain, timestep_s=timestep_s)
     except (BodyError, ManifestError, ValueError) as exc:
         raise InputError(f"body {body}: {exc}") from None
     return b, smap

@@ -18,7 +18,8 @@ from nervo.sim.robot.robot_drive import compare_with_replay, drive, gait_step_s,
 from nervo.sim.robot.virtual_robot import FirmwareExited, RunSummary, VirtualRobot
 from nervo.host.gait.gait_image import read_checked_image
 from nervo.sim.bus.sim_bus import ControlChannel
-from nervo.sim.evaluator.servo_eval import is_servo_body
+from nervo.host.bodies.manifest import is_servo_body
+from nervo.host.gait.run_settings import read_run_settings
 from nervo.sim.robot.virtual_robot_qemu import QemuVirtualRobot
 
 
@@ -124,7 +125,10 @@ def cmd_virtual_robot(args) -> int:
     if driven is not None and args.matched_trials and vr.error is None:
         from nervo.sim.robot.matched_trial import compare_matched_trials
 
+        rs = read_run_settings(args.gait)       # the gait's run: its terminal set
         matched = compare_matched_trials(args.body, gait, trials=args.matched_trials,
+                                         terminal_set=(rs.loads, rs.imu)
+                                         if rs is not None and rs.servo else None,
                                          seconds=args.seconds, terrain=args.terrain,
                                          firmware=args.firmware_binary)
     if driven is not None:
