@@ -147,6 +147,17 @@ def _parse_xml(path: Path) -> ET.Element:
     return root
 
 
+def _read_body_file(man) -> tuple[Path, ET.Element, mujoco.MjModel]:
+    """The manifest's MJCF file: (its path, its checked XML tree, the file compiled alone)."""
+    path = man.mjcf_path
+    root = _parse_xml(path)
+    try:
+        raw = mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as exc:
+        raise BodyError(f"{path}: MuJoCo rejects the file: {exc}") from None
+    return path, root, raw
+
+
 def _compile(xml: str, path: Path, what: str) -> mujoco.MjModel:
     try:
         return mujoco.MjModel.from_xml_string(xml)
@@ -368,12 +379,7 @@ def load_body(name_or_path, terrain: Terrain | str = "flat", *, nuserdata: int =
                                timestep_s=TIMESTEP_S if timestep_s is None else timestep_s,
                                nuserdata=nuserdata, **terrain_options)
     man = load_manifest(name_or_path)
-    path = man.mjcf_path
-    root = _parse_xml(path)
-    try:
-        raw = mujoco.MjModel.from_xml_path(str(path))
-    except ValueError as exc:
-        raise BodyError(f"{path}: MuJoCo rejects the file: {exc}") from None
+    path, root, raw = _read_body_file(man)
     _check_model(raw, man, path)
 
     # start pose: joints from the manifest, root lowered onto the floor
@@ -587,12 +593,7 @@ def load_servo_body(name_or_path, terrain: Terrain | str = "flat", *, variant: s
     """Load a servo body ("quadruped_xl330", "biped_xl330:xl430", a manifest path, a variant
     file) on a terrain. Raises BodyError (MJCF) or ManifestError (manifest)."""
     man = load_servo_manifest(name_or_path, variant)
-    path = man.mjcf_path
-    root = _parse_xml(path)
-    try:
-        raw = mujoco.MjModel.from_xml_path(str(path))
-    except ValueError as exc:
-        raise BodyError(f"{path}: MuJoCo rejects the file: {exc}") from None
+    path, root, raw = _read_body_file(man)
     _check_servo_model(raw, man, path)
     act = ServoActuators.of(man.servo_models)
     _servo_geoms(root, man, path)
