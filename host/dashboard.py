@@ -9,10 +9,10 @@ Served on 127.0.0.1 only (never on another interface), by the standard library's
 the page (host/dashboard_static/) is plain HTML and JavaScript with one vendored chart library,
 uPlot (MIT), so nothing is built and nothing else is installed. docs/dashboard.md says why.
 
-Runs: a run directory is one holding log.jsonl (nervo evolve, nervo evolve-servo); the page
+Runs: a run directory is one holding log.jsonl (nervo evolve, any body); the page
 polls /api/run, which reads log.jsonl, checkpoint.npz's meta (target generations, preset,
-seed), best.json (the best gait's formulas), run.json (a servo run's settings and versions),
-heldout_*.json (nervo evaluate-servo's held-out trials, where the run has them) and the newest
+seed), best.json (the best gait's formulas), run.json (the run's settings and versions),
+heldout_*.json (nervo evaluate's held-out trials, where the run has them) and the newest
 GIF in the directory. Files are read as the run writes them: the engine appends whole lines to
 log.jsonl and replaces the others atomically, so a read never sees half a file.
 

@@ -15,11 +15,11 @@ evolved on, for the thesis's 10 s, `distance_m` equals the gait's fitness bit fo
 Servo bodies (nervo.host.bodies.manifest.is_servo_body; docs/servo_evolution.md): the run is one nominal
 trial of sim/evaluator/servo_eval.py's ServoPopulationEvaluator (randomization off: the nominal
 model, the manifest's bus latency, no noise, no play), i.e. the controller at the board's rate on
-the onboard terminals through the firmware's goal clamps, with evolve-servo's --timestep-ms,
+the onboard terminals through the firmware's goal clamps, with nervo evolve's servo options --timestep-ms,
 --max-speed, --loads and --imu (shared from sim/evaluator/servo_options.py). `distance_m` is that
-evaluator's distance bit for bit, the same figure as `nervo evaluate-servo --no-randomize
+evaluator's distance bit for bit, the same figure as `nervo evaluate --no-randomize
 --trials 1`. The count is in control ticks ("ticks"; "steps" = ticks x physics steps per tick).
-The image already holds its CPG time constants as evolved (evolve-servo's --time-scale is
+The image already holds its CPG time constants as evolved (nervo evolve's --time-scale is
 applied when the image is built), so replay has no --time-scale. An image the firmware would
 refuse (another body, another terminal set, corrupt) is refused with nv_gait's reason.
 
