@@ -155,7 +155,7 @@ class PopulationEvaluator:
     def control_period_us(self) -> int:
         """The controller's period: the physics step of a thesis body (1000), the board's
         control period of a servo body; the gait image's CPG step."""
-        return int(self._setup()["period_us"])
+        return int(self._setup()["control_period_us"])
 
     @property
     def ticks(self) -> int:

@@ -179,7 +179,7 @@ def servo_cfg(ev, lazy, n: int, params, trial_of, init_q16, refused, ticks: int)
         loads=int(t.load), imu=int(t.has_imu),
         imu_quat=int(t._quat[0]) if t.has_imu else 0,
         imu_gyro=int(t._gyro[0]) if t.has_imu else 0,
-        deg16_rad=float(DEG16_RAD), dt_tick=float(lazy["period_us"] * 1e-6),
+        deg16_rad=float(DEG16_RAD), dt_tick=float(lazy["control_period_us"] * 1e-6),
         angle_std=float(params.angle_noise_std), vel_std=float(params.velocity_noise_std),
         trial=np.ascontiguousarray(trial_of, dtype=np.int64),
         latency=np.ascontiguousarray(params.latency_ticks[trial_of], dtype=np.int64),

@@ -65,10 +65,10 @@ TIMESTEP_S = 0.002                 # physics step; implicitfast is stable here (
 _SEED_TAG = 0x5E7A0
 
 
-def step_per_tick_q16(speed_rad_s: float, period_us: int) -> int:
+def step_per_tick_q16(speed_rad_s: float, control_period_us: int) -> int:
     """nv_app_loop.c step_per_tick: the servo map's speed (Q16, as SERVO_MAP_SET packs it)
     times the period, in Q16 rad per tick, at least one LSB."""
-    return max(1, int(round(speed_rad_s * 65536)) * int(period_us) // 1_000_000)
+    return max(1, int(round(speed_rad_s * 65536)) * int(control_period_us) // 1_000_000)
 
 
 def initial_pose_q16(ctrl_batch, images: list[bytes]) -> np.ndarray:
@@ -231,8 +231,8 @@ class OnboardModel:
         body = replace(full, manifest=eman)
         terms = OnboardTerminals(body)
         fall = FallRule(full)        # the full body: the tilt sensor is named from it
-        period_us = man.board.control_period_us
-        nstep = int(round(period_us * 1e-6 / self.timestep_s))
+        control_period_us = man.board.control_period_us
+        nstep = int(round(control_period_us * 1e-6 / self.timestep_s))
         # the firmware's joint range: the gait's range inside the servo's tick limits (Q16)
         d = terms.direction
         t0 = mul_q32_to_q16(d * (terms.min_ticks - terms.zero_ticks), terms.rad_per_tick_q32)
@@ -243,13 +243,13 @@ class OnboardModel:
         hi_q16 = np.minimum(ghi, np.maximum(t0, t1).astype(np.int64))
         return {
             "body": body, "terminals": terms, "fall": fall, "nstep": nstep,
-            "period_us": period_us, "lo_q16": lo_q16, "hi_q16": hi_q16,
-            "step_q16": step_per_tick_q16(self.max_speed_rad_s, period_us),
-            "soft_step_q16": step_per_tick_q16(self.soft_start_speed_rad_s, period_us),
+            "control_period_us": control_period_us, "lo_q16": lo_q16, "hi_q16": hi_q16,
+            "step_q16": step_per_tick_q16(self.max_speed_rad_s, control_period_us),
+            "soft_step_q16": step_per_tick_q16(self.soft_start_speed_rad_s, control_period_us),
         }
 
     def ticks(self, lazy) -> int:
-        return int(round(self.duration_s * 1e6 / int(lazy["period_us"])))
+        return int(round(self.duration_s * 1e6 / int(lazy["control_period_us"])))
 
     def nominal_trials(self, lazy, n: int):
         """(trials, trial_of) of a run given no trials: one trial, randomization off."""
@@ -343,7 +343,7 @@ class _OnboardRun:
         self._half_play = 0.5 * params.backlash_rad[trial_of]
         self._an = params.angle_noise_ticks[trial_of]          # (n, ticks, J)
         self._vn = params.velocity_noise_rad_s[trial_of]
-        self._dt_tick = lazy["period_us"] * 1e-6
+        self._control_period_s = lazy["control_period_us"] * 1e-6
         self._nj = man.n_joints
         self._lo, self._hi, self._step = lazy["lo_q16"], lazy["hi_q16"], lazy["step_q16"]
         self._soft = lazy["soft_step_q16"]
@@ -407,7 +407,7 @@ class _OnboardRun:
     def energy(self, active) -> np.ndarray:
         """This tick's energy of the active simulations: sum |torque x velocity| x dt (J)."""
         p = row_sum(np.abs(self.sd[:, self._f_cols] * self.sd[:, self._qd_cols]))
-        return p[active] * self._dt_tick
+        return p[active] * self._control_period_s
 
 
 def terminal_set_of(n_terminals: int, body) -> tuple[bool, bool]:

@@ -103,7 +103,7 @@ class ThesisModel:
 
         body = load_body(ev.body_name, ev.terrain, **ev.terrain_options)
         return {"body": body, "terminals": ThesisTerminals(body), "fall": FallRule(body),
-                "period_us": int(round(body.model.opt.timestep * 1e6)), "nstep": 1}
+                "control_period_us": int(round(body.model.opt.timestep * 1e6)), "nstep": 1}
 
     def ticks(self, lazy) -> int:
         return self.steps
