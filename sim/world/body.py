@@ -169,6 +169,35 @@ def _name(m: mujoco.MjModel, kind: mujoco.mjtObj, i: int) -> str:
     return mujoco.mj_id2name(m, kind, i) or f"#{i}"
 
 
+def _check_joints(m: mujoco.MjModel, man, path: Path, root_joints, *, planar: bool) -> None:
+    """Every joint but the root's: a hinge (planar: about the y axis) named in the manifest;
+    every manifest joint there, with the manifest's range."""
+    for j in range(m.njnt):
+        if j in root_joints:
+            continue
+        jn = _name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
+        if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE or \
+                (planar and not np.allclose(np.abs(m.jnt_axis[j]), (0.0, 1.0, 0.0))):
+            raise _fail(path, f"<joint name={jn!r}>", "must be a hinge about the y axis "
+                        "(axis 0 1 0 or 0 -1 0): the bodies are planar (docs/thesis.md section 4)"
+                        if planar else "must be a hinge (one servo per joint)")
+        if jn not in man.joint_names:
+            raise _fail(path, f"<joint name={jn!r}>", f"not among the manifest's joints "
+                        f"({', '.join(man.joint_names)})" +
+                        ("; weld the bodies instead or list it" if planar else ""))
+    for k, jn in enumerate(man.joint_names):
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, jn)
+        if j < 0:
+            raise _fail(path, "<joint>", f"no joint named {jn!r}, which the manifest lists "
+                        f"as joints[{k}]")
+        lo, hi = m.jnt_range[j]
+        if not m.jnt_limited[j] or abs(lo - man.joint_lo_rad[k]) > _LIMIT_TOL or \
+                abs(hi - man.joint_hi_rad[k]) > _LIMIT_TOL:
+            have = f"range {lo:g} {hi:g}" if m.jnt_limited[j] else "no range"
+            raise _fail(path, f"<joint name={jn!r}>", f"has {have}; the manifest says "
+                        f"{man.joint_lo_rad[k]:g} {man.joint_hi_rad[k]:g} rad: make them agree")
+
+
 def _check_model(m: mujoco.MjModel, man: Manifest, path: Path) -> None:
     """Semantic checks of the body file against the manifest and the planar-body rules."""
     # bodies
@@ -194,28 +223,7 @@ def _check_model(m: mujoco.MjModel, man: Manifest, path: Path) -> None:
             raise _fail(path, f"<joint name={got!r}>", f"expected the planar root joint "
                         f"{jname!r}, a {kind} with axis {' '.join(f'{a:g}' for a in axis)}")
     # every other joint: an actuated sagittal hinge named in the manifest
-    for j in range(m.njnt):
-        if j in jnts[:3]:
-            continue
-        jn = _name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
-        if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE or \
-                not np.allclose(np.abs(m.jnt_axis[j]), (0.0, 1.0, 0.0)):
-            raise _fail(path, f"<joint name={jn!r}>", "must be a hinge about the y axis "
-                        "(axis 0 1 0 or 0 -1 0): the bodies are planar (docs/thesis.md section 4)")
-        if jn not in man.joint_names:
-            raise _fail(path, f"<joint name={jn!r}>", f"not among the manifest's joints "
-                        f"({', '.join(man.joint_names)}); weld the bodies instead or list it")
-    for k, jn in enumerate(man.joint_names):
-        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, jn)
-        if j < 0:
-            raise _fail(path, "<joint>", f"no joint named {jn!r}, which the manifest lists "
-                        f"as joints[{k}]")
-        lo, hi = m.jnt_range[j]
-        if not m.jnt_limited[j] or abs(lo - man.joint_lo_rad[k]) > _LIMIT_TOL or \
-                abs(hi - man.joint_hi_rad[k]) > _LIMIT_TOL:
-            have = f"range {lo:g} {hi:g}" if m.jnt_limited[j] else "no range"
-            raise _fail(path, f"<joint name={jn!r}>", f"has {have}; the manifest says "
-                        f"{man.joint_lo_rad[k]:g} {man.joint_hi_rad[k]:g} rad: make them agree")
+    _check_joints(m, man, path, jnts[:3], planar=True)
     # actuators: one PD position servo per manifest joint, in oscillator order
     if m.nu != man.n_joints:
         raise _fail(path, "<actuator>", f"has {m.nu} actuators; the manifest has "
@@ -474,24 +482,8 @@ def _check_servo_model(raw: mujoco.MjModel, man: ServoManifest, path: Path) -> N
     if len(root_j) != 1 or raw.jnt_type[root_j[0]] != mujoco.mjtJoint.mjJNT_FREE:
         raise _fail(path, f"<body name={names[0]!r}>", "a servo body's root needs exactly one "
                     "<freejoint/> (3-D, free root)")
-    for j in range(raw.njnt):
-        if j == root_j[0]:
-            continue
-        jn = mujoco.mj_id2name(raw, mujoco.mjtObj.mjOBJ_JOINT, j)
-        if raw.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
-            raise _fail(path, f"<joint name={jn!r}>", "must be a hinge (one servo per joint)")
-        if jn not in man.joint_names:
-            raise _fail(path, f"<joint name={jn!r}>", f"not among the manifest's joints "
-                        f"({', '.join(man.joint_names)})")
-    for k, jn in enumerate(man.joint_names):
-        j = mujoco.mj_name2id(raw, mujoco.mjtObj.mjOBJ_JOINT, jn)
-        if j < 0:
-            raise _fail(path, "<joint>", f"no joint named {jn!r} (manifest joints[{k}])")
-        lo, hi = raw.jnt_range[j]
-        if not raw.jnt_limited[j] or abs(lo - man.joint_lo_rad[k]) > 1e-9 or \
-                abs(hi - man.joint_hi_rad[k]) > 1e-9:
-            raise _fail(path, f"<joint name={jn!r}>", f"range must be the manifest's "
-                        f"{man.joint_lo_rad[k]:g} {man.joint_hi_rad[k]:g}")
+    _check_joints(raw, man, path, root_j, planar=False)
+    for jn in man.joint_names:
         g = mujoco.mj_name2id(raw, mujoco.mjtObj.mjOBJ_GEOM, SERVO_GEOM_PREFIX + jn)
         if g < 0 or raw.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX:
             raise _fail(path, "<geom>", f"needs a box geom named {SERVO_GEOM_PREFIX}{jn}: the "
