@@ -76,7 +76,8 @@ class PopulationEvaluator:
       time_scale: multiplies the genome's CPG time constants in the image (1: as decoded;
         gait_build.scale_time_constants). The genome's T, tau come from real genes in
         [0.01, 15] s (thesis table 5.1): median tau about 5 s, an oscillator far too slow for a
-        10 s trial of a servo body; 0.1 puts it near 0.5 s.
+        10 s trial of a servo body; 0.1 puts it near 0.5 s. None: the sensor model's default
+        (DEFAULT_TIME_SCALE: thesis 1.0, onboard 0.1), the same as the command line's.
       kernel: run the episodes in the C kernel (sim/evaluator/episode_kernel.py) when it is built;
         False, or a record / trace callback, runs the Python loop below (the reference).
       terrain_options: Terrain fields for the loader (sim/world/body.py load_body).
@@ -89,11 +90,15 @@ class PopulationEvaluator:
     def __init__(self, body: str, terrain: str = "flat", *, nthread: int = 2,
                  energy_weight: float = 0.0, trials: int | None = None,
                  aggregate: str = "mean", fall_penalty: float = 0.0, stop_on_fall: bool = True,
-                 time_scale: float = 1.0, kernel: bool = True,
+                 time_scale: float | None = None, kernel: bool = True,
                  terrain_options: dict | None = None, **model_options):
         if nthread < 1:
             raise ValueError(f"nthread must be >= 1, got {nthread}")
         check_aggregate(aggregate)
+        self.sensor_model = sensor_model(body)
+        cls = MODELS[self.sensor_model]
+        if time_scale is None:
+            time_scale = cls.DEFAULT_TIME_SCALE
         if not 0 < time_scale <= 1e3:
             raise ValueError(f"time_scale must be in (0, 1000], got {time_scale}")
         self.body_name = str(body)
@@ -107,8 +112,6 @@ class PopulationEvaluator:
         self.time_scale = float(time_scale)
         self.kernel = bool(kernel)
         self.terrain_options = dict(terrain_options or {})
-        self.sensor_model = sensor_model(body)
-        cls = MODELS[self.sensor_model]
         try:
             self.model = cls(**model_options)
         except TypeError as exc:

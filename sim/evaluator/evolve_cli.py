@@ -230,7 +230,7 @@ def _evaluator(args, servo: bool, steps: int, nthread: int):
         ev = PopulationEvaluator(args.body, args.terrain, steps=steps, nthread=nthread,
                                  energy_weight=args.energy_weight, aggregate=args.aggregate,
                                  fall_penalty=args.fall_penalty,
-                                 time_scale=1.0 if args.time_scale is None else args.time_scale)
+                                 time_scale=args.time_scale)   # None: the model's default
         ev.body  # load now: errors here, not in the middle of a run
     except (ManifestError, ValueError) as exc:
         raise InputError(str(exc)) from None

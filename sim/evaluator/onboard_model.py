@@ -198,6 +198,11 @@ class OnboardModel:
       soft_start_speed_rad_s: the servo map's soft start speed (the start, module doc).
     """
 
+    # PopulationEvaluator's time_scale when none is given, and the command line's default: with
+    # the thesis's time constants (median tau 4.8 s) a 10 s trial never sees a step
+    # (docs/servo_evolution.md)
+    DEFAULT_TIME_SCALE = 0.1
+
     name = "onboard"
 
     def __init__(self, *, duration_s: float = DURATION_S, timestep_s: float = TIMESTEP_S,

@@ -22,7 +22,7 @@ from nervo.sim.evaluator.servo_eval import Randomization, ServoPopulationEvaluat
 # Defaults for servo bodies, from the quadruped runs of docs/servo_evolution.md: with the
 # thesis's time constants (median tau 4.8 s) a 10 s trial never sees a step, and without a
 # fall penalty the population lunges and falls.
-SERVO_TIME_SCALE = 0.1
+SERVO_TIME_SCALE = 0.1     # = onboard_model.OnboardModel.DEFAULT_TIME_SCALE (tests/sim/test_servo_eval.py)
 SERVO_FALL_PENALTY = 1.0
 # the physics step (sim/evaluator/servo_eval.py's TIMESTEP_S, a literal here so the parser does not
 # import the evaluator, which imports mujoco) and the firmware's goal rate limit (the servo map's);

@@ -86,6 +86,8 @@ class ThesisModel:
         every trial nominal.
     """
 
+    DEFAULT_TIME_SCALE = 1.0      # the thesis's time constants as decoded
+
     name = "thesis"
 
     def __init__(self, *, steps: int = THESIS_STEPS,

@@ -283,7 +283,7 @@ def test_a_refused_image_gets_nan_not_a_crash(ev, pop):
 
 def test_time_scale_scales_the_image_time_constants(pop):
     spec, genes, consts = pop
-    one = ServoPopulationEvaluator(BODY)
+    one = ServoPopulationEvaluator(BODY, time_scale=1.0)
     tenth = ServoPopulationEvaluator(BODY, time_scale=0.1)
     a, b = one.gait_image(spec, genes[0], consts), tenth.gait_image(spec, genes[0], consts)
     assert a.step_us == b.step_us == 10_000
@@ -306,6 +306,18 @@ def test_the_cli_defaults_are_the_evaluators_and_the_servo_maps():
     assert servo_options.SERVO_SOFT_START_RAD_S == servo_eval.SOFT_START_RAD_S == \
         servo_map.DEFAULT_SOFT_START_RAD_S
     assert servo_options.SERVO_TIMESTEP_MS * 1e-3 == servo_eval.TIMESTEP_S
+
+
+def test_the_time_scale_defaults_to_the_command_lines():
+    """One default time scale per sensor model, the library's and the command line's alike."""
+    from nervo.sim.evaluator import servo_options
+    from nervo.sim.evaluator.batch_eval import PopulationEvaluator
+    from nervo.sim.evaluator.onboard_model import OnboardModel
+
+    assert servo_options.SERVO_TIME_SCALE == OnboardModel.DEFAULT_TIME_SCALE == 0.1
+    assert PopulationEvaluator("quadruped_xl330").time_scale == servo_options.SERVO_TIME_SCALE
+    assert PopulationEvaluator("luxo2").time_scale == 1.0
+    assert PopulationEvaluator("quadruped_xl330", time_scale=0.5).time_scale == 0.5
 
 
 def test_the_terminal_set_of_an_image_is_read_from_its_terminal_count(tmp_path, capsys):
