@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 from nervo.host.errors import InputError
 from nervo.host.atomic import write_atomic
+from nervo.host.versions import versions
 from nervo.host.cli_args import int_range, seed_int
 from nervo.sim.evaluator import evaluate_cli
 from nervo.sim.evaluator.held_out import HELD_OUT_SEED, TRIALS
@@ -108,6 +109,7 @@ def evaluate_all(trials: int, seed: int, bodies=None, results_dir: Path = RESULT
                                       str(seed), "--terrain", t])
             out = evaluate_cli.evaluate_gait(args)
             out["gait"] = f"docs/results/{body}/best.gait"
+            out["versions"] = versions()    # a record replays bit for bit on this MuJoCo only
             write_atomic(record_path(body, t, results_dir), json.dumps(out) + "\n")
             if progress is not None:
                 progress(body, t, out)

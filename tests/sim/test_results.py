@@ -2,10 +2,15 @@
 code does: the first trials of every shipped gait's record are re-run bit for bit."""
 import argparse
 import json
+import re
+from pathlib import Path
 
 import pytest
 
+from nervo.host.versions import versions
 from nervo.sim.evaluator import evaluate_cli, results_cli
+
+LOCK = Path(__file__).resolve().parents[2] / "requirements.lock"
 
 BODIES = results_cli.shipped_bodies()
 
@@ -30,6 +35,14 @@ def _parse(argv):
 @pytest.mark.parametrize("body", BODIES)
 def test_a_record_is_what_evaluate_gives(body, terrain):
     rec = json.loads(results_cli.record_path(body, terrain).read_text())
+    # a record replays bit for bit on the MuJoCo that made it: the record's own (records of
+    # earlier releases say none: `make results` ran them on the locked one)
+    made_with = (rec.get("versions") or {}).get("mujoco") or \
+        re.search(r"^mujoco==(\S+)", LOCK.read_text(), re.M).group(1)
+    if versions()["mujoco"] != made_with:
+        pytest.skip(f"the record was made with MuJoCo {made_with}, this is MuJoCo "
+                    f"{versions()['mujoco']}: a new release moves every trajectory; the robustness "
+                    f"bar on it is checked with nervo results --evaluate (docs/results.md)")
     assert rec["trials"] == len(rec["distance_m"]) >= 20 and rec["terrain"] == terrain
     # trial k is drawn from (seed, k) alone: the first two of 20 are a 2-trial evaluation
     args = _parse(["evaluate", f"docs/results/{body}/best.gait", "--trials", "2", "--seed",
