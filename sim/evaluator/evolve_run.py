@@ -139,7 +139,7 @@ def write_best_of(out: Path, ev, spec, genes, consts, info: dict) -> None:
     if ev.sensor_model != "onboard":
         return
     doc = json.loads((out / "best.json").read_text())
-    doc["step_us"] = ev.control_period_us
+    doc["control_period_us"] = ev.control_period_us   # (step_us in records of earlier releases)
     doc["time_scale"] = ev.time_scale
     doc["cpg"]["tau_s"] = [float(v) for v in image.tau_s]       # what the image runs
     doc["cpg"]["T_s"] = [float(v) for v in image.T_s]
