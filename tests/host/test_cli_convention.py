@@ -441,6 +441,9 @@ def test_hostile_case(argv, code, text, hostile_dir, monkeypatch):
 def test_evaluate_servo_on_another_body_is_an_error_not_nan(monkeypatch):
     """The gait of one servo body run on another: the controller refuses it, and the distance
     is NaN; that is an error (exit 1), never `+nan m` with exit 0."""
+    # on a MuJoCo other than the gait's, evaluate also warns of that (a line of its own)
+    from nervo.sim.evaluator import evaluate_cli
+    monkeypatch.setattr(evaluate_cli, "mujoco_mismatch", lambda gait: None)
     code, out, err = run_main(["evaluate-servo", QUAD_GAIT, "--body", "biped_xl330",
                                "--trials", "1", "--duration", "0.2", "--no-randomize"])
     assert_clean_error(code, err, (1,), mentions="no distance")
