@@ -21,7 +21,8 @@ per-step cost from the smaller batches left after falls. --repeat R runs both R 
 and keeps the fastest of each: a burst of another job then spoils one round, not the figure. The
 timed runs do not time their parts (as in evolution); the breakdown comes from one more closed
 loop that does (`us_per_step`; its clocks add their own cost, its total is `total_timed`), and
-`tick_ns_per_op` is its tick's thread time per feed-program instruction. `--feed stack` runs the
+`tick_ns_per_op` is its tick's thread time per feed-program instruction (a servo body ticks
+once every board period of several physics steps). `--feed stack` runs the
 feed programs on the firmware's stack machine instead of the kernel's register form (docs/vm.md).
 
 Servo bodies (sim/evaluator/servo_eval.py) are served too, with their randomized trials: P
@@ -75,7 +76,7 @@ def _closed_loop_thesis(body_name, population, steps, threads, height, seed, no_
         prof: dict | None = {} if profiled else None
         ep = ev.run_images(images, profile=prof)
         return int(ep.steps.sum()), int(ep.fell.sum()), prof or {}
-    return run, ev.body, population, steps, ops
+    return run, ev.body, population, steps, ops, 1
 
 
 def _closed_loop_servo(body_name, population, steps, threads, height, seed, trials, kernel):
@@ -104,7 +105,7 @@ def _closed_loop_servo(body_name, population, steps, threads, height, seed, tria
         prof: dict | None = {} if profiled else None
         ep = ev.run_images(sims, params, trial_of, profile=prof)
         return int(ep.ticks.sum()) * nstep, int(ep.fell.sum()), prof or {}
-    return run, ev.body, len(sims), ticks * nstep, ops
+    return run, ev.body, len(sims), ticks * nstep, ops, nstep
 
 
 def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int = 2,
@@ -115,10 +116,10 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
 
     servo = is_servo_body(body_name)
     if servo:
-        run, body, nsim, nsteps, ops = _closed_loop_servo(body_name, population, steps, threads,
+        run, body, nsim, nsteps, ops, steps_per_tick = _closed_loop_servo(body_name, population, steps, threads,
                                                           height, seed, trials, kernel)
     else:
-        run, body, nsim, nsteps, ops = _closed_loop_thesis(body_name, population, steps,
+        run, body, nsim, nsteps, ops, steps_per_tick = _closed_loop_thesis(body_name, population, steps,
                                                            threads, height, seed, no_fall,
                                                            kernel)
 
@@ -187,6 +188,6 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
                         "total": round(eval_s * per, 3),
                         "rollout": round(1e6 / roll_rate, 3)},
         "feed_loop": episode_kernel.FEED_LOOP if kernel else "stack",
-        "tick_ns_per_op": round(prof.get("tick", 0.0) * per_prof * 1e3 * threads
+        "tick_ns_per_op": round(prof.get("tick", 0.0) * per_prof * 1e3 * threads * steps_per_tick
                                 / max(ops, 1e-9), 3),
     }
