@@ -7,8 +7,9 @@ trace), which only its Python loop serves.
 Python sets a run up once: the controllers from the gait images, the sensor indices, the firmware's
 constants, the trials' parameters; then the kernel runs the episodes in chunks of CHUNK_TICKS
 control ticks (one mjb_apply each: every thread of the batch runs whole stretches of its
-simulations' episodes, sensors -> terminals -> nv_ctrl_tick -> actuators -> mj_step -> stops and
-fitness terms, without coming back to Python) and writes the results into numpy arrays.
+simulations' episodes, sensors -> terminals -> feeds (in register form, FEED_LOOP) ->
+nv_ctrl_tick_feed -> actuators -> mj_step -> stops and fitness terms, without coming back to
+Python) and writes the results into numpy arrays.
 
 The Python loop stays as the reference: the kernel does its operations in its order, and
 tests/sim/test_episode_kernel.py checks every distance, fall, step count and energy bit for bit

@@ -115,4 +115,7 @@ def test_an_earlier_releases_run_json_is_read():
     assert rs.sensor_model == "onboard" and rs.body == "biped_xl330" and rs.imu
     assert (rs.control_period_us, rs.time_scale) == (10_000, 0.1)
     assert read_run_settings(RESULTS / "biped_xl330" / "best.gait") == rs   # beside a gait
-    assert read_run_settings(RESULTS / "luxo2") is None
+    assert read_run_settings(RESULTS / "frog") is None            # a run of before run.json
+    # and the shipped luxo2 run's, of this release: a thesis run's settings
+    luxo2 = read_run_settings(RESULTS / "luxo2")
+    assert (luxo2.sensor_model, luxo2.control_period_us, luxo2.aggregate) == ("thesis", 1000, "worst")
