@@ -1,4 +1,4 @@
-"""Evaluate a whole population in MuJoCo through the C core, for every body (item 4).
+"""Evaluate a whole population in MuJoCo through the C core, for every body.
 
 One compiled model, one mujoco.batch.Batch of (trials x individuals) simulations, one
 nervo._nvcore.CtrlBatch of the individuals' gait images. Every control tick:
