@@ -79,13 +79,19 @@ def _closed_loop_thesis(body_name, population, steps, threads, height, seed, no_
     return run, ev.body, population, steps, ops, 1
 
 
-def _closed_loop_servo(body_name, population, steps, threads, height, seed, trials, kernel):
+def servo_evaluator(body_name, steps: int, threads: int, kernel: bool = True):
+    """(evaluator, physics steps per tick, ticks) of a servo body whose trials last `steps`
+    physics steps, rounded down to whole control ticks (at least one)."""
     probe = ServoPopulationEvaluator(body_name)
     nstep = int(probe._setup()["nstep"])
-    period_s = probe.control_period_us * 1e-6
     ticks = max(1, steps // nstep)
-    ev = ServoPopulationEvaluator(body_name, duration_s=ticks * period_s, nthread=threads,
-                                  time_scale=0.1, kernel=kernel)
+    ev = ServoPopulationEvaluator(body_name, duration_s=ticks * probe.control_period_us * 1e-6,
+                                  nthread=threads, kernel=kernel)
+    return ev, nstep, ticks
+
+
+def _closed_loop_servo(body_name, population, steps, threads, height, seed, trials, kernel):
+    ev, nstep, ticks = servo_evaluator(body_name, steps, threads, kernel)
     spec = genome.spec_for_body(ev.manifest, height)
     rng = np.random.Generator(np.random.PCG64(seed))
     consts = genome.random_constants(rng)

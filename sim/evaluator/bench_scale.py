@@ -25,16 +25,12 @@ from nervo.host.cognitive.executors import RayExecutor, SerialExecutor
 
 
 def _evaluator(body: str, steps: int, nthread: int, trials: int):
+    from nervo.host.bodies.manifest import is_servo_body
     from nervo.sim.evaluator.batch_eval import PopulationEvaluator
-    from nervo.sim.evaluator.servo_eval import ServoPopulationEvaluator, is_servo_body
+    from nervo.sim.evaluator.bench_eval import servo_evaluator
 
     if is_servo_body(body):
-        probe = ServoPopulationEvaluator(body)
-        period_s = probe.control_period_us * 1e-6
-        nstep = int(probe._setup()["nstep"])
-        ticks = max(1, steps // nstep)
-        ev = ServoPopulationEvaluator(body, duration_s=ticks * period_s, nthread=nthread,
-                                      time_scale=0.1)
+        ev, nstep, ticks = servo_evaluator(body, steps, nthread)
         return ev, ticks * nstep, trials
     return PopulationEvaluator(body, steps=steps, nthread=nthread), steps, 1
 

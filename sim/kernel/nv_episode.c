@@ -206,9 +206,9 @@ static void thesis_start(const nv_ep_cfg_t *c, nv_ep_sim_t *sim, int s, const mj
 static void ctrl_tick(nv_ep_sim_t *sim, const q16_t *tq, q16_t *target)
 {
     if (sim->rf.val != NULL) {
-        q16_t feed[NV_MAX_NEURONS];
-        nv_regform_feed(&sim->rf, tq, feed);
-        nv_ctrl_tick_feed(&sim->ctrl, feed, target);
+        /* straight into the controller's own feed array: nv_ctrl_tick_feed then copies nothing */
+        nv_regform_feed(&sim->rf, tq, sim->ctrl.feed);
+        nv_ctrl_tick_feed(&sim->ctrl, sim->ctrl.feed, target);
     } else {
         nv_ctrl_tick(&sim->ctrl, tq, target);
     }
