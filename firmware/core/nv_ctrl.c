@@ -56,6 +56,15 @@ void nv_ctrl_reset(nv_ctrl_t *c)
     memset(c->feed, 0, sizeof c->feed);
 }
 
+/* one CPG step on c->feed, then each joint's target from its extensor/flexor pair */
+static void step_and_map(nv_ctrl_t *c, q16_t *targets_rad)
+{
+    nv_cpg_step(&c->cpg, c->feed);
+    if (targets_rad == NULL) return;
+    for (uint8_t j = 0; j < c->n_joints; j++)
+        targets_rad[j] = nv_joint_target_rad(&c->joint[j], nv_ctrl_unit_output(c, j));
+}
+
 void nv_ctrl_tick(nv_ctrl_t *c, const q16_t *terminals, q16_t *targets_rad)
 {
     const uint8_t n = c->cpg.n;
@@ -64,20 +73,14 @@ void nv_ctrl_tick(nv_ctrl_t *c, const q16_t *terminals, q16_t *targets_rad)
         const nv_program_t *p = &c->program[i];
         c->feed[i] = p->code != NULL ? nv_vm_run(p->code, p->len, terminals, c->consts) : 0;
     }
-    nv_cpg_step(&c->cpg, c->feed);
-    if (targets_rad == NULL) return;
-    for (uint8_t j = 0; j < c->n_joints; j++)
-        targets_rad[j] = nv_joint_target_rad(&c->joint[j], nv_ctrl_unit_output(c, j));
+    step_and_map(c, targets_rad);
 }
 
 void nv_ctrl_tick_feed(nv_ctrl_t *c, const q16_t *feed, q16_t *targets_rad)
 {
     const uint8_t n = c->cpg.n;
     if (feed != c->feed) memcpy(c->feed, feed, sizeof(q16_t) * n);
-    nv_cpg_step(&c->cpg, c->feed);
-    if (targets_rad == NULL) return;
-    for (uint8_t j = 0; j < c->n_joints; j++)
-        targets_rad[j] = nv_joint_target_rad(&c->joint[j], nv_ctrl_unit_output(c, j));
+    step_and_map(c, targets_rad);
 }
 
 q16_t nv_ctrl_unit_output(const nv_ctrl_t *c, uint8_t joint)
