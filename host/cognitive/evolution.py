@@ -50,6 +50,8 @@ from nervo.host.atomic import write_atomic
 
 CHECKPOINT = "checkpoint.npz"
 LOG = "log.jsonl"
+# genes redrawn, on average, in each individual of a first generation grown from a gait
+START_MUTATIONS = 2.0
 CHECKPOINT_VERSION = 1
 # Test hook: seconds to pause in the middle of writing a checkpoint's temporary file, so a test
 # can SIGKILL the process inside a write. 0 in normal use.
@@ -308,9 +310,27 @@ def _append_log(out_dir: Path, entry: dict) -> None:
 
 
 # --- the run --------------------------------------------------------------------------------
+def start_population(spec: GenomeSpec, size: int, start_genes: np.ndarray,
+                     rng: np.random.Generator) -> np.ndarray:
+    """A first generation grown from given chromosomes (nervo evolve --from GAIT): they come
+    first, unchanged; every other individual is one of them (in turn) with on average
+    START_MUTATIONS genes redrawn (ops.mut_redraw)."""
+    start = np.atleast_2d(np.asarray(start_genes, dtype=np.float64))
+    if start.shape[1] != spec.total_genes:
+        raise ValueError(f"start chromosomes have {start.shape[1]} genes, the spec "
+                         f"{spec.total_genes}")
+    for g in start:
+        gn.check_genes(spec, g)
+    k = min(len(start), size)
+    rest = start[np.arange(size - k) % len(start)]
+    mutants, _ = ops.mut_redraw(spec, rest, min(1.0, START_MUTATIONS / spec.total_genes), rng)
+    return np.concatenate([start[:k], mutants])
+
+
 def run_evolution(evaluator: Any, spec: GenomeSpec, preset: Preset, *, generations: int,
                   seed: int, out_dir=None, resume: bool = False, executor=None,
-                  on_generation: Callable[[dict], Any] | None = None) -> RunResult:
+                  on_generation: Callable[[dict], Any] | None = None,
+                  start: tuple[np.ndarray, np.ndarray] | None = None) -> RunResult:
     """Evolve for `generations` generations (in all, counting any resumed ones).
 
     Args:
@@ -325,6 +345,8 @@ def run_evolution(evaluator: Any, spec: GenomeSpec, preset: Preset, *, generatio
         resume: continue the run in out_dir (which must have the same spec, preset and seed).
         executor: nervo.host.cognitive.executors.*; default runs in this process.
         on_generation: called with each generation's log entry (progress bars, plots).
+        start: (chromosomes (k, genes), the run's 4 constants): a new run's first generation
+            grows from them (start_population) instead of being random. Ignored on resume.
     Returns:
         RunResult: last population and fitness, best individual ever, history.
     """
@@ -366,7 +388,11 @@ def run_evolution(evaluator: Any, spec: GenomeSpec, preset: Preset, *, generatio
             if state is None:
                 rng = np.random.Generator(np.random.PCG64(seed))
                 consts = gn.random_constants(rng)
-                population = gn.random_population(spec, preset.population, rng)
+                if start is None:
+                    population = gn.random_population(spec, preset.population, rng)
+                else:
+                    consts = np.asarray(start[1], dtype=np.float64).copy()
+                    population = start_population(spec, preset.population, start[0], rng)
                 gen, best_genes, best_f, best_gen, evals, history = 0, None, -np.inf, -1, 0, []
             else:
                 rng, consts = state.rng, state.consts

@@ -43,6 +43,7 @@ built lazily, in whichever process evaluates (nervo.host.cognitive.executors).
 """
 from __future__ import annotations
 
+import copy
 import time
 
 import numpy as np
@@ -59,13 +60,29 @@ from nervo.sim.evaluator.thesis_model import THESIS_STEPS, Perturbation, ThesisM
 MODELS = {"thesis": ThesisModel, "onboard": OnboardModel}
 
 
+def parse_terrains(terrain: str) -> tuple[str, ...]:
+    """"flat" -> ("flat",); "flat,ramp" -> ("flat", "ramp"); ValueError naming the choices."""
+    from nervo.sim.world.terrain import TERRAINS
+
+    names = tuple(t.strip() for t in str(terrain).split(","))
+    bad = [t for t in names if t not in TERRAINS]
+    if bad or not names:
+        raise ValueError(f"unknown terrain {','.join(bad) or terrain!r}: choose from "
+                         f"{', '.join(TERRAINS)}, or several joined by commas (flat,ramp)")
+    if len(set(names)) != len(names):
+        raise ValueError(f"terrain {terrain!r} names one terrain twice")
+    return names
+
+
 class PopulationEvaluator:
     """`evaluate(batch) -> fitness` for nervo.host.cognitive.evolution, on one body and terrain.
 
     Args:
       body: a body name (bodies/<name>, "name:variant") or manifest path; its manifest's sensor
         model chooses the model (self.model: a ThesisModel or an OnboardModel).
-      terrain: "flat", "ramp" or "rough" (sim/world/terrain.py defaults).
+      terrain: "flat", "ramp" or "rough" (sim/world/terrain.py defaults), or several joined by
+        commas ("flat,ramp"): evaluate_images then runs every trial on each of them, so the
+        aggregate (the worst, the mean) is over all; the first is the model's (self.terrains).
       nthread: threads of the Batch and of CtrlBatch.tick (set explicitly: docs/field_notes.md).
       energy_weight: weight of the optional energy term (0: fitness = distance).
       trials: None uses batch.trials (the preset's); an int overrides it.
@@ -103,6 +120,9 @@ class PopulationEvaluator:
             raise ValueError(f"time_scale must be in (0, 1000], got {time_scale}")
         self.body_name = str(body)
         self.terrain = terrain
+        # a Terrain (sim/world/terrain.py, e.g. replay's --slope-deg) is one terrain as given
+        self.terrains = parse_terrains(terrain) if isinstance(terrain, str) else (terrain,)
+        self._others = None       # the evaluators of the other terrains (on_terrain)
         self.nthread = int(nthread)
         self.energy_weight = float(energy_weight)
         self.trials = trials
@@ -133,7 +153,22 @@ class PopulationEvaluator:
     def __getstate__(self):
         state = dict(self.__dict__)
         state["_lazy"] = None
+        state["_others"] = None
         return state
+
+    def on_terrain(self, terrain: str) -> "PopulationEvaluator":
+        """This evaluator on one of its other terrains: a copy with the same options and model
+        (a model keeps no loaded state: that is in _lazy), its own body and batches."""
+        if terrain == self.terrains[0]:
+            return self
+        if self._others is None:
+            self._others = {}
+        if terrain not in self._others:
+            other = copy.copy(self)
+            other.__dict__.update(terrain=terrain, terrains=(terrain,), _lazy=None,
+                                  _others=None)
+            self._others[terrain] = other
+        return self._others[terrain]
 
     def _setup(self):
         if self._lazy is None:
@@ -359,7 +394,15 @@ class PopulationEvaluator:
         return np.where(np.isfinite(f), f, np.nan)
 
     def evaluate_images(self, images: list[bytes], trial_seed: int, trials: int):
-        """Per-trial results of images: (fitness, distance_m, fell), each (trials, len)."""
+        """Per-trial results of images: (fitness, distance_m, fell), each (trials, len); with
+        several terrains (trials x terrains, len), the same trials on each terrain in turn."""
+        if len(self.terrains) > 1:
+            parts = [self.on_terrain(t)._evaluate_one_terrain(images, trial_seed, trials)
+                     for t in self.terrains]
+            return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))
+        return self._evaluate_one_terrain(images, trial_seed, trials)
+
+    def _evaluate_one_terrain(self, images: list[bytes], trial_seed: int, trials: int):
         k = len(images)
         drawn = self.draw_trials(trial_seed, trials)
         sims = [img for _ in range(trials) for img in images]   # sim = trial * k + individual

@@ -122,12 +122,12 @@ def bench(body_name: str, population: int = 100, steps: int = 2000, threads: int
 
     servo = is_servo_body(body_name)
     if servo:
-        run, body, nsim, nsteps, ops, steps_per_tick = _closed_loop_servo(body_name, population, steps, threads,
-                                                          height, seed, trials, kernel)
+        loop = _closed_loop_servo(body_name, population, steps, threads, height, seed, trials,
+                                  kernel)
     else:
-        run, body, nsim, nsteps, ops, steps_per_tick = _closed_loop_thesis(body_name, population, steps,
-                                                           threads, height, seed, no_fall,
-                                                           kernel)
+        loop = _closed_loop_thesis(body_name, population, steps, threads, height, seed, no_fall,
+                                   kernel)
+    run, body, nsim, nsteps, ops, steps_per_tick = loop
 
     def closed_loop(profiled: bool = False):
         t, c = time.perf_counter(), _cpu_s()

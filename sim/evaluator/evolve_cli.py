@@ -38,7 +38,7 @@ from pathlib import Path
 
 from nervo.sim.evaluator.evolve_run import (FITNESS_PNG_EVERY, QUICK, GaitWatch, add_selection_arguments,
                                    choose_best, held_out_brief, note_older_name, plot_fitness,
-                                   write_best_of)
+                                   start_from_gait, write_best_of)
 from nervo.host.errors import InputError, UsageError
 from nervo.sim.evaluator.episode import AGGREGATES
 from nervo.sim.evaluator import servo_options as sec
@@ -57,6 +57,17 @@ def add_parser(subparsers) -> None:
         _add_parser(subparsers, name)
 
 
+def _terrain_arg(text: str) -> str:
+    import argparse
+
+    from nervo.sim.evaluator.batch_eval import parse_terrains
+
+    try:
+        return ",".join(parse_terrains(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _add_parser(subparsers, name: str) -> None:
     older = name != "evolve"
     p = subparsers.add_parser(
@@ -69,7 +80,10 @@ def _add_parser(subparsers, name: str) -> None:
                     "fitness.png, run.json. See docs/evolve.md."
                     + (f" `nervo {name}` is the older name of `nervo evolve`." if older else ""))
     p.add_argument("body", help="body name (bodies/NAME, NAME:VARIANT) or manifest path")
-    p.add_argument("--terrain", default="flat", choices=("flat", "ramp", "rough"))
+    p.add_argument("--terrain", default="flat", type=_terrain_arg, metavar="TERRAIN",
+                   help="flat (default), ramp or rough, or several joined by commas "
+                        "(flat,ramp): each individual runs its trials on every one, and "
+                        "--aggregate is over them all")
     p.add_argument("--steps", type=int_range(1, MAX_STEPS), default=None,
                    help="control ticks per evaluation (default 10000 of 1 ms for the thesis "
                         "bodies, the thesis's 10 s; a servo body takes steps of 1 ms as its "
@@ -104,6 +118,10 @@ def _add_parser(subparsers, name: str) -> None:
                         "the convention that every reporting command takes --json)")
     sec.add_randomization_arguments(p, shared=False)
     add_evolution_arguments(p)
+    p.add_argument("--from", dest="from_gait", metavar="GAIT",
+                   help="start from a gait image (e.g. a shipped best.gait): its chromosome, "
+                        "found again from the image, and mutants of it are the first "
+                        "generation, with its constants (docs/evolve.md)")
     # one process, the Batch's threads do the parallel work (docs/field_notes.md: 2 threads here);
     # --workers K sets those threads (serial) or the worker processes (--executor local).
     # The servo options' defaults are the servo bodies' (filled in by _servo_defaults): None
@@ -269,6 +287,18 @@ def cmd_evolve(args) -> int:
             raise InputError(f"--height must be in 2..12, got {height}")
         preset = preset.with_(height=height)
     spec = genome.spec_for_body(manifest, preset.height)
+    start = None
+    if args.from_gait:
+        start, from_record = start_from_gait(args.from_gait, evaluator, spec)
+        if args.resume and (out / evolution.CHECKPOINT).exists():
+            # the same command again with --resume: the run must have grown from this gait
+            rs = read_run_settings(out)
+            began = (rs.options or {}).get("from") if rs is not None else None
+            if not began or began.get("sha256") != from_record["sha256"]:
+                raise UsageError(f"--from {args.from_gait}: the run in {out} did not start "
+                                 f"from this gait"
+                                 + (f" (it started from {began['gait']})" if began else "")
+                                 + ": drop --from to continue it")
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     if serial:
@@ -285,6 +315,8 @@ def cmd_evolve(args) -> int:
                "population": preset.population, "height": preset.height, "trials": preset.trials,
                "aggregate": args.aggregate, "steps": evaluator.ticks, "seed": args.seed,
                "energy_weight": args.energy_weight, "fall_penalty": args.fall_penalty}
+    if start is not None:
+        options["from"] = from_record
     if servo:
         options.update({"duration_s": args.duration,
                         "randomization": evaluator.randomization.to_dict()
@@ -323,7 +355,8 @@ def cmd_evolve(args) -> int:
     try:
         result = evolution.run_evolution(evaluator, spec, preset, generations=args.generations,
                                          seed=args.seed, out_dir=out, resume=bool(args.resume),
-                                         executor=executor, on_generation=on_generation)
+                                         executor=executor, on_generation=on_generation,
+                                         start=start)
     finally:
         if bar is not None:
             bar.close()
@@ -355,6 +388,9 @@ def write_run_settings(out: Path, ev, args, preset, options: dict, *, resume: bo
         try:
             old = read_run_settings(out)
             kept = old.versions if old is not None else None
+            began = (old.options or {}).get("from") if old is not None else None
+            if began and "from" not in options:     # the gait it grew from stays on record
+                options = {**options, "from": began}
         except ValueError:
             kept = None
     rs = ev.run_settings(generations=args.generations, options=options, trials=preset.trials,

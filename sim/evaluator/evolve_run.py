@@ -264,3 +264,40 @@ def choose_best(args, ev, spec, result, watch):
         # the best ever fell (else it would be the best upright): ship the best upright one
         genes, which = watch.best_upright[1], "best upright (the best ever fell)"
     return genes, which, None
+
+
+def start_from_gait(path, ev, spec) -> tuple[tuple[np.ndarray, np.ndarray], dict]:
+    """`nervo evolve --from GAIT`: ((chromosomes (1, genes), the run's constants), the record
+    for run.json) of a gait image, found again from its bytes
+    (host/cognitive/genome_from_image.py) for this run's body, terminal set, control period
+    and time scale. InputError says what does not fit and what to change."""
+    import hashlib
+
+    from nervo.host.cognitive.genome_from_image import NotAGenome, genome_of_image
+    from nervo.host.errors import InputError
+
+    image = gait_build.load_gait(path)
+    man = ev.manifest
+    if image.body_name != man.name:
+        raise InputError(f"--from {path}: the gait is for body {image.body_name!r}, this run's "
+                         f"is {man.name!r}")
+    if int(image.step_us) != int(ev.control_period_us):
+        raise InputError(f"--from {path}: the gait steps every {image.step_us} us, this run "
+                         f"every {ev.control_period_us} us")
+    if image.n_terminals != spec.n_sensor_terminals:
+        hint = " (give the gait's terminal set: --imu, --loads)" if ev.model.name == "onboard" \
+            else ""
+        raise InputError(f"--from {path}: the gait reads {image.n_terminals} terminals, this "
+                         f"run's genome {spec.n_sensor_terminals}{hint}")
+    try:
+        genes, consts, exact = genome_of_image(spec, image, man, time_scale=ev.time_scale,
+                                               step_us=int(ev.control_period_us))
+    except NotAGenome as exc:
+        raise InputError(f"--from {path}: no chromosome of this run's genome (tree height "
+                         f"{spec.height}, time scale {ev.time_scale:g}) builds the gait: "
+                         f"{exc}") from None
+    data = Path(path).read_bytes()
+    record = {"gait": str(path), "sha256": hashlib.sha256(data).hexdigest(),
+              "byte_for_byte": bool(exact)}
+    return (genes[None, :], consts), record
+

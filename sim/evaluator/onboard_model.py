@@ -228,7 +228,7 @@ class OnboardModel:
         from nervo.sim.world.body import load_body
         from nervo.sim.world.fall import FallRule
 
-        full = load_body(ev.body_name, ev.terrain, timestep_s=self.timestep_s,
+        full = load_body(ev.body_name, ev.terrains[0], timestep_s=self.timestep_s,
                          **ev.terrain_options)
         man = full.manifest
         # the evolved set: the genome and the gait image read exactly these terminals

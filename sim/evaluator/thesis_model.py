@@ -103,7 +103,7 @@ class ThesisModel:
         from nervo.sim.world.fall import FallRule
         from nervo.sim.world.terminals import ThesisTerminals
 
-        body = load_body(ev.body_name, ev.terrain, **ev.terrain_options)
+        body = load_body(ev.body_name, ev.terrains[0], **ev.terrain_options)
         return {"body": body, "terminals": ThesisTerminals(body), "fall": FallRule(body),
                 "control_period_us": int(round(body.model.opt.timestep * 1e6)), "nstep": 1}
 

@@ -3,6 +3,7 @@ replays to its fitness."""
 import json
 
 import numpy as np
+import pytest
 
 from nervo.host.cognitive import evolution, genome
 from nervo.host.gait import gait_image
@@ -100,3 +101,59 @@ def test_trials_and_aggregate_are_the_runs_options(tmp_path, capsys):
     per_trial, _, _ = ev.evaluate_images(
         [ev.image_for(spec, g, state["consts"]) for g in state["population"]], trial_seed, 2)
     assert log[0]["best"] == float(per_trial.min(axis=0).max())
+
+
+def test_a_run_grown_from_a_gait(tmp_path, capsys):
+    """--from GAIT: the first generation is the gait's chromosome (it builds the gait's bytes)
+    and mutants of it, with the gait's constants; its fitness is the gait's own under the
+    run's trials; run.json records the gait and its hash. Wrong pairings are refused."""
+    import hashlib
+
+    from nervo.sim.evaluator.batch_eval import PopulationEvaluator
+
+    gait = tmp_path / "seed.gait"
+    first = tmp_path / "first"
+    assert main(["evolve", "luxo2", "--height", "3", "--population", "6", "--generations", "1",
+                 "--steps", "200", "--select-trials", "0", "--out", str(first),
+                 "--no-progress"]) == 0
+    gait.write_bytes((first / "best.gait").read_bytes())
+    out = tmp_path / "grown"
+    assert main(["evolve", "luxo2", "--height", "3", "--population", "8", "--generations", "1",
+                 "--steps", "200", "--select-trials", "0", "--from", str(gait), "--seed", "5",
+                 "--out", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    state = np.load(out / "checkpoint.npz", allow_pickle=False)
+    spec = genome.spec_for_body(load_manifest("luxo2"), 3)
+    ev = PopulationEvaluator("luxo2", steps=200)
+    pop = state["population"]
+    assert ev.image_for(spec, pop[0], state["consts"]) == gait.read_bytes()
+    assert (pop[1:] != pop[0]).any(axis=1).mean() > 0.5            # mutants, mostly changed
+    trial_seed = int(np.random.SeedSequence([5, 0]).generate_state(1)[0])
+    f, _, _ = ev.evaluate_images([gait.read_bytes()], trial_seed, 3)
+    assert float(state["fitness"][0]) == pytest.approx(float(f.mean()), abs=1e-12)
+    rec = json.loads((out / "run.json").read_text())["options"]["from"]
+    assert rec["sha256"] == hashlib.sha256(gait.read_bytes()).hexdigest()
+    # a gait of another body, --from with --resume, a gait of another tree height
+    other = tmp_path / "other"
+    assert main(["evolve", "luxo", "--height", "3", "--from", str(gait), "--out", str(other),
+                 "--no-progress"]) == 1
+    assert "for body 'luxo2'" in capsys.readouterr().err
+    # the same command with --resume continues the run; another gait's is refused
+    assert main(["evolve", "luxo2", "--height", "3", "--population", "8", "--generations", "2",
+                 "--steps", "200", "--select-trials", "0", "--from", str(gait), "--seed", "5",
+                 "--resume", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert [e["generation"] for e in evolution.read_log(out / "log.jsonl")[1]] == [0, 1]
+    assert main(["evolve", "luxo2", "--height", "3", "--population", "8", "--generations", "3",
+                 "--steps", "200", "--from", str(first / "best.gait"), "--seed", "5",
+                 "--resume", str(first), "--no-progress"]) == 2
+    assert "did not start from this gait" in capsys.readouterr().err
+    # a resume without --from keeps the record of the gait the run grew from
+    assert main(["evolve", "luxo2", "--height", "3", "--population", "8", "--generations", "2",
+                 "--steps", "200", "--select-trials", "0", "--seed", "5", "--resume", str(out),
+                 "--no-progress"]) == 0
+    capsys.readouterr()
+    assert json.loads((out / "run.json").read_text())["options"]["from"] == rec
+    assert main(["evolve", "luxo2", "--height", "2", "--from", str(gait), "--out",
+                 str(tmp_path / "h2"), "--no-progress"]) == 1
+    assert "tree height 2" in capsys.readouterr().err

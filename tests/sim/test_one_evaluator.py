@@ -119,3 +119,37 @@ def test_an_earlier_releases_run_json_is_read():
     # and the shipped luxo2 run's, of this release: a thesis run's settings
     luxo2 = read_run_settings(RESULTS / "luxo2")
     assert (luxo2.sensor_model, luxo2.control_period_us, luxo2.aggregate) == ("thesis", 1000, "worst")
+
+
+def test_several_terrains_run_every_trial_on_each():
+    """terrain "flat,ramp": evaluate_images is the flat evaluator's trials, then the ramp's
+    (the same trials), and the aggregate of a batch is over all of them; run.json keeps the
+    list and the run reads back onto both terrains."""
+    from nervo.host.cognitive.evolution import Batch
+    from nervo.sim.evaluator.episode import aggregate_trials
+
+    both = PopulationEvaluator(QUAD, "flat,ramp", duration_s=1.5, nthread=1, aggregate="worst")
+    assert both.terrains == ("flat", "ramp")
+    flat = PopulationEvaluator(QUAD, "flat", duration_s=1.5, nthread=1)
+    ramp = PopulationEvaluator(QUAD, "ramp", duration_s=1.5, nthread=1)
+    images = _images(flat, 4, seed=8)
+    got = both.evaluate_images(images, 9, 2)
+    for x, a, b in zip(got, flat.evaluate_images(images, 9, 2), ramp.evaluate_images(images, 9, 2)):
+        assert x.shape == (4, 4)
+        assert np.array_equal(x, np.concatenate([a, b]), equal_nan=True)
+    assert not np.array_equal(got[1][:2], got[1][2:])          # the ramp changes the walk
+    spec = gn.spec_for_body(flat.manifest, 4)
+    rng = np.random.default_rng(8)
+    consts = gn.random_constants(rng)
+    pop = gn.random_population(spec, 4, rng)
+    batch = Batch(pop, np.arange(4), spec, consts, 2, 0, 9)
+    f, d, fell = both.evaluate_images(both.images_for(batch), 9, 2)
+    assert np.array_equal(both.evaluate(batch), aggregate_trials(f, d, fell, "worst")[0],
+                          equal_nan=True)
+    rs = both.run_settings(generations=1)
+    again = PopulationEvaluator.from_run_settings(rs, nthread=1)
+    assert again.terrains == ("flat", "ramp")
+    with pytest.raises(ValueError, match="choose from"):
+        PopulationEvaluator(QUAD, "flat,mud")
+    with pytest.raises(ValueError, match="twice"):
+        PopulationEvaluator(QUAD, "ramp,ramp")
