@@ -121,3 +121,23 @@ def test_the_firmware_walks_the_evaluators_randomized_trials():
     for e, f in zip(r["evaluator_m"], r["firmware_m"]):
         assert abs(f - e) <= 0.05 * abs(e), r
         assert r["evaluator_min_m"] - margin <= f <= r["evaluator_max_m"] + margin, r
+
+
+BIPED_GAIT = ROOT / "docs" / "results" / "biped_xl330" / "best.gait"
+
+
+def test_the_firmware_walks_the_biped_gaits_randomized_trials():
+    """The shipped biped gait (IMU terminals) through the posix firmware under 16 of the
+    evaluator's randomized trials of 10 s, each matched, compared as distributions. Measured
+    on 2026-12-22: the firmware's median 4.5 % under the evaluator's (0.575 against 0.602 m;
+    32 trials: 4.9 %, their means 2.5 %), single trials up to 17 % apart (32 trials: 27 %),
+    and the firmware's trials are not the same from one run to the next (the shortest of 16
+    was 0.45 m in one run, 0.39 m in another), so no single trial is bounded here. The
+    firmware reads its servos and the IMU about a millisecond into each tick and its goals
+    land later (sim/robot/matched_trial.py); a biped that balances on its IMU feels that more
+    than the quadruped does. The bounds: no evaluator trial falls, the medians within 10 %,
+    and the firmware's median at least two body lengths. docs/results.md has the figures."""
+    r = compare_matched_trials("biped_xl330", BIPED_GAIT.read_bytes(), trials=16, seconds=10.0)
+    assert not any(r["evaluator_fell"]), r
+    assert abs(r["median_gap_pct"]) <= 10.0, r
+    assert r["firmware_median_m"] >= 2 * 0.1885, r

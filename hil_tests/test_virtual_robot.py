@@ -574,9 +574,8 @@ BIPED_IMU_GAIT = Path(__file__).resolve().parent.parent / "docs" / "results" / "
 def test_the_shipped_imu_biped_gait_walks_through_the_firmware(firmware, capsys):
     """The biped gait evolved with the IMU (docs/results/biped_xl330) on the posix firmware,
     its IMU served over the lockstep clock: it runs 10 s without a stop, reading the IMU every
-    tick. How far it walks is not asserted: this gait is not robust (docs/results.md's held-out
-    table: 7 of 20 ramp trials fall), and one nominal run of a gait that leans on its IMU lands
-    anywhere in, or outside, its randomized spread. The distance statistics through the
+    tick. How far it walks is not asserted here: one nominal run of a gait that balances on
+    its IMU lands anywhere in its randomized spread. The distance statistics through the
     firmware are the matched trials' (hil_tests/test_matched_trials.py)."""
     assert main(["virtual-robot", "biped_xl330", "--gait", str(BIPED_IMU_GAIT), "--seconds",
                  "10", "--speed", "0", "--firmware-binary", str(firmware), "--json"]) == 0
