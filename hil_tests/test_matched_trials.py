@@ -128,16 +128,29 @@ BIPED_GAIT = ROOT / "docs" / "results" / "biped_xl330" / "best.gait"
 
 def test_the_firmware_walks_the_biped_gaits_randomized_trials():
     """The shipped biped gait (IMU terminals) through the posix firmware under 16 of the
-    evaluator's randomized trials of 10 s, each matched, compared as distributions. Measured
-    on 2026-12-22: the firmware's median 4.5 % under the evaluator's (0.575 against 0.602 m;
-    32 trials: 4.9 %, their means 2.5 %), single trials up to 17 % apart (32 trials: 27 %),
-    and the firmware's trials are not the same from one run to the next (the shortest of 16
-    was 0.45 m in one run, 0.39 m in another), so no single trial is bounded here. The
-    firmware reads its servos and the IMU about a millisecond into each tick and its goals
-    land later (sim/robot/matched_trial.py); a biped that balances on its IMU feels that more
-    than the quadruped does. The bounds: no evaluator trial falls, the medians within 10 %,
-    and the firmware's median at least two body lengths. docs/results.md has the figures."""
+    evaluator's randomized trials of 10 s, each matched, compared as distributions: no
+    evaluator trial falls, the firmware's median within 5 % of the evaluator's and at least
+    two body lengths. Measured on 2026-12-22 (these trials are the same from run to run: the
+    firmware's ticks fall on its period's grid, test_a_matched_trial_runs_the_same_twice):
+    the held-out seed's 16 trials -1.0 % on the median (0.596 against 0.602 m), seeds 1 and
+    2 +2.3 % and +2.8 %. Single trials are not bounded: they lie 17 % and 20 % apart at
+    most, because the firmware reads its servos and the IMU about a millisecond into each tick
+    and its goals land later (sim/robot/matched_trial.py), and a biped that balances on its
+    IMU carries such a difference on. docs/results.md has the figures."""
     r = compare_matched_trials("biped_xl330", BIPED_GAIT.read_bytes(), trials=16, seconds=10.0)
     assert not any(r["evaluator_fell"]), r
-    assert abs(r["median_gap_pct"]) <= 10.0, r
+    assert abs(r["median_gap_pct"]) <= 5.0, r
     assert r["firmware_median_m"] >= 2 * 0.1885, r
+
+
+def test_a_matched_trial_runs_the_same_twice():
+    """Two runs of the same matched trials through the firmware walk the same distances to
+    the last digit: the host's upload and START arrive at wall-clock moments, but the
+    firmware's ticks keep one phase against the physics steps (firmware/app/nv_app_loop.c
+    first_tick_us), so nothing of the wall clock reaches the walk. (With the first tick where
+    START landed, three runs of these 4 trials of 3 s all differed, by up to 0.04 m.)"""
+    gait = BIPED_GAIT.read_bytes()
+    runs = [compare_matched_trials("biped_xl330", gait, trials=4, seconds=3.0)["firmware_m"]
+            for _ in range(2)]
+    assert runs[0] == runs[1]
+    assert len(set(runs[0])) == 4             # four trials, four conditions

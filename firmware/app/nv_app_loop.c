@@ -83,6 +83,17 @@ static void write_goals(nv_app_t *a)
 
 /* ---- start ---- */
 
+/* The first tick of a START: the next multiple of the control period on the board's clock
+ * (now, if it is one). Every tick then falls on that grid, whenever the host's START arrived,
+ * so a run's ticks keep one phase against anything else on the same clock: under the lockstep
+ * clock (docs/hil_clock.md) the simulator's physics steps, which is what makes two runs of the
+ * virtual robot the same. It delays the first tick by less than one period. */
+static uint32_t first_tick_us(uint32_t now_us, uint32_t period_us)
+{
+    uint32_t into_us = now_us % period_us;
+    return into_us == 0u ? now_us : now_us + (period_us - into_us);
+}
+
 /* speed (Q16 rad/s) * period (us) / 1e6, at least one LSB so a goal can always move */
 static q16_t step_per_tick(q16_t speed_rad_s, uint32_t period_us)
 {
@@ -214,7 +225,7 @@ nv_link_err_t nv_app_start(nv_app_t *a, const char **text)
     a->stop_event_pending = false;
     a->ticks = 0;
     a->overruns = 0;
-    a->next_tick_us = hal_time_us();
+    a->next_tick_us = first_tick_us(hal_time_us(), a->period_us);
     return NV_LINK_OK;
 }
 

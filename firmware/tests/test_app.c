@@ -706,6 +706,36 @@ static void run_ms(uint32_t ms)
     while ((int32_t)(now_us - end) < 0) nv_app_poll(&app);
 }
 
+/* The ticks of a START fall on multiples of the control period of the board's clock, however
+ * far into a period the host's START arrived: the first within one period of it, none late. */
+static void test_ticks_fall_on_the_periods_grid(void)
+{
+    const uint32_t into_us[] = {0u, 1u, 1234u, 9999u};
+    for (size_t i = 0; i < sizeof into_us / sizeof into_us[0]; i++) {
+        reply_t r;
+        uint8_t p[NV_SERVO_MAP_MAX_BYTES];
+        fresh_board();
+        size_t n = build_map(p, NV_STOP_HOLD, 1);
+        NV_CHECK_EQ_INT(request(NV_LINK_SERVO_MAP_SET, p, n, &r), 0);
+        uint8_t slot = 0xFF;
+        NV_CHECK_EQ_INT(upload(gait, gait_len, &slot), 0);
+        NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+        /* START is taken at a time into_us[i] past a multiple of the period (10 ms) */
+        now_us = 1000000u + into_us[i];
+        NV_CHECK_EQ_INT(request(NV_LINK_START, NULL, 0, &r), 0);
+        run_ms(300);
+        NV_CHECK(app.armed);
+        NV_CHECK_EQ_INT(app.overruns, 0);
+        NV_CHECK(app.ticks >= 29);
+        /* no overrun: the ticks ran at first_us + k * 10 ms, k < ticks */
+        uint32_t first_us = app.next_tick_us - app.ticks * 10000u;
+        NV_CHECK_EQ_INT(first_us % 10000u, 0);
+        /* at or after START (whose probes of the servos take well under 2 ms), within a period */
+        NV_CHECK(first_us >= 1000000u + into_us[i]);
+        NV_CHECK(first_us < 1000000u + into_us[i] + 10000u + 2000u);
+    }
+}
+
 static void test_info_and_refusals(void)
 {
     reply_t r;
@@ -1528,6 +1558,7 @@ int main(void)
     test_servo_map_codec();
     test_info_and_refusals();
     test_soft_start_and_clamps();
+    test_ticks_fall_on_the_periods_grid();
     test_mirrored_joint();
     test_estop();
     test_servo_alert();
