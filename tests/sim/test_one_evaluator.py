@@ -110,12 +110,16 @@ def test_a_thesis_run_writes_run_json_and_compile_replay_resume_read_it(tmp_path
     assert json.loads((run / "best.json").read_text())["options"]["steps"] == 250
 
 
-def test_an_earlier_releases_run_json_is_read():
+def test_an_earlier_releases_run_json_is_read(tmp_path):
     rs = read_run_settings(RESULTS / "biped_xl330")
     assert rs.sensor_model == "onboard" and rs.body == "biped_xl330" and rs.imu
     assert (rs.control_period_us, rs.time_scale) == (10_000, 0.1)
     assert read_run_settings(RESULTS / "biped_xl330" / "best.gait") == rs   # beside a gait
-    assert read_run_settings(RESULTS / "frog") is None            # a run of before run.json
+    before = tmp_path / "run_of_before_run_json"                  # a gait and no run.json
+    before.mkdir()
+    (before / "best.gait").write_bytes((RESULTS / "frog" / "best.gait").read_bytes())
+    assert read_run_settings(before) is None
+    assert read_run_settings(before / "best.gait") is None
     # and the shipped luxo2 run's, of this release: a thesis run's settings
     luxo2 = read_run_settings(RESULTS / "luxo2")
     assert (luxo2.sensor_model, luxo2.control_period_us, luxo2.aggregate) == ("thesis", 1000, "worst")
