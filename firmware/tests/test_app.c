@@ -687,7 +687,8 @@ static void fresh_board(void)
     boot();
 }
 
-static void setup_running(uint8_t stop_mode)
+/* a fresh board with the servo map set and the gait uploaded and activated */
+static void setup_activated(uint8_t stop_mode)
 {
     reply_t r;
     uint8_t p[NV_SERVO_MAP_MAX_BYTES];
@@ -697,6 +698,12 @@ static void setup_running(uint8_t stop_mode)
     uint8_t slot = 0xFF;
     NV_CHECK_EQ_INT(upload(gait, gait_len, &slot), 0);
     NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+}
+
+static void setup_running(uint8_t stop_mode)
+{
+    reply_t r;
+    setup_activated(stop_mode);
     NV_CHECK_EQ_INT(request(NV_LINK_START, NULL, 0, &r), 0);
 }
 
@@ -713,13 +720,7 @@ static void test_ticks_fall_on_the_periods_grid(void)
     const uint32_t into_us[] = {0u, 1u, 1234u, 9999u};
     for (size_t i = 0; i < sizeof into_us / sizeof into_us[0]; i++) {
         reply_t r;
-        uint8_t p[NV_SERVO_MAP_MAX_BYTES];
-        fresh_board();
-        size_t n = build_map(p, NV_STOP_HOLD, 1);
-        NV_CHECK_EQ_INT(request(NV_LINK_SERVO_MAP_SET, p, n, &r), 0);
-        uint8_t slot = 0xFF;
-        NV_CHECK_EQ_INT(upload(gait, gait_len, &slot), 0);
-        NV_CHECK_EQ_INT(request(NV_LINK_ACTIVATE, &slot, 1, &r), 0);
+        setup_activated(NV_STOP_HOLD);
         /* START is taken at a time into_us[i] past a multiple of the period (10 ms) */
         now_us = 1000000u + into_us[i];
         NV_CHECK_EQ_INT(request(NV_LINK_START, NULL, 0, &r), 0);
