@@ -56,22 +56,40 @@ def add_parser(subparsers) -> None:
         t = p.add_argument_group("thesis bodies")
         t.add_argument("--steps", type=int_range(1, 10_000_000), default=10_000,
                        help="steps of 1 ms per trial (default 10000, the thesis's 10 s)")
-        t.add_argument("--start-joint-noise", type=float_range(0.0, 1.0), metavar="RAD",
-                       help="start pose offsets U(-a, a) per joint (default 0.02)")
-        t.add_argument("--start-velocity-noise", type=float_range(0.0, 100.0), metavar="RAD_S",
-                       help="start joint velocities U(-a, a) (default 0.05)")
-        t.add_argument("--friction-scale", nargs=2, type=float_range(0.0, 100.0, lo_open=True), metavar=("LO", "HI"),
-                       help="friction x U(lo, hi) (default 0.95 1.05)")
+        add_thesis_trial_arguments(t)
         sec.add_randomization_arguments(p)
         p.set_defaults(func=cmd_evaluate, older_name=None if name == "evaluate" else name)
+
+
+# a thesis body's trial ranges on the command line (with --mass-scale, which servo bodies share):
+# (args attribute, option)
+THESIS_TRIAL_OPTIONS = (("start_joint_noise", "--start-joint-noise"),
+                        ("start_velocity_noise", "--start-velocity-noise"),
+                        ("friction_scale", "--friction-scale"))
+
+
+def add_thesis_trial_arguments(g) -> None:
+    """The ranges of a thesis body's perturbed trials (Perturbation), for `nervo evaluate` and
+    `nervo evolve`; --mass-scale is the servo options' (the same meaning for both kinds)."""
+    from nervo.sim.evaluator.thesis_model import Perturbation
+
+    d = Perturbation()
+    g.add_argument("--start-joint-noise", type=float_range(0.0, 1.0), metavar="RAD",
+                   help=f"start pose offsets U(-a, a) per joint (default {d.joint_rad:g})")
+    g.add_argument("--start-velocity-noise", type=float_range(0.0, 100.0), metavar="RAD_S",
+                   help=f"start joint velocities U(-a, a) (default "
+                        f"{d.joint_velocity_rad_s:g})")
+    g.add_argument("--friction-scale", nargs=2, type=float_range(0.0, 100.0, lo_open=True),
+                   metavar=("LO", "HI"),
+                   help="friction x U(lo, hi) (default {:g} {:g})".format(*d.friction_scale))
 
 
 def thesis_perturbation(args):
     """The thesis bodies' Perturbation with the command line's overrides; None with
     --no-randomize."""
-    from nervo.sim.evaluator.batch_eval import Perturbation
+    from nervo.sim.evaluator.thesis_model import Perturbation
 
-    if args.no_randomize:
+    if getattr(args, "no_randomize", False):
         return None
     over = {}
     if args.start_joint_noise is not None:

@@ -42,6 +42,8 @@ from nervo.sim.evaluator.evolve_run import (FITNESS_PNG_EVERY, QUICK, GaitWatch,
 from nervo.host.errors import InputError, UsageError
 from nervo.sim.evaluator.episode import AGGREGATES
 from nervo.sim.evaluator import servo_options as sec
+from nervo.sim.evaluator.evaluate_cli import (THESIS_TRIAL_OPTIONS, add_thesis_trial_arguments,
+                                              thesis_perturbation)
 from nervo.host.bodies.manifest import ManifestError, is_servo_body
 from nervo.host.cli_args import int_range, nonneg_float
 from nervo.host.cognitive import evolution, genome
@@ -117,6 +119,10 @@ def _add_parser(subparsers, name: str) -> None:
                    help="print the run's summary as one JSON object (the default; kept for "
                         "the convention that every reporting command takes --json)")
     sec.add_randomization_arguments(p, shared=False)
+    t = p.add_argument_group(
+        "thesis bodies: the ranges of a perturbed trial (with --trials 2 or more; --mass-scale "
+        "too; default: nervo evaluate's, docs/evaluate.md)")
+    add_thesis_trial_arguments(t)
     add_evolution_arguments(p)
     p.add_argument("--from", dest="from_gait", metavar="GAIT",
                    help="start from a gait image (e.g. a shipped best.gait): its chromosome, "
@@ -142,8 +148,7 @@ def _add_parser(subparsers, name: str) -> None:
 SERVO_DEFAULTS = {"duration": 10.0, "time_scale": sec.SERVO_TIME_SCALE,
                   "timestep_ms": sec.SERVO_TIMESTEP_MS, "max_speed": sec.SERVO_MAX_SPEED_RAD_S,
                   "soft_start_speed": sec.SERVO_SOFT_START_RAD_S, "threads": None}
-SERVO_ONLY = (("no_randomize", "--no-randomize"), ("mass_scale", "--mass-scale"),
-              ("friction", "--friction"), ("kp_scale", "--kp-scale"), ("latency", "--latency"),
+SERVO_ONLY = (("no_randomize", "--no-randomize"), ("friction", "--friction"), ("kp_scale", "--kp-scale"), ("latency", "--latency"),
               ("angle_noise_ticks", "--angle-noise-ticks"),
               ("velocity_noise", "--velocity-noise"), ("backlash_deg", "--backlash-deg"),
               ("timestep_ms", "--timestep-ms"), ("max_speed", "--max-speed"),
@@ -192,7 +197,7 @@ def _resolve(args, servo: bool = False):
 def _settings_of_resumed_run(args) -> None:
     """--resume DIR: the settings the command line leaves unset are the run's, from its
     run.json (host/gait/run_settings.py): the steps or duration, trials, fall penalty, time
-    scale, the servo model and the terminal set."""
+    scale, the servo model and the terminal set; a thesis body's trial ranges."""
     if not args.resume or not Path(args.resume).is_dir():
         return
     rs = read_run_settings(args.resume)
@@ -209,8 +214,18 @@ def _settings_of_resumed_run(args) -> None:
                 setattr(args, dest, value)
         if not (args.loads or args.imu):
             args.loads, args.imu = rs.loads, rs.imu
-    elif args.steps is None and args.duration is None and rs.steps is not None:
-        args.steps = rs.steps
+    else:
+        if args.steps is None and args.duration is None and rs.steps is not None:
+            args.steps = rs.steps
+        p = rs.perturbation
+        trial_dests = [d for d, _ in THESIS_TRIAL_OPTIONS] + ["mass_scale"]
+        if p is not None and (rs.trials or 1) > 1 and \
+                all(getattr(args, d, None) is None for d in trial_dests):
+            # the run's trial ranges, when the command line gives none of them
+            args.start_joint_noise = p["joint_rad"]
+            args.start_velocity_noise = p["joint_velocity_rad_s"]
+            args.mass_scale = list(p["mass_scale"])
+            args.friction_scale = list(p["friction_scale"])
     if args.trials is None and rs.trials is not None:
         args.trials = rs.trials
     if args.fall_penalty is None and rs.fall_penalty is not None:
@@ -231,24 +246,36 @@ def _servo_defaults(args) -> None:
     args.threads = args.workers or args.threads or 2
 
 
-def _evaluator(args, servo: bool, steps: int, nthread: int):
+def _evaluator(args, servo: bool, steps: int, nthread: int, trials: int):
     """The run's PopulationEvaluator, its body loaded (errors here, not mid-run)."""
     from nervo.sim.evaluator.batch_eval import PopulationEvaluator
 
     if servo:
+        given = [opt for dest, opt in THESIS_TRIAL_OPTIONS if getattr(args, dest) is not None]
+        if given:
+            raise UsageError(f"{', '.join(given)}: thesis bodies only; {args.body} is a servo "
+                             f"body, whose trials take the randomization options "
+                             f"(docs/servo_evolution.md)")
         args.threads = nthread
         return sec.make_evaluator(args, args.body, args.trials)
     given = [opt for dest, opt in SERVO_ONLY if getattr(args, dest, None) not in (None, False)]
     if given:
         raise UsageError(f"{', '.join(given)}: servo bodies only; {args.body} is a thesis body "
                          f"(docs/evolve.md)")
+    given = [opt for dest, opt in THESIS_TRIAL_OPTIONS + (("mass_scale", "--mass-scale"),)
+             if getattr(args, dest) is not None]
+    if given and trials < 2:
+        raise UsageError(f"{', '.join(given)}: the ranges of perturbed trials, and this run "
+                         f"evaluates one exact trial: add --trials K (2 or more; not with "
+                         f"--preset thesis)")
     if args.fall_penalty is None:
         args.fall_penalty = 0.0
     try:
         ev = PopulationEvaluator(args.body, args.terrain, steps=steps, nthread=nthread,
                                  energy_weight=args.energy_weight, aggregate=args.aggregate,
                                  fall_penalty=args.fall_penalty,
-                                 time_scale=args.time_scale)   # None: the model's default
+                                 time_scale=args.time_scale,   # None: the model's default
+                                 perturbation=thesis_perturbation(args))
         ev.body  # load now: errors here, not in the middle of a run
     except (ManifestError, ValueError) as exc:
         raise InputError(str(exc)) from None
@@ -278,7 +305,7 @@ def cmd_evolve(args) -> int:
         raise UsageError("a servo body evolves in this process (--executor serial): the Batch's "
                          "--threads do the parallel work")
     threads = args.workers or getattr(args, "threads", None) or 2
-    evaluator = _evaluator(args, servo, steps, threads if serial else 1)
+    evaluator = _evaluator(args, servo, steps, threads if serial else 1, preset.trials)
     body = evaluator.body
     manifest = body.manifest
     if servo:

@@ -157,3 +157,49 @@ def test_a_run_grown_from_a_gait(tmp_path, capsys):
     assert main(["evolve", "luxo2", "--height", "2", "--from", str(gait), "--out",
                  str(tmp_path / "h2"), "--no-progress"]) == 1
     assert "tree height 2" in capsys.readouterr().err
+
+
+def test_a_thesis_runs_trial_ranges(tmp_path, capsys):
+    """--start-joint-noise, --start-velocity-noise, --mass-scale, --friction-scale (nervo
+    evaluate's) set the ranges a thesis run's perturbed trials are drawn from: the fitness is
+    the one those trials give, run.json records them and a resume keeps them. With one exact
+    trial, or for a servo body, they are refused."""
+    from nervo.sim.evaluator.batch_eval import PopulationEvaluator
+    from nervo.sim.evaluator.thesis_model import Perturbation
+
+    out = tmp_path / "wide"
+    ranges = ["--start-joint-noise", "0.06", "--start-velocity-noise", "0.2",
+              "--mass-scale", "0.9", "1.1", "--friction-scale", "0.8", "1.2"]
+    common = ["evolve", "luxo2", "--height", "3", "--population", "6", "--steps", "300",
+              "--select-trials", "0", "--no-progress"]
+    assert main(common + ["--generations", "1", "--trials", "2", "--aggregate", "worst",
+                          *ranges, "--out", str(out)]) == 0
+    capsys.readouterr()
+    wide = Perturbation(joint_rad=0.06, joint_velocity_rad_s=0.2, mass_scale=(0.9, 1.1),
+                        friction_scale=(0.8, 1.2))
+    assert json.loads((out / "run.json").read_text())["perturbation"] == \
+        json.loads(json.dumps(wide.to_dict()))
+    _, log = evolution.read_log(out / "log.jsonl")
+    state = np.load(out / "checkpoint.npz", allow_pickle=False)
+    spec = genome.spec_for_body(load_manifest("luxo2"), 3)
+    images = [PopulationEvaluator("luxo2", steps=300).image_for(spec, g, state["consts"])
+              for g in state["population"]]
+    trial_seed = int(np.random.SeedSequence([1, 0]).generate_state(1)[0])
+    best = {}
+    for name, p in (("wide", wide), ("default", Perturbation())):
+        f, _, _ = PopulationEvaluator("luxo2", steps=300, perturbation=p).evaluate_images(
+            images, trial_seed, 2)
+        best[name] = float(f.min(axis=0).max())
+    assert log[0]["best"] == best["wide"] != best["default"]
+    # a resume that gives none of them keeps the run's
+    assert main(common + ["--generations", "2", "--resume", str(out)]) == 0
+    capsys.readouterr()
+    assert json.loads((out / "run.json").read_text())["perturbation"]["mass_scale"] == [0.9, 1.1]
+    assert len(evolution.read_log(out / "log.jsonl")[1]) == 2
+    # one exact trial takes no ranges; a servo body has its own randomization options
+    assert main(["evolve", "luxo2", "--preset", "thesis", "--start-joint-noise", "0.05",
+                 "--out", str(tmp_path / "t")]) == 2
+    assert "one exact trial" in capsys.readouterr().err
+    assert main(["evolve", "quadruped_xl330", "--friction-scale", "0.9", "1.1",
+                 "--out", str(tmp_path / "q")]) == 2
+    assert "thesis bodies only" in capsys.readouterr().err
