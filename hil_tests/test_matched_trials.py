@@ -112,7 +112,7 @@ def test_the_firmware_walks_the_evaluators_randomized_trials():
     inside the evaluator's spread widened by that 5 %. (The spread itself is too tight a
     bound: the firmware tracks each trial, so the trial that sets the evaluator's minimum or
     maximum lands a little outside it about half the time; 10 trials of 10 s measured a
-    -2.2 .. +2.4 % gap per trial and -0.6 % on the median.)"""
+    -0.9 .. +2.8 % gap per trial and +1.2 % on the median, the same from run to run.)"""
     r = compare_matched_trials("quadruped_xl330", QUAD_GAIT.read_bytes(), trials=6,
                                seconds=4.0)
     assert not any(r["evaluator_fell"])
