@@ -84,6 +84,15 @@ def add_thesis_trial_arguments(g) -> None:
                    help="friction x U(lo, hi) (default {:g} {:g})".format(*d.friction_scale))
 
 
+def refuse_thesis_trial_options(args, body: str) -> None:
+    """UsageError naming the thesis bodies' range options given for servo body `body`."""
+    given = [opt for dest, opt in THESIS_TRIAL_OPTIONS if getattr(args, dest) is not None]
+    if given:
+        raise UsageError(f"{', '.join(given)}: thesis bodies only; {body} is a servo body, "
+                         f"whose trials take the randomization options (--mass-scale, "
+                         f"--friction, --latency, ...: docs/servo_evolution.md)")
+
+
 def thesis_perturbation(args):
     """The thesis bodies' Perturbation with the command line's overrides; None with
     --no-randomize."""
@@ -139,8 +148,9 @@ def evaluate_thesis(args, body: str, trials: int):
 
 
 def evaluate_servo(args, body: str, trials: int):
-    """(summary dict, the evaluator) of a servo-body gait in `trials` randomized trials."""
-
+    """(summary dict, the evaluator) of a servo-body gait in `trials` randomized trials; a
+    thesis body's range option given for a servo body is a usage error, not ignored."""
+    refuse_thesis_trial_options(args, body)
     args.body = body
     if not (args.loads or args.imu):
         sec.terminal_set_from(args)

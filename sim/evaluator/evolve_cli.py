@@ -43,7 +43,7 @@ from nervo.host.errors import InputError, UsageError
 from nervo.sim.evaluator.episode import AGGREGATES
 from nervo.sim.evaluator import servo_options as sec
 from nervo.sim.evaluator.evaluate_cli import (THESIS_TRIAL_OPTIONS, add_thesis_trial_arguments,
-                                              thesis_perturbation)
+                                              refuse_thesis_trial_options, thesis_perturbation)
 from nervo.host.bodies.manifest import ManifestError, is_servo_body
 from nervo.host.cli_args import int_range, nonneg_float
 from nervo.host.cognitive import evolution, genome
@@ -148,7 +148,8 @@ def _add_parser(subparsers, name: str) -> None:
 SERVO_DEFAULTS = {"duration": 10.0, "time_scale": sec.SERVO_TIME_SCALE,
                   "timestep_ms": sec.SERVO_TIMESTEP_MS, "max_speed": sec.SERVO_MAX_SPEED_RAD_S,
                   "soft_start_speed": sec.SERVO_SOFT_START_RAD_S, "threads": None}
-SERVO_ONLY = (("no_randomize", "--no-randomize"), ("friction", "--friction"), ("kp_scale", "--kp-scale"), ("latency", "--latency"),
+SERVO_ONLY = (("no_randomize", "--no-randomize"), ("friction", "--friction"),
+              ("kp_scale", "--kp-scale"), ("latency", "--latency"),
               ("angle_noise_ticks", "--angle-noise-ticks"),
               ("velocity_noise", "--velocity-noise"), ("backlash_deg", "--backlash-deg"),
               ("timestep_ms", "--timestep-ms"), ("max_speed", "--max-speed"),
@@ -251,11 +252,7 @@ def _evaluator(args, servo: bool, steps: int, nthread: int, trials: int):
     from nervo.sim.evaluator.batch_eval import PopulationEvaluator
 
     if servo:
-        given = [opt for dest, opt in THESIS_TRIAL_OPTIONS if getattr(args, dest) is not None]
-        if given:
-            raise UsageError(f"{', '.join(given)}: thesis bodies only; {args.body} is a servo "
-                             f"body, whose trials take the randomization options "
-                             f"(docs/servo_evolution.md)")
+        refuse_thesis_trial_options(args, args.body)
         args.threads = nthread
         return sec.make_evaluator(args, args.body, args.trials)
     given = [opt for dest, opt in SERVO_ONLY if getattr(args, dest, None) not in (None, False)]

@@ -53,3 +53,9 @@ def test_a_servo_option_on_a_thesis_body_is_refused_not_ignored(capsys):
     assert main(["evaluate", LUXO2, "--trials", "2", "--steps", "50", "--kp-scale", "1",
                  "2"]) == 2
     assert "--kp-scale: servo bodies only" in capsys.readouterr().err
+
+
+def test_a_thesis_option_on_a_servo_body_is_refused_not_ignored(capsys):
+    assert main(["evaluate", QUAD, "--trials", "2", "--duration", "1", "--start-joint-noise",
+                 "0.05", "--friction-scale", "0.9", "1.1"]) == 2
+    assert "--start-joint-noise, --friction-scale: thesis bodies only" in capsys.readouterr().err
