@@ -298,6 +298,13 @@ class Decoded:
         return dataclasses.replace(self, **kw)
 
 
+def clamp_tau(tau_raw_s, T_s):
+    """tau in [0.1 T, 0.5 T] (arrays broadcast): "tau_i chosen so that 0.1 T_i <= tau_i <=
+    0.5 T_i for stable oscillations" [thesis ref 32]."""
+    T = np.asarray(T_s, dtype=np.float64)
+    return np.clip(tau_raw_s, 0.1 * T, 0.5 * T)
+
+
 def decode(spec: GenomeSpec, genes: np.ndarray) -> Decoded:
     """Decode one chromosome (docs/thesis.md section 3)."""
     g = np.asarray(genes, dtype=np.float64)
@@ -311,8 +318,7 @@ def decode(spec: GenomeSpec, genes: np.ndarray) -> Decoded:
     w[ii, jj] = mult * g[wb.stop - 1]
     T = g[Tb.start:Tb.stop - 1] * g[Tb.stop - 1]
     tau_raw = g[taub.start:taub.stop - 1] * g[taub.stop - 1]
-    # "tau_i chosen so that 0.1 T_i <= tau_i <= 0.5 T_i for stable oscillations" [thesis ref 32].
-    tau = np.clip(tau_raw, 0.1 * T, 0.5 * T)
+    tau = clamp_tau(tau_raw, T)
     programs = [g[spec.program_slice(i)].astype(np.int64) for i in range(n)]
     return Decoded(w=w, T_s=T, tau_s=tau, u0=float(g[spec.blocks[3].start]),
                    b=float(g[spec.blocks[4].start]), programs=programs, spec=spec)

@@ -333,7 +333,6 @@ def genome_of_image(spec: gn.GenomeSpec, image, manifest, *, time_scale: float,
             raise NotAGenome(f"program {i}: {exc}") from None
         exact = exact and same_bytes
 
-    h = int(step_us) * 1e-6
     ts = float(time_scale)
     snap = lambda x: fixed.from_q16(fixed.to_q16(x))  # noqa: E731  (GaitImage's grid)
     wb, Tb, taub = spec.blocks[0], spec.blocks[1], spec.blocks[2]
@@ -344,18 +343,15 @@ def genome_of_image(spec: gn.GenomeSpec, image, manifest, *, time_scale: float,
     s_w, m_w = _solve_scale(w_img, lambda raw: _q16(snap(raw)), lo)
     genes[wb.start:wb.stop - 1], genes[wb.stop - 1] = m_w, s_w
 
+    # what the image holds for raw products: decode's tau clamp, the image's Q16 grid, then
+    # scale_time_constants
     def t_final(raw):
-        if ts == 1.0:
-            return snap(raw)
-        return np.maximum(snap(raw) * ts, 4.0 * h)
+        return gait_build.scaled_T(snap(raw), ts, step_us)
 
     def tau_final(raw, T_raw, T_img_f):
         t_raw = T_raw[:, None] if raw.ndim == 2 else T_raw
         t_img = T_img_f[:, None] if raw.ndim == 2 else T_img_f
-        tau = snap(np.clip(raw, 0.1 * t_raw, 0.5 * t_raw))
-        if ts == 1.0:
-            return tau
-        return np.clip(tau * ts, np.maximum(0.1 * t_img, 2.0 * h), 0.5 * t_img)
+        return gait_build.scaled_tau(snap(gn.clamp_tau(raw, t_raw)), t_img, ts, step_us)
 
     # a clamped tau depends on T before it is rounded: T's scale is the one tau fits with
     T_img, tau_img = _q16(image.T_s), _q16(image.tau_s)
@@ -383,10 +379,8 @@ def genome_of_image(spec: gn.GenomeSpec, image, manifest, *, time_scale: float,
         raise NotAGenome(f"the genes found are not a valid chromosome: {exc}") from None
     built = gait_build.build_gait_image(spec, genes, consts, manifest, step_us=step_us)[0]
     built = gait_build.scale_time_constants(built, ts)
-    if exact and built.to_bytes() != image.to_bytes():
-        raise NotAGenome("the genes found build a different image (CPG parameters)")
     if not exact:
         built.programs = list(image.programs)   # the programs are checked above
-        if built.to_bytes() != image.to_bytes():
-            raise NotAGenome("the genes found build a different image (CPG parameters)")
+    if built.to_bytes() != image.to_bytes():
+        raise NotAGenome("the genes found build a different image (CPG parameters)")
     return genes, consts, exact

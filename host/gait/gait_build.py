@@ -85,12 +85,30 @@ def scale_time_constants(image, time_scale: float):
     0.5: the RK4 step stays accurate). Returns the image."""
     if time_scale == 1.0:
         return image
-    h = int(image.step_us) * 1e-6
-    T = np.maximum(np.asarray(image.T_s) * time_scale, 4.0 * h)
-    tau = np.clip(np.asarray(image.tau_s) * time_scale, np.maximum(0.1 * T, 2.0 * h), 0.5 * T)
+    T = scaled_T(image.T_s, time_scale, image.step_us)
+    tau = scaled_tau(image.tau_s, T, time_scale, image.step_us)
     image.T_s = [float(v) for v in T]
     image.tau_s = [float(v) for v in tau]
     return image
+
+
+def scaled_T(T_s, time_scale: float, step_us: int) -> np.ndarray:
+    """T x time_scale, kept >= 4 h (scale_time_constants; arrays of any shape). Unchanged at
+    time_scale 1."""
+    T_s = np.asarray(T_s, dtype=np.float64)
+    if time_scale == 1.0:
+        return T_s
+    return np.maximum(T_s * time_scale, 4.0 * int(step_us) * 1e-6)
+
+
+def scaled_tau(tau_s, T_scaled_s, time_scale: float, step_us: int) -> np.ndarray:
+    """tau x time_scale in [max(0.1 T, 2 h), 0.5 T], T the scaled T (scale_time_constants;
+    T_scaled_s broadcasts against tau_s). Unchanged at time_scale 1."""
+    tau_s = np.asarray(tau_s, dtype=np.float64)
+    if time_scale == 1.0:
+        return tau_s
+    T = np.asarray(T_scaled_s, dtype=np.float64)
+    return np.clip(tau_s * time_scale, np.maximum(0.1 * T, 2.0 * int(step_us) * 1e-6), 0.5 * T)
 
 
 def run_gait(run_dir):
